@@ -1,0 +1,45 @@
+//! `roundup`: the command line of the roundup project (a thin layer over the libraries).
+#![warn(missing_docs)]
+
+mod bench;
+mod render;
+mod simulate;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// Multi-UAV roundup: simulator, scripted teams, figures and benchmarks.
+#[derive(Parser)]
+#[command(name = "roundup", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the registered scenarios and their parameters.
+    Scenarios {
+        /// Print one scenario's full configuration as TOML instead.
+        #[arg(long)]
+        show: Option<String>,
+    },
+    /// Play episodes with a scripted team and report success rate, steps and return.
+    Simulate(simulate::SimulateArgs),
+    /// Benchmarks with side-by-side figures.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result: Result<()> = match cli.command {
+        Command::Scenarios { show } => simulate::scenarios(show.as_deref()),
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Bench(cmd) => bench::run(&cmd),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}

@@ -1,0 +1,178 @@
+//! `roundup scenarios` and `roundup simulate`.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use rayon::prelude::*;
+use roundup_env::record::EpisodeRecord;
+use roundup_env::registry::{self, Scenario, SCENARIOS};
+use roundup_env::rng::mix_seed;
+use roundup_env::scripted::{run_episode, team, EpisodeSummary, TEAMS};
+use roundup_env::{RoundupEnv, ScenarioConfig};
+
+/// Arguments of `roundup simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Scenario id (see `roundup scenarios`) or a path to a scenario `.toml` file.
+    #[arg(long, default_value = "s2-simple-v0")]
+    pub scenario: String,
+    /// Scripted team: `random` or `heuristic`.
+    #[arg(long, default_value = "heuristic")]
+    pub policy: String,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    /// Master seed; episode e is reset from mix(seed, e).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Override a scenario key, e.g. `--set target.perception_range=0.6` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Write the first episode's trajectory figure (PNG, SVG) and animation (GIF) here.
+    #[arg(long)]
+    pub render: Option<std::path::PathBuf>,
+    /// Finish with one JSON line: scenario, policy, episodes, success_rate, mean_steps, mean_return.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Applies `key=value` overrides (dotted keys) to a scenario, re-validating the result.
+pub fn apply_overrides(cfg: ScenarioConfig, overrides: &[String]) -> Result<ScenarioConfig> {
+    if overrides.is_empty() {
+        return Ok(cfg);
+    }
+    let mut doc: toml::Table = toml::from_str(&cfg.to_toml_string())?;
+    for o in overrides {
+        let (key, raw) = o.split_once('=').with_context(|| format!("--set `{o}`: expected KEY=VALUE"))?;
+        let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+            Ok(t) => t["v"].clone(),
+            Err(_) => toml::Value::String(raw.to_string()),
+        };
+        let parts: Vec<&str> = key.split('.').collect();
+        let mut table = &mut doc;
+        for p in &parts[..parts.len() - 1] {
+            table = table
+                .get_mut(*p)
+                .and_then(|v| v.as_table_mut())
+                .with_context(|| format!("--set `{key}`: `{p}` is not a section of the scenario"))?;
+        }
+        let last = parts[parts.len() - 1];
+        if !table.contains_key(last) {
+            bail!("--set `{key}`: unknown key `{last}`");
+        }
+        table.insert(last.to_string(), value);
+    }
+    Ok(ScenarioConfig::from_toml_str(&toml::to_string(&doc)?)?)
+}
+
+/// Summary statistics of a set of episodes.
+pub struct Stats {
+    /// Fraction of successful episodes.
+    pub success_rate: f64,
+    /// Mean steps over successful episodes (NaN if none).
+    pub mean_steps: f64,
+    /// Mean return over all episodes.
+    pub mean_return: f64,
+}
+
+/// Success rate, mean steps to success, mean return.
+pub fn stats(eps: &[EpisodeSummary]) -> Stats {
+    let wins: Vec<&EpisodeSummary> = eps.iter().filter(|e| e.success).collect();
+    Stats {
+        success_rate: wins.len() as f64 / eps.len().max(1) as f64,
+        mean_steps: if wins.is_empty() { f64::NAN } else { wins.iter().map(|e| e.steps as f64).sum::<f64>() / wins.len() as f64 },
+        mean_return: eps.iter().map(|e| e.mean_return).sum::<f64>() / eps.len().max(1) as f64,
+    }
+}
+
+/// Plays `episodes` episodes of `policy` in parallel; episode e uses seed mix(seed, e).
+pub fn play(cfg: &ScenarioConfig, policy: &str, episodes: usize, seed: u64) -> Result<Vec<EpisodeSummary>> {
+    if team(policy, 0).is_none() {
+        bail!("unknown policy `{policy}` (allowed: {})", TEAMS.join(", "));
+    }
+    let env = RoundupEnv::new(cfg.clone())?;
+    (0..episodes)
+        .into_par_iter()
+        .map_init(
+            || (env.clone(), team(policy, seed).expect("checked above")),
+            |(env, t), e| Ok(run_episode(env, t.as_mut(), mix_seed(seed, e as u64), None)?),
+        )
+        .collect()
+}
+
+/// `roundup simulate`.
+pub fn run(a: &SimulateArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes must be >= 1");
+    }
+    let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
+    let t0 = std::time::Instant::now();
+    let eps = play(&cfg, &a.policy, a.episodes, a.seed)?;
+    let s = stats(&eps);
+    println!("scenario      {}", cfg.id);
+    println!("policy        {}", a.policy);
+    println!("episodes      {}", a.episodes);
+    println!("success_rate  {:.3}", s.success_rate);
+    println!("mean_steps    {:.1}  (over successful episodes)", s.mean_steps);
+    println!("mean_return   {:.2}", s.mean_return);
+    println!("wall_s        {:.2}", t0.elapsed().as_secs_f64());
+    if let Some(dir) = &a.render {
+        let mut env = RoundupEnv::new(cfg.clone())?;
+        let mut t = team(&a.policy, a.seed).expect("checked in play");
+        // Render the first successful episode if there is one, else episode 0.
+        let e = eps.iter().position(|e| e.success).unwrap_or(0);
+        let mut rec = EpisodeRecord::default();
+        run_episode(&mut env, t.as_mut(), mix_seed(a.seed, e as u64), Some(&mut rec))?;
+        let title = format!("{} · {} · seed {} (episode {e})", cfg.id, a.policy, a.seed);
+        let files = crate::render::render_episode(&rec, dir, &title)?;
+        for f in files {
+            println!("wrote         {}", f.display());
+        }
+    }
+    if a.json {
+        let j = serde_json::json!({
+            "scenario": cfg.id,
+            "policy": a.policy,
+            "episodes": a.episodes,
+            "success_rate": s.success_rate,
+            "mean_steps": if s.mean_steps.is_nan() { serde_json::Value::Null } else { s.mean_steps.into() },
+            "mean_return": s.mean_return,
+        });
+        println!("{j}");
+    }
+    Ok(())
+}
+
+/// `roundup scenarios`.
+pub fn scenarios(show: Option<&str>) -> Result<()> {
+    if let Some(id) = show {
+        match registry::scenario(id)? {
+            Scenario::Roundup(c) => print!("{}", c.to_toml_string()),
+            Scenario::MpeTag(c) => print!("{}", toml::to_string(&c)?),
+        }
+        return Ok(());
+    }
+    println!("{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  description", "id", "N", "K", "M", "strategy", "v_u", "v_t", "R_det", "R_tdet");
+    for (id, desc) in SCENARIOS {
+        match registry::scenario(id)? {
+            Scenario::Roundup(c) => println!(
+                "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  {}",
+                id,
+                c.uavs,
+                c.targets,
+                c.obstacles,
+                c.target.strategy.name(),
+                c.uav.max_speed,
+                c.target.max_speed,
+                c.uav.detection_range,
+                c.target.perception_range,
+                desc
+            ),
+            Scenario::MpeTag(c) => println!(
+                "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  {}",
+                id, c.adversaries, c.good, c.obstacles, "learned", 1.0, 1.3, "-", "-", desc
+            ),
+        }
+    }
+    println!("\nFull parameters: roundup scenarios --show ID. Any scenario can be a TOML file (see configs/scenarios/).");
+    Ok(())
+}

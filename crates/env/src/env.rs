@@ -1,0 +1,663 @@
+//! The multi-UAV multi-target roundup environment (paper §5.1, spec §4.1–4.2).
+//!
+//! One step is a short list of named phases, in this order:
+//! 1. [`RoundupEnv::apply_actions`]: UAV forces `accel·dir(a_i)` plus the noise ε of eq. 35;
+//!    target forces from the escape strategy (or from outside).
+//! 2. [`crate::physics::add_contact_forces`]: MPE soft contacts between all colliding pairs of
+//!    UAVs, active targets and obstacles.
+//! 3. [`RoundupEnv::integrate`]: the double integrator of eq. 35 with walls (spec A6).
+//! 4. [`RoundupEnv::roundup_check`]: which active targets are rounded up (spec A3).
+//! 5. [`RoundupEnv::compute_rewards`]: eqs. 36–41 from the post-step positions and the targets
+//!    active before step 4.
+//! 6. Rounded-up targets are frozen and deactivated (no observations, rewards or contacts).
+//! 7. [`RoundupEnv::observe`]: observations, global state and masks (spec §4.2).
+//!
+//! The episode is `terminal` when every target is rounded up and `truncated` at step
+//! `max_steps` (a time limit, not a terminal state).
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{ScenarioConfig, TargetStrategy};
+use crate::error::{EnvError, Result};
+use crate::physics::{action_direction, add_contact_forces, integrate_walled, Bodies, SweepAndPrune};
+use crate::reward::{boundary, Components};
+use crate::rng::{normal, stream, uniform, Stream};
+use crate::roundup::is_rounded_up;
+use crate::targets::escape_force;
+
+/// Number of discrete actions: no-op, −x, +x, −y, +y (spec A7).
+pub const N_ACTIONS: usize = 5;
+
+/// Maximum rejection-sampling tries per entity at reset.
+const PLACEMENT_TRIES: usize = 10_000;
+
+/// What a step reports besides the buffers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StepOutcome {
+    /// All targets are rounded up (a true terminal state).
+    pub terminal: bool,
+    /// The time limit was reached without success (not terminal for bootstrapping).
+    pub truncated: bool,
+    /// Targets rounded up in this step.
+    pub captured_now: usize,
+}
+
+impl StepOutcome {
+    /// The episode is over (terminal or truncated).
+    pub fn done(&self) -> bool {
+        self.terminal || self.truncated
+    }
+}
+
+/// The roundup environment. All per-step outputs live in buffers owned by the env
+/// (no allocation per step); read them through the accessors after `reset`/`step`.
+#[derive(Debug, Clone)]
+pub struct RoundupEnv {
+    cfg: ScenarioConfig,
+    n: usize,
+    k: usize,
+    m: usize,
+    obs_dim: usize,
+    state_dim: usize,
+    /// Bodies: UAVs `[0, n)`, targets `[n, n+k)`, obstacles `[n+k, n+k+m)`.
+    bodies: Bodies,
+    obstacle_vel: Vec<[f64; 2]>,
+    contact_sweep: SweepAndPrune,
+    comm_sweep: SweepAndPrune,
+    active: Vec<bool>,
+    captured_at: Vec<Option<usize>>,
+    heading: Vec<f64>,
+    rng_noise: ChaCha8Rng,
+    rng_target: ChaCha8Rng,
+    t: usize,
+    finished: bool,
+    seed: u64,
+    // Outputs.
+    obs: Vec<f32>,
+    state: Vec<f32>,
+    rewards: Vec<f32>,
+    components: Vec<Components>,
+    comm: Vec<u8>,
+    visible: Vec<u8>,
+    target_obs: Vec<f32>,
+    // Scratch.
+    captured_mask: Vec<bool>,
+    uav_scratch: Vec<[f64; 2]>,
+    angle_scratch: Vec<f64>,
+}
+
+impl RoundupEnv {
+    /// Builds an environment for a validated copy of `cfg`. Call [`Self::reset`] before stepping.
+    pub fn new(cfg: ScenarioConfig) -> Result<Self> {
+        cfg.validate()?;
+        let (n, k, m) = (cfg.uavs, cfg.targets, cfg.obstacles);
+        let mut bodies = Bodies::default();
+        for _ in 0..n {
+            bodies.push([0.0, 0.0], cfg.uav.radius, true);
+        }
+        for _ in 0..k {
+            bodies.push([0.0, 0.0], cfg.target.radius, true);
+        }
+        for _ in 0..m {
+            bodies.push([0.0, 0.0], cfg.obstacle.radius, false);
+        }
+        let obs_dim = cfg.obs_dim();
+        let state_dim = cfg.state_dim();
+        let target_obs_dim = 4 + 3 * n + 2 * m;
+        Ok(Self {
+            n,
+            k,
+            m,
+            obs_dim,
+            state_dim,
+            bodies,
+            obstacle_vel: vec![[0.0, 0.0]; m],
+            contact_sweep: SweepAndPrune::default(),
+            comm_sweep: SweepAndPrune::default(),
+            active: vec![true; k],
+            captured_at: vec![None; k],
+            heading: vec![0.0; k],
+            rng_noise: stream(0, Stream::UavNoise),
+            rng_target: stream(0, Stream::Target),
+            t: 0,
+            finished: true,
+            seed: 0,
+            obs: vec![0.0; n * obs_dim],
+            state: vec![0.0; state_dim],
+            rewards: vec![0.0; n],
+            components: vec![Components::default(); n],
+            comm: vec![0; n * n],
+            visible: vec![0; n * k],
+            target_obs: vec![0.0; k * target_obs_dim],
+            captured_mask: vec![false; k],
+            uav_scratch: Vec::with_capacity(n),
+            angle_scratch: Vec::with_capacity(n),
+            cfg,
+        })
+    }
+
+    /// Starts a new episode from `seed`: the same seed gives the same episode, bit for bit.
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        self.seed = seed;
+        let mut rng = stream(seed, Stream::Reset);
+        self.rng_noise = stream(seed, Stream::UavNoise);
+        self.rng_target = stream(seed, Stream::Target);
+        self.place(&mut rng)?;
+        self.t = 0;
+        self.finished = false;
+        self.active.iter_mut().for_each(|a| *a = true);
+        self.captured_at.iter_mut().for_each(|c| *c = None);
+        for j in 0..self.k {
+            self.bodies.collide[self.n + j] = true;
+            self.heading[j] = uniform(&mut rng, -std::f64::consts::PI, std::f64::consts::PI);
+        }
+        self.rewards.iter_mut().for_each(|r| *r = 0.0);
+        self.components.iter_mut().for_each(|c| *c = Components::default());
+        self.observe();
+        Ok(())
+    }
+
+    /// Rejection sampling of the initial positions (spec §4.1.2).
+    fn place(&mut self, rng: &mut ChaCha8Rng) -> Result<()> {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let c = &self.cfg;
+        let ob = &c.obstacle;
+        let sp = &c.spawn;
+        let far = |p: [f64; 2], q: [f64; 2], d: f64| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) >= d * d;
+        for o in 0..m {
+            let mut placed = false;
+            for _ in 0..PLACEMENT_TRIES {
+                let p = [uniform(rng, -ob.spawn_half, ob.spawn_half), uniform(rng, -ob.spawn_half, ob.spawn_half)];
+                if (0..o).all(|q| far(p, self.bodies.pos[n + k + q], ob.min_separation)) {
+                    self.bodies.pos[n + k + o] = p;
+                    placed = true;
+                    break;
+                }
+            }
+            if !placed {
+                return Err(EnvError::Placement { what: "obstacles", tries: PLACEMENT_TRIES });
+            }
+            self.obstacle_vel[o] = if ob.moving {
+                let a = uniform(rng, 0.0, std::f64::consts::TAU);
+                [ob.speed * a.cos(), ob.speed * a.sin()]
+            } else {
+                [0.0, 0.0]
+            };
+        }
+        let obstacle_clear = ob.radius + sp.obstacle_clearance;
+        // Targets first, then UAVs (UAVs must keep clear of the targets).
+        for idx in (n..n + k).chain(0..n) {
+            let is_target = idx >= n;
+            let mut placed = false;
+            for _ in 0..PLACEMENT_TRIES {
+                let p = [uniform(rng, -sp.half, sp.half), uniform(rng, -sp.half, sp.half)];
+                let clear_obstacles = (0..m).all(|q| far(p, self.bodies.pos[n + k + q], obstacle_clear));
+                let ok = clear_obstacles
+                    && if is_target {
+                        (n..idx).all(|q| far(p, self.bodies.pos[q], sp.target_target))
+                    } else {
+                        (n..n + k).all(|q| far(p, self.bodies.pos[q], sp.uav_target))
+                            && (0..idx).all(|q| far(p, self.bodies.pos[q], sp.uav_uav))
+                    };
+                if ok {
+                    self.bodies.pos[idx] = p;
+                    placed = true;
+                    break;
+                }
+            }
+            if !placed {
+                return Err(EnvError::Placement { what: if is_target { "targets" } else { "uavs" }, tries: PLACEMENT_TRIES });
+            }
+        }
+        for v in self.bodies.vel.iter_mut() {
+            *v = [0.0, 0.0];
+        }
+        Ok(())
+    }
+
+    /// Advances one step with the scripted target strategy. `uav_actions[i]` ∈ 0..5.
+    pub fn step(&mut self, uav_actions: &[u8]) -> Result<StepOutcome> {
+        if self.cfg.target.strategy == TargetStrategy::External {
+            return Err(EnvError::InvalidAction {
+                who: "target",
+                detail: "the scenario's target strategy is `external`: use step_with_targets".into(),
+            });
+        }
+        self.step_inner(uav_actions, None)
+    }
+
+    /// Advances one step with the targets driven by `target_actions[j]` ∈ 0..5
+    /// (entries of rounded-up targets are ignored).
+    pub fn step_with_targets(&mut self, uav_actions: &[u8], target_actions: &[u8]) -> Result<StepOutcome> {
+        check_actions("target", target_actions, self.k)?;
+        self.step_inner(uav_actions, Some(target_actions))
+    }
+
+    fn step_inner(&mut self, uav_actions: &[u8], target_actions: Option<&[u8]>) -> Result<StepOutcome> {
+        if self.finished {
+            return Err(EnvError::EpisodeOver);
+        }
+        check_actions("uav", uav_actions, self.n)?;
+        self.apply_actions(uav_actions, target_actions);
+        add_contact_forces(&mut self.bodies, &mut self.contact_sweep, self.cfg.world.contact_margin, self.cfg.world.contact_force);
+        self.integrate();
+        let captured_now = self.roundup_check();
+        let all_captured = self.active.iter().zip(&self.captured_mask).all(|(a, c)| !a || *c);
+        self.compute_rewards(all_captured);
+        for j in 0..self.k {
+            if self.captured_mask[j] {
+                self.active[j] = false;
+                self.captured_at[j] = Some(self.t + 1);
+                self.bodies.collide[self.n + j] = false;
+                self.bodies.vel[self.n + j] = [0.0, 0.0];
+            }
+        }
+        self.t += 1;
+        let terminal = all_captured;
+        let truncated = !terminal && self.t >= self.cfg.max_steps;
+        self.finished = terminal || truncated;
+        self.observe();
+        Ok(StepOutcome { terminal, truncated, captured_now })
+    }
+
+    /// Phase 1: action forces (with the noise ε of eq. 35 on UAVs) and target escape forces.
+    fn apply_actions(&mut self, uav_actions: &[u8], target_actions: Option<&[u8]>) {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let accel_u = self.cfg.uav.accel;
+        let noise = self.cfg.uav.noise_std;
+        for (i, &a) in uav_actions.iter().enumerate() {
+            let d = action_direction(a);
+            let mut f = [accel_u * d[0], accel_u * d[1]];
+            if noise > 0.0 {
+                f[0] += noise * normal(&mut self.rng_noise);
+                f[1] += noise * normal(&mut self.rng_noise);
+            }
+            self.bodies.force[i] = f;
+        }
+        let (uavs, rest) = self.bodies.pos.split_at(n);
+        let obstacles = &rest[k..k + m];
+        for j in 0..k {
+            self.bodies.force[n + j] = if !self.active[j] {
+                [0.0, 0.0]
+            } else if let Some(ta) = target_actions {
+                let d = action_direction(ta[j]);
+                [self.cfg.target.accel * d[0], self.cfg.target.accel * d[1]]
+            } else {
+                escape_force(&self.cfg, rest[j], uavs, obstacles, &mut self.heading[j], &mut self.rng_target)
+            };
+        }
+        for o in 0..m {
+            self.bodies.force[n + k + o] = [0.0, 0.0];
+        }
+    }
+
+    /// Phase 3: integrate UAVs and active targets; drift moving obstacles.
+    fn integrate(&mut self) {
+        let w = &self.cfg.world;
+        let (n, k) = (self.n, self.k);
+        for i in 0..n + k {
+            if i >= n && !self.active[i - n] {
+                continue;
+            }
+            let vmax = if i < n { self.cfg.uav.max_speed } else { self.cfg.target.max_speed };
+            let f = self.bodies.force[i];
+            integrate_walled(&mut self.bodies.pos[i], &mut self.bodies.vel[i], f, w.dt, w.damping, vmax, w.half_width);
+        }
+        if self.cfg.obstacle.moving {
+            let lim = self.cfg.obstacle.spawn_half;
+            for o in 0..self.m {
+                let p = &mut self.bodies.pos[n + k + o];
+                let v = &mut self.obstacle_vel[o];
+                for a in 0..2 {
+                    p[a] += v[a] * w.dt;
+                    if p[a].abs() > lim {
+                        p[a] = p[a].clamp(-lim, lim);
+                        v[a] = -v[a];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Phase 4: marks in `captured_mask` the active targets rounded up now (spec A3).
+    fn roundup_check(&mut self) -> usize {
+        let n = self.n;
+        self.uav_scratch.clear();
+        self.uav_scratch.extend_from_slice(&self.bodies.pos[..n]);
+        let mut count = 0;
+        for j in 0..self.k {
+            let hit = self.active[j]
+                && is_rounded_up(
+                    self.bodies.pos[n + j],
+                    &self.uav_scratch,
+                    self.cfg.roundup.radius,
+                    self.cfg.roundup.min_uavs,
+                    &mut self.angle_scratch,
+                );
+            self.captured_mask[j] = hit;
+            count += hit as usize;
+        }
+        count
+    }
+
+    /// Phase 5: eqs. 36–41 for every UAV (spec §4.1.3 step 6).
+    fn compute_rewards(&mut self, all_captured: bool) {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let r = &self.cfg.reward;
+        let round_r2 = self.cfg.roundup.radius * self.cfg.roundup.radius;
+        let pos = &self.bodies.pos;
+        for i in 0..n {
+            let p = pos[i];
+            let mut nearest2 = f64::INFINITY;
+            for j in 0..k {
+                if self.active[j] {
+                    let q = pos[n + j];
+                    nearest2 = nearest2.min((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+                }
+            }
+            let mut coll = 0.0;
+            let ob_r = self.cfg.uav.radius + self.cfg.obstacle.radius;
+            for o in 0..m {
+                let q = pos[n + k + o];
+                if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < ob_r * ob_r {
+                    coll -= r.collision_penalty;
+                }
+            }
+            self.components[i] = Components {
+                dist: if nearest2.is_finite() { -nearest2.sqrt() } else { 0.0 },
+                coll,
+                cross: -(boundary(p[0].abs()) + boundary(p[1].abs())),
+                round: if nearest2 <= round_r2 { r.round_bonus } else { 0.0 },
+                succ: if all_captured { r.success_bonus } else { 0.0 },
+            };
+        }
+        // UAV–UAV overlaps (eq. 39): pairs closer than 2·d_u, found by the sweep.
+        let pair_d = 2.0 * self.cfg.uav.radius;
+        let penalty = r.collision_penalty;
+        let comps = &mut self.components;
+        self.comm_sweep.for_each_pair(
+            &self.bodies.pos[..n],
+            pair_d,
+            |_| true,
+            |i, j, _, _, d2| {
+                if d2 < pair_d * pair_d {
+                    comps[i].coll -= penalty;
+                    comps[j].coll -= penalty;
+                }
+            },
+        );
+        for i in 0..n {
+            self.rewards[i] = self.components[i].total(r.w_round, r.w_succ) as f32;
+        }
+    }
+
+    /// Phase 7: observations (spec §4.2), global state, comm adjacency and visibility.
+    fn observe(&mut self) {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let c = &self.cfg;
+        let l = c.world.half_width;
+        let vu = c.uav.max_speed;
+        let vt = c.target.max_speed;
+        let rc = c.uav.comm_range;
+        let rd = c.uav.detection_range;
+        let pos = &self.bodies.pos;
+        let vel = &self.bodies.vel;
+        // Communication adjacency from the sweep (not all N² pairs).
+        self.comm.iter_mut().for_each(|x| *x = 0);
+        let comm = &mut self.comm;
+        self.comm_sweep.for_each_pair(&pos[..n], rc, |_| true, |i, j, _, _, _| {
+            comm[i * n + j] = 1;
+            comm[j * n + i] = 1;
+        });
+        let od = self.obs_dim;
+        self.obs.iter_mut().for_each(|x| *x = 0.0);
+        let other_base = 4;
+        let target_base = other_base + 5 * (n - 1);
+        let obstacle_base = target_base + 5 * k;
+        for i in 0..n {
+            let o = &mut self.obs[i * od..(i + 1) * od];
+            let p = pos[i];
+            let v = vel[i];
+            o[0] = (p[0] / l) as f32;
+            o[1] = (p[1] / l) as f32;
+            o[2] = (v[0] / vu) as f32;
+            o[3] = (v[1] / vu) as f32;
+            for j in 0..n {
+                if j == i || comm[i * n + j] == 0 {
+                    continue;
+                }
+                let slot = other_base + 5 * if j < i { j } else { j - 1 };
+                o[slot] = 1.0;
+                o[slot + 1] = ((pos[j][0] - p[0]) / rc) as f32;
+                o[slot + 2] = ((pos[j][1] - p[1]) / rc) as f32;
+                o[slot + 3] = ((vel[j][0] - v[0]) / (2.0 * vu)) as f32;
+                o[slot + 4] = ((vel[j][1] - v[1]) / (2.0 * vu)) as f32;
+            }
+            for j in 0..k {
+                let q = pos[n + j];
+                let dx = q[0] - p[0];
+                let dy = q[1] - p[1];
+                let seen = self.active[j] && dx * dx + dy * dy <= rd * rd;
+                self.visible[i * k + j] = seen as u8;
+                if seen {
+                    let s = target_base + 5 * j;
+                    o[s] = 1.0;
+                    o[s + 1] = (dx / rd) as f32;
+                    o[s + 2] = (dy / rd) as f32;
+                    o[s + 3] = (vel[n + j][0] / vt) as f32;
+                    o[s + 4] = (vel[n + j][1] / vt) as f32;
+                }
+            }
+            for q in 0..m {
+                let op = pos[n + k + q];
+                let dx = op[0] - p[0];
+                let dy = op[1] - p[1];
+                if dx * dx + dy * dy <= rd * rd {
+                    let s = obstacle_base + 4 * q;
+                    o[s] = 1.0;
+                    o[s + 1] = (dx / rd) as f32;
+                    o[s + 2] = (dy / rd) as f32;
+                    o[s + 3] = (c.obstacle.radius / rd) as f32;
+                }
+            }
+        }
+        // Global state: UAVs (p/L, v/vmax), targets (active, p/L, v/vmax_t), obstacles (p/L, r), t/T.
+        let s = &mut self.state;
+        let mut w = 0;
+        for i in 0..n {
+            s[w..w + 4].copy_from_slice(&[(pos[i][0] / l) as f32, (pos[i][1] / l) as f32, (vel[i][0] / vu) as f32, (vel[i][1] / vu) as f32]);
+            w += 4;
+        }
+        for j in 0..k {
+            let (p, v) = (pos[n + j], vel[n + j]);
+            s[w..w + 5].copy_from_slice(&[self.active[j] as u8 as f32, (p[0] / l) as f32, (p[1] / l) as f32, (v[0] / vt) as f32, (v[1] / vt) as f32]);
+            w += 5;
+        }
+        for q in 0..m {
+            let p = pos[n + k + q];
+            s[w..w + 3].copy_from_slice(&[(p[0] / l) as f32, (p[1] / l) as f32, c.obstacle.radius as f32]);
+            w += 3;
+        }
+        s[w] = (self.t as f64 / c.max_steps as f64) as f32;
+        if c.target.strategy == TargetStrategy::External {
+            self.observe_targets();
+        }
+    }
+
+    /// Observations of the targets, for learned target policies (spec §4.1.4 `learned`):
+    /// own `p/L, v/vmax_t`; per UAV `[seen, Δp/R_tdet]` within R_tdet; per obstacle `Δp/L`.
+    fn observe_targets(&mut self) {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let c = &self.cfg;
+        let l = c.world.half_width;
+        let rt = c.target.perception_range;
+        let d = self.target_obs_dim();
+        let pos = &self.bodies.pos;
+        let vel = &self.bodies.vel;
+        self.target_obs.iter_mut().for_each(|x| *x = 0.0);
+        for j in 0..k {
+            if !self.active[j] {
+                continue;
+            }
+            let o = &mut self.target_obs[j * d..(j + 1) * d];
+            let p = pos[n + j];
+            o[0] = (p[0] / l) as f32;
+            o[1] = (p[1] / l) as f32;
+            o[2] = (vel[n + j][0] / c.target.max_speed) as f32;
+            o[3] = (vel[n + j][1] / c.target.max_speed) as f32;
+            for i in 0..n {
+                let dx = pos[i][0] - p[0];
+                let dy = pos[i][1] - p[1];
+                if dx * dx + dy * dy <= rt * rt {
+                    o[4 + 3 * i] = 1.0;
+                    o[5 + 3 * i] = (dx / rt) as f32;
+                    o[6 + 3 * i] = (dy / rt) as f32;
+                }
+            }
+            for q in 0..m {
+                let op = pos[n + k + q];
+                o[4 + 3 * n + 2 * q] = ((op[0] - p[0]) / l) as f32;
+                o[5 + 3 * n + 2 * q] = ((op[1] - p[1]) / l) as f32;
+            }
+        }
+    }
+
+    // ---- accessors -------------------------------------------------------------------
+
+    /// The scenario.
+    pub fn config(&self) -> &ScenarioConfig {
+        &self.cfg
+    }
+    /// Number of UAVs N.
+    pub fn n_uavs(&self) -> usize {
+        self.n
+    }
+    /// Number of targets K.
+    pub fn n_targets(&self) -> usize {
+        self.k
+    }
+    /// Number of obstacles M.
+    pub fn n_obstacles(&self) -> usize {
+        self.m
+    }
+    /// Observation length per UAV.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// Global state length.
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+    /// Target observation length (external/learned targets): 4 + 3N + 2M.
+    pub fn target_obs_dim(&self) -> usize {
+        4 + 3 * self.n + 2 * self.m
+    }
+    /// All UAV observations, row-major `[N, obs_dim]`.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+    /// The observation of UAV `i`.
+    pub fn obs_of(&self, i: usize) -> &[f32] {
+        &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+    /// The global state vector.
+    pub fn state(&self) -> &[f32] {
+        &self.state
+    }
+    /// Per-UAV rewards R_ex of the last step (eq. 36).
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+    /// Per-UAV unweighted reward components of the last step.
+    pub fn components(&self) -> &[Components] {
+        &self.components
+    }
+    /// Communication adjacency, row-major `[N, N]`, 1 if within R_comm (diagonal 0).
+    pub fn comm(&self) -> &[u8] {
+        &self.comm
+    }
+    /// Target visibility, row-major `[N, K]`: active and within R_det.
+    pub fn visible(&self) -> &[u8] {
+        &self.visible
+    }
+    /// Which targets are still active (not rounded up).
+    pub fn active(&self) -> &[bool] {
+        &self.active
+    }
+    /// The step (1-based) at which each target was rounded up, if it was.
+    pub fn captured_at(&self) -> &[Option<usize>] {
+        &self.captured_at
+    }
+    /// Target observations `[K, target_obs_dim]` (filled only for the `external` strategy).
+    pub fn target_obs(&self) -> &[f32] {
+        &self.target_obs
+    }
+    /// UAV positions.
+    pub fn uav_pos(&self) -> &[[f64; 2]] {
+        &self.bodies.pos[..self.n]
+    }
+    /// UAV velocities.
+    pub fn uav_vel(&self) -> &[[f64; 2]] {
+        &self.bodies.vel[..self.n]
+    }
+    /// Target positions (rounded-up targets stay where they were caught).
+    pub fn target_pos(&self) -> &[[f64; 2]] {
+        &self.bodies.pos[self.n..self.n + self.k]
+    }
+    /// Target velocities.
+    pub fn target_vel(&self) -> &[[f64; 2]] {
+        &self.bodies.vel[self.n..self.n + self.k]
+    }
+    /// Obstacle centres.
+    pub fn obstacle_pos(&self) -> &[[f64; 2]] {
+        &self.bodies.pos[self.n + self.k..]
+    }
+    /// Steps taken in this episode.
+    pub fn t(&self) -> usize {
+        self.t
+    }
+    /// Whether the episode has ended.
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+    /// The seed of the current episode.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Overwrites positions and velocities (for tests and parity checks). Lengths must match.
+    pub fn set_kinematics(&mut self, uav_pos: &[[f64; 2]], uav_vel: &[[f64; 2]], target_pos: &[[f64; 2]], target_vel: &[[f64; 2]], obstacle_pos: &[[f64; 2]]) -> Result<()> {
+        let (n, k, m) = (self.n, self.k, self.m);
+        let lens = [(uav_pos.len(), n, "uav_pos"), (uav_vel.len(), n, "uav_vel"), (target_pos.len(), k, "target_pos"), (target_vel.len(), k, "target_vel"), (obstacle_pos.len(), m, "obstacle_pos")];
+        for (got, want, field) in lens {
+            if got != want {
+                return Err(crate::error::invalid(field, got, &format!("exactly {want} entries")));
+            }
+        }
+        self.bodies.pos[..n].copy_from_slice(uav_pos);
+        self.bodies.vel[..n].copy_from_slice(uav_vel);
+        self.bodies.pos[n..n + k].copy_from_slice(target_pos);
+        self.bodies.vel[n..n + k].copy_from_slice(target_vel);
+        self.bodies.pos[n + k..].copy_from_slice(obstacle_pos);
+        self.observe();
+        Ok(())
+    }
+
+    /// A uniformly random action per UAV (the `random` team), from `rng`.
+    pub fn random_actions(&self, rng: &mut ChaCha8Rng, out: &mut [u8]) {
+        for a in out.iter_mut() {
+            *a = rng.random_range(0..N_ACTIONS as u8);
+        }
+    }
+}
+
+fn check_actions(who: &'static str, actions: &[u8], want: usize) -> Result<()> {
+    if actions.len() != want {
+        return Err(EnvError::InvalidAction { who, detail: format!("expected {want} actions, got {}", actions.len()) });
+    }
+    if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| **a as usize >= N_ACTIONS) {
+        return Err(EnvError::InvalidAction { who, detail: format!("action[{i}] = {a}, allowed 0..{N_ACTIONS}") });
+    }
+    Ok(())
+}

@@ -1,0 +1,64 @@
+//! Registered scenarios under versioned ids (JaxMARL style). Bump the version suffix
+//! whenever dynamics, observations or rewards of a scenario change.
+
+use crate::config::{ScenarioConfig, TargetStrategy};
+use crate::error::{EnvError, Result};
+use crate::mpe_tag::MpeTagConfig;
+
+/// A registered scenario: either a roundup world or the MPE `simple_tag` reproduction.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Scenario {
+    /// A roundup world (paper §5.1).
+    Roundup(ScenarioConfig),
+    /// MPE `simple_tag` (predator–prey), reproducing `mpe2` 1.1.1.
+    MpeTag(MpeTagConfig),
+}
+
+/// Ids and one-line descriptions of every registered scenario.
+pub const SCENARIOS: [(&str, &str); 4] = [
+    ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario."),
+    ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario)."),
+    ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape."),
+    ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
+];
+
+/// The scenario registered under `id`.
+pub fn scenario(id: &str) -> Result<Scenario> {
+    let base = ScenarioConfig::default();
+    let s = match id {
+        "s2-simple-v0" => Scenario::Roundup(ScenarioConfig { id: id.into(), ..base }),
+        "s2-complex-v0" => {
+            let mut c = ScenarioConfig { id: id.into(), ..base };
+            c.target.strategy = TargetStrategy::Randomized;
+            Scenario::Roundup(c)
+        }
+        "s3-simple-v0" => Scenario::Roundup(ScenarioConfig { id: id.into(), uavs: 9, targets: 3, obstacles: 3, ..base }),
+        "mpe-tag-v0" => Scenario::MpeTag(MpeTagConfig::default()),
+        _ => {
+            return Err(EnvError::UnknownScenario {
+                id: id.into(),
+                known: SCENARIOS.iter().map(|s| s.0).collect::<Vec<_>>().join(", "),
+            })
+        }
+    };
+    Ok(s)
+}
+
+/// The roundup scenario registered under `id`, or loaded from a `.toml` file path.
+pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
+    if id_or_path.ends_with(".toml") {
+        let text = std::fs::read_to_string(id_or_path).map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
+        return ScenarioConfig::from_toml_str(&text).map_err(|e| match e {
+            EnvError::Parse(m) => EnvError::Parse(format!("{id_or_path}: {m}")),
+            other => other,
+        });
+    }
+    match scenario(id_or_path)? {
+        Scenario::Roundup(c) => Ok(c),
+        Scenario::MpeTag(_) => Err(EnvError::InvalidConfig {
+            field: "scenario".into(),
+            value: id_or_path.into(),
+            allowed: "a roundup scenario (s2-simple-v0, s2-complex-v0, s3-simple-v0 or a .toml file)".into(),
+        }),
+    }
+}

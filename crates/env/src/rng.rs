@@ -1,0 +1,49 @@
+//! Seeded random streams. Randomness enters the simulator only through these.
+//!
+//! One master seed gives independent ChaCha8 streams (one per purpose), so that, for
+//! example, changing the UAV noise does not shift the target's random walk.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The purposes that draw random numbers inside an environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u64)]
+pub enum Stream {
+    /// Placement of obstacles, UAVs and targets at reset.
+    Reset = 0,
+    /// The acceleration noise ε of eq. 35.
+    UavNoise = 1,
+    /// Target escape randomness (random walk, randomized strategy).
+    Target = 2,
+    /// Scripted UAV policies (the `random` team).
+    Policy = 3,
+}
+
+/// A ChaCha8 generator for `stream` of `seed`.
+pub fn stream(seed: u64, which: Stream) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(which as u64);
+    rng
+}
+
+/// SplitMix64 step: derives well-mixed child seeds (episode seeds of a batch, for example).
+pub fn mix_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A standard normal sample (Box–Muller; portable and bit-reproducible).
+pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    // u1 in (0, 1] so that ln(u1) is finite.
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A uniform sample in [lo, hi).
+pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
