@@ -1,11 +1,208 @@
-//! Trajectory figures (PNG, SVG) and animations (GIF) in the paper's style.
+//! Trajectory figures (PNG, SVG) and animations (GIF) in the paper's style (Figs. 6–13):
+//! blue UAVs, red targets, black obstacles, fading paths, dashed polygons joining the UAVs
+//! that rounded a target up, and a legend. The font is bundled (DejaVu Sans), so no system
+//! font lookup happens.
 
-use anyhow::Result;
+use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
 use roundup_env::record::EpisodeRecord;
 use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+/// Registers the bundled font under "sans-serif" (idempotent).
+pub fn ensure_font() {
+    REGISTER.call_once(|| {
+        // The bytes are a valid TTF shipped with the crate; failure would be a build defect.
+        let _ = register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+const UAV: RGBColor = RGBColor(31, 90, 200);
+const TARGET: RGBColor = RGBColor(215, 40, 40);
+const OBSTACLE: RGBColor = RGBColor(20, 20, 20);
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e:?}")
+}
+
+/// Draws frame `upto` (inclusive) of `rec` on `root`.
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rec: &EpisodeRecord,
+    upto: usize,
+    title: &str,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(err)?;
+    let l = rec.half_width;
+
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 16))
+        .margin(12)
+        .x_label_area_size(30)
+        .y_label_area_size(36)
+        .build_cartesian_2d(-l..l, -l..l)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x")
+        .y_desc("y")
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(err)?;
+    // Pixels per world unit, for radii.
+    let plot_w = chart.plotting_area().dim_in_pixel().0 as f64;
+    let px = |r: f64| ((r * plot_w / (2.0 * l)).round() as i32).max(2);
+    let steps = upto.min(rec.uav.len() - 1);
+    // Obstacles.
+    let obst = &rec.obstacle[steps];
+    chart
+        .draw_series(
+            obst.iter()
+                .map(|o| Circle::new((o[0], o[1]), px(rec.radii[2]), OBSTACLE.filled())),
+        )
+        .map_err(err)?
+        .label("obstacle")
+        .legend(|(x, y)| Circle::new((x + 8, y), 5, OBSTACLE.filled()));
+    // Fading paths: older segments lighter.
+    let n = rec.uav[0].len();
+    let k = rec.target[0].len();
+    let fade = |t: usize| 0.15 + 0.85 * (t as f64 / steps.max(1) as f64);
+    for i in 0..n {
+        chart
+            .draw_series((1..=steps).map(|t| {
+                let a = rec.uav[t - 1][i];
+                let b = rec.uav[t][i];
+                PathElement::new(
+                    vec![(a[0], a[1]), (b[0], b[1])],
+                    UAV.mix(fade(t)).stroke_width(2),
+                )
+            }))
+            .map_err(err)?;
+    }
+    for j in 0..k {
+        chart
+            .draw_series((1..=steps).filter(|&t| rec.active[t - 1][j]).map(|t| {
+                let a = rec.target[t - 1][j];
+                let b = rec.target[t][j];
+                PathElement::new(
+                    vec![(a[0], a[1]), (b[0], b[1])],
+                    TARGET.mix(fade(t)).stroke_width(2),
+                )
+            }))
+            .map_err(err)?;
+    }
+    // Dashed polygons of the UAVs that rounded each target up, at the capture step.
+    for cap in rec.captures.iter().flatten() {
+        let (at, who) = cap;
+        if *at > steps || who.len() < 3 {
+            continue;
+        }
+        let mut pts: Vec<(f64, f64)> = who
+            .iter()
+            .map(|&i| (rec.uav[*at][i][0], rec.uav[*at][i][1]))
+            .collect();
+        // Order the vertices by angle around their mean so the polygon does not self-cross.
+        let (mx, my) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (mx, my) = (mx / pts.len() as f64, my / pts.len() as f64);
+        pts.sort_by(|a, b| {
+            (a.1 - my)
+                .atan2(a.0 - mx)
+                .total_cmp(&(b.1 - my).atan2(b.0 - mx))
+        });
+        pts.push(pts[0]);
+        chart
+            .draw_series(DashedLineSeries::new(pts, 6, 4, BLACK.stroke_width(1)))
+            .map_err(err)?;
+    }
+    // Current positions.
+    chart
+        .draw_series(
+            rec.uav[steps]
+                .iter()
+                .map(|p| Circle::new((p[0], p[1]), px(rec.radii[0]), UAV.filled())),
+        )
+        .map_err(err)?
+        .label("UAV")
+        .legend(|(x, y)| Circle::new((x + 8, y), 5, UAV.filled()));
+    chart
+        .draw_series((0..k).map(|j| {
+            let p = rec.target[steps][j];
+            let style = if rec.active[steps][j] {
+                TARGET.filled()
+            } else {
+                TARGET.stroke_width(2)
+            };
+            Circle::new((p[0], p[1]), px(rec.radii[1]).max(4), style)
+        }))
+        .map_err(err)?
+        .label("target (ring: rounded up)")
+        .legend(|(x, y)| Circle::new((x + 8, y), 5, TARGET.filled()));
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(l + 1.0, l + 1.0)],
+            BLACK,
+        )))
+        .map_err(err)?
+        .label("roundup (dashed)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(1)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
 
 /// Writes `trajectory.png`, `trajectory.svg` and `episode.gif` for `rec` into `dir`.
-pub fn render_episode(_rec: &EpisodeRecord, dir: &Path, _title: &str) -> Result<Vec<PathBuf>> {
+pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Vec<PathBuf>> {
+    if rec.uav.is_empty() {
+        return Err(anyhow!("the episode record is empty"));
+    }
+    ensure_font();
     std::fs::create_dir_all(dir)?;
-    Ok(vec![])
+    let last = rec.uav.len() - 1;
+    let title = format!(
+        "{title} · {} steps · {}",
+        rec.steps(),
+        if rec.success { "success" } else { "no success" }
+    );
+    let png = dir.join("trajectory.png");
+    {
+        let root = BitMapBackend::new(&png, (800, 800)).into_drawing_area();
+        draw(&root, rec, last, &title)?;
+    }
+    let svg = dir.join("trajectory.svg");
+    {
+        let root = SVGBackend::new(&svg, (800, 800)).into_drawing_area();
+        draw(&root, rec, last, &title)?;
+    }
+    let gif = dir.join("episode.gif");
+    {
+        let root = BitMapBackend::gif(&gif, (480, 480), 80)
+            .map_err(err)?
+            .into_drawing_area();
+        let stride = (last / 100).max(2);
+        let mut t = 0;
+        loop {
+            draw(&root, rec, t, &format!("t = {t}"))?;
+            if t == last {
+                break;
+            }
+            t = (t + stride).min(last);
+        }
+    }
+    Ok(vec![png, svg, gif])
 }

@@ -42,7 +42,9 @@ pub fn apply_overrides(cfg: ScenarioConfig, overrides: &[String]) -> Result<Scen
     }
     let mut doc: toml::Table = toml::from_str(&cfg.to_toml_string())?;
     for o in overrides {
-        let (key, raw) = o.split_once('=').with_context(|| format!("--set `{o}`: expected KEY=VALUE"))?;
+        let (key, raw) = o
+            .split_once('=')
+            .with_context(|| format!("--set `{o}`: expected KEY=VALUE"))?;
         let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
             Ok(t) => t["v"].clone(),
             Err(_) => toml::Value::String(raw.to_string()),
@@ -53,7 +55,9 @@ pub fn apply_overrides(cfg: ScenarioConfig, overrides: &[String]) -> Result<Scen
             table = table
                 .get_mut(*p)
                 .and_then(|v| v.as_table_mut())
-                .with_context(|| format!("--set `{key}`: `{p}` is not a section of the scenario"))?;
+                .with_context(|| {
+                    format!("--set `{key}`: `{p}` is not a section of the scenario")
+                })?;
         }
         let last = parts[parts.len() - 1];
         if !table.contains_key(last) {
@@ -79,13 +83,22 @@ pub fn stats(eps: &[EpisodeSummary]) -> Stats {
     let wins: Vec<&EpisodeSummary> = eps.iter().filter(|e| e.success).collect();
     Stats {
         success_rate: wins.len() as f64 / eps.len().max(1) as f64,
-        mean_steps: if wins.is_empty() { f64::NAN } else { wins.iter().map(|e| e.steps as f64).sum::<f64>() / wins.len() as f64 },
+        mean_steps: if wins.is_empty() {
+            f64::NAN
+        } else {
+            wins.iter().map(|e| e.steps as f64).sum::<f64>() / wins.len() as f64
+        },
         mean_return: eps.iter().map(|e| e.mean_return).sum::<f64>() / eps.len().max(1) as f64,
     }
 }
 
 /// Plays `episodes` episodes of `policy` in parallel; episode e uses seed mix(seed, e).
-pub fn play(cfg: &ScenarioConfig, policy: &str, episodes: usize, seed: u64) -> Result<Vec<EpisodeSummary>> {
+pub fn play(
+    cfg: &ScenarioConfig,
+    policy: &str,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<EpisodeSummary>> {
     if team(policy, 0).is_none() {
         bail!("unknown policy `{policy}` (allowed: {})", TEAMS.join(", "));
     }
@@ -94,7 +107,14 @@ pub fn play(cfg: &ScenarioConfig, policy: &str, episodes: usize, seed: u64) -> R
         .into_par_iter()
         .map_init(
             || (env.clone(), team(policy, seed).expect("checked above")),
-            |(env, t), e| Ok(run_episode(env, t.as_mut(), mix_seed(seed, e as u64), None)?),
+            |(env, t), e| {
+                Ok(run_episode(
+                    env,
+                    t.as_mut(),
+                    mix_seed(seed, e as u64),
+                    None,
+                )?)
+            },
         )
         .collect()
 }
@@ -112,7 +132,10 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     println!("policy        {}", a.policy);
     println!("episodes      {}", a.episodes);
     println!("success_rate  {:.3}", s.success_rate);
-    println!("mean_steps    {:.1}  (over successful episodes)", s.mean_steps);
+    println!(
+        "mean_steps    {:.1}  (over successful episodes)",
+        s.mean_steps
+    );
     println!("mean_return   {:.2}", s.mean_return);
     println!("wall_s        {:.2}", t0.elapsed().as_secs_f64());
     if let Some(dir) = &a.render {
@@ -121,7 +144,12 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         // Render the first successful episode if there is one, else episode 0.
         let e = eps.iter().position(|e| e.success).unwrap_or(0);
         let mut rec = EpisodeRecord::default();
-        run_episode(&mut env, t.as_mut(), mix_seed(a.seed, e as u64), Some(&mut rec))?;
+        run_episode(
+            &mut env,
+            t.as_mut(),
+            mix_seed(a.seed, e as u64),
+            Some(&mut rec),
+        )?;
         let title = format!("{} · {} · seed {} (episode {e})", cfg.id, a.policy, a.seed);
         let files = crate::render::render_episode(&rec, dir, &title)?;
         for f in files {
@@ -151,7 +179,10 @@ pub fn scenarios(show: Option<&str>) -> Result<()> {
         }
         return Ok(());
     }
-    println!("{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  description", "id", "N", "K", "M", "strategy", "v_u", "v_t", "R_det", "R_tdet");
+    println!(
+        "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  description",
+        "id", "N", "K", "M", "strategy", "v_u", "v_t", "R_det", "R_tdet"
+    );
     for (id, desc) in SCENARIOS {
         match registry::scenario(id)? {
             Scenario::Roundup(c) => println!(

@@ -91,7 +91,13 @@ impl BatchEnv {
         let seed = self.seed;
         let work = |(i, (((((env, acts), obs), state), rewards), (ep, ret))): (
             usize,
-            (((((&mut RoundupEnv, &[u8]), &mut [f32]), &mut [f32]), &mut [f32]), (&mut u64, &mut f64)),
+            (
+                (
+                    (((&mut RoundupEnv, &[u8]), &mut [f32]), &mut [f32]),
+                    &mut [f32],
+                ),
+                (&mut u64, &mut f64),
+            ),
         )|
          -> Result<(StepOutcome, Option<EpisodeEnd>)> {
             let out = env.step(acts)?;
@@ -99,7 +105,11 @@ impl BatchEnv {
             rewards.copy_from_slice(env.rewards());
             let mut end = None;
             if out.done() {
-                end = Some(EpisodeEnd { success: out.terminal, steps: env.t(), mean_return: *ret });
+                end = Some(EpisodeEnd {
+                    success: out.terminal,
+                    steps: env.t(),
+                    mean_return: *ret,
+                });
                 *ep += 1;
                 *ret = 0.0;
                 env.reset(mix_seed(seed, ((i as u64) << 32) + *ep))?;

@@ -32,6 +32,18 @@ impl TargetStrategy {
     }
 }
 
+/// Where the randomized strategy's uniformly random moves apply (see docs/env.md, calibration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RandomScope {
+    /// Spec §4.1.4 literally: the random direction replaces the flee direction only while a
+    /// UAV is in sight (otherwise the target wanders as `simple`).
+    Flee,
+    /// Calibrated default: with probability `random_prob` any step (seen or not) is a
+    /// full-force move in a uniformly random direction.
+    Step,
+}
+
 /// World-wide physical constants (MPE conventions, spec A1/A6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -50,7 +62,13 @@ pub struct WorldConfig {
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        Self { half_width: 2.0, dt: 0.1, damping: 0.25, contact_force: 100.0, contact_margin: 1e-3 }
+        Self {
+            half_width: 2.0,
+            dt: 0.1,
+            damping: 0.25,
+            contact_force: 100.0,
+            contact_margin: 1e-3,
+        }
     }
 }
 
@@ -103,6 +121,8 @@ pub struct TargetConfig {
     pub strategy: TargetStrategy,
     /// `randomized`: probability per step of a uniformly random direction (0.3).
     pub random_prob: f64,
+    /// `randomized`: where the random moves apply, `step` (default) or `flee` (spec literal).
+    pub random_scope: RandomScope,
     /// `randomized`: std of the rotation applied to the flee direction, radians (π/6).
     pub rotation_std: f64,
     /// Wander (no UAV visible): force as a fraction of `accel` (0.3).
@@ -121,6 +141,7 @@ impl Default for TargetConfig {
             perception_range: 0.5,
             strategy: TargetStrategy::Simple,
             random_prob: 0.3,
+            random_scope: RandomScope::Step,
             rotation_std: std::f64::consts::PI / 6.0,
             wander_accel_frac: 0.3,
             wander_turn_std: 0.3,
@@ -146,7 +167,13 @@ pub struct ObstacleConfig {
 
 impl Default for ObstacleConfig {
     fn default() -> Self {
-        Self { radius: 0.3, spawn_half: 1.4, min_separation: 1.0, moving: false, speed: 0.1 }
+        Self {
+            radius: 0.3,
+            spawn_half: 1.4,
+            min_separation: 1.0,
+            moving: false,
+            speed: 0.1,
+        }
     }
 }
 
@@ -162,7 +189,10 @@ pub struct RoundupConfig {
 
 impl Default for RoundupConfig {
     fn default() -> Self {
-        Self { radius: 0.5, min_uavs: 3 }
+        Self {
+            radius: 0.5,
+            min_uavs: 3,
+        }
     }
 }
 
@@ -184,7 +214,13 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { w_round: 0.2, w_succ: 0.8, collision_penalty: 2.0, round_bonus: 10.0, success_bonus: 20.0 }
+        Self {
+            w_round: 0.2,
+            w_succ: 0.8,
+            collision_penalty: 2.0,
+            round_bonus: 10.0,
+            success_bonus: 20.0,
+        }
     }
 }
 
@@ -206,7 +242,13 @@ pub struct SpawnConfig {
 
 impl Default for SpawnConfig {
     fn default() -> Self {
-        Self { half: 1.8, obstacle_clearance: 0.1, uav_uav: 0.3, uav_target: 0.6, target_target: 0.5 }
+        Self {
+            half: 1.8,
+            obstacle_clearance: 0.1,
+            uav_uav: 0.3,
+            uav_target: 0.6,
+            target_target: 0.5,
+        }
     }
 }
 
@@ -286,7 +328,8 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
 impl ScenarioConfig {
     /// Parses a scenario from TOML text and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self> {
-        let cfg: ScenarioConfig = toml::from_str(text).map_err(|e| EnvError::Parse(e.to_string()))?;
+        let cfg: ScenarioConfig =
+            toml::from_str(text).map_err(|e| EnvError::Parse(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -309,7 +352,11 @@ impl ScenarioConfig {
     /// Checks every value; the error names the field and the allowed range.
     pub fn validate(&self) -> Result<()> {
         if self.uavs < 3 {
-            return Err(invalid("uavs", self.uavs, "an integer >= 3 (a roundup needs 3 UAVs)"));
+            return Err(invalid(
+                "uavs",
+                self.uavs,
+                "an integer >= 3 (a roundup needs 3 UAVs)",
+            ));
         }
         if self.uavs > 4096 {
             return Err(invalid("uavs", self.uavs, "an integer <= 4096"));
@@ -318,10 +365,18 @@ impl ScenarioConfig {
             return Err(invalid("targets", self.targets, "an integer in [1, 4096]"));
         }
         if self.obstacles > 4096 {
-            return Err(invalid("obstacles", self.obstacles, "an integer in [0, 4096]"));
+            return Err(invalid(
+                "obstacles",
+                self.obstacles,
+                "an integer in [0, 4096]",
+            ));
         }
         if self.max_steps < 1 || self.max_steps > 1_000_000 {
-            return Err(invalid("max_steps", self.max_steps, "an integer in [1, 1000000]"));
+            return Err(invalid(
+                "max_steps",
+                self.max_steps,
+                "an integer in [1, 1000000]",
+            ));
         }
         let w = &self.world;
         positive("world.half_width", w.half_width)?;
@@ -355,7 +410,10 @@ impl ScenarioConfig {
             return Err(invalid(
                 "obstacle.spawn_half",
                 o.spawn_half,
-                &format!("<= world.half_width - obstacle.radius = {}", w.half_width - o.radius),
+                &format!(
+                    "<= world.half_width - obstacle.radius = {}",
+                    w.half_width - o.radius
+                ),
             ));
         }
         positive("roundup.radius", self.roundup.radius)?;
@@ -363,7 +421,10 @@ impl ScenarioConfig {
             return Err(invalid(
                 "roundup.min_uavs",
                 self.roundup.min_uavs,
-                &format!("an integer in [3, uavs = {}] (a hull needs 3 points)", self.uavs),
+                &format!(
+                    "an integer in [3, uavs = {}] (a hull needs 3 points)",
+                    self.uavs
+                ),
             ));
         }
         let r = &self.reward;
@@ -379,7 +440,11 @@ impl ScenarioConfig {
         let s = &self.spawn;
         positive("spawn.half", s.half)?;
         if s.half > w.half_width {
-            return Err(invalid("spawn.half", s.half, &format!("<= world.half_width = {}", w.half_width)));
+            return Err(invalid(
+                "spawn.half",
+                s.half,
+                &format!("<= world.half_width = {}", w.half_width),
+            ));
         }
         for (f, v) in [
             ("spawn.obstacle_clearance", s.obstacle_clearance),
@@ -397,15 +462,22 @@ impl ScenarioConfig {
             return Err(invalid(
                 "obstacles",
                 self.obstacles,
-                &format!("few enough to place {} apart in [-{}, {}]²", o.min_separation, o.spawn_half, o.spawn_half),
+                &format!(
+                    "few enough to place {} apart in [-{}, {}]²",
+                    o.min_separation, o.spawn_half, o.spawn_half
+                ),
             ));
         }
-        let mover_area = self.uavs as f64 * disc(s.uav_uav) + self.targets as f64 * disc(s.target_target);
+        let mover_area =
+            self.uavs as f64 * disc(s.uav_uav) + self.targets as f64 * disc(s.target_target);
         if mover_area > 0.9 * (2.0 * s.half).powi(2) {
             return Err(invalid(
                 "uavs",
                 self.uavs,
-                &format!("few enough to place {} apart in [-{}, {}]²", s.uav_uav, s.half, s.half),
+                &format!(
+                    "few enough to place {} apart in [-{}, {}]²",
+                    s.uav_uav, s.half, s.half
+                ),
             ));
         }
         Ok(())

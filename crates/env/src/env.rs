@@ -20,7 +20,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ScenarioConfig, TargetStrategy};
 use crate::error::{EnvError, Result};
-use crate::physics::{action_direction, add_contact_forces, integrate_walled, Bodies, SweepAndPrune};
+use crate::physics::{
+    action_direction, add_contact_forces, integrate_walled, Bodies, SweepAndPrune,
+};
 use crate::reward::{boundary, Components};
 use crate::rng::{normal, stream, uniform, Stream};
 use crate::roundup::is_rounded_up;
@@ -153,7 +155,9 @@ impl RoundupEnv {
             self.heading[j] = uniform(&mut rng, -std::f64::consts::PI, std::f64::consts::PI);
         }
         self.rewards.iter_mut().for_each(|r| *r = 0.0);
-        self.components.iter_mut().for_each(|c| *c = Components::default());
+        self.components
+            .iter_mut()
+            .for_each(|c| *c = Components::default());
         self.observe();
         Ok(())
     }
@@ -164,11 +168,16 @@ impl RoundupEnv {
         let c = &self.cfg;
         let ob = &c.obstacle;
         let sp = &c.spawn;
-        let far = |p: [f64; 2], q: [f64; 2], d: f64| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) >= d * d;
+        let far = |p: [f64; 2], q: [f64; 2], d: f64| {
+            (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) >= d * d
+        };
         for o in 0..m {
             let mut placed = false;
             for _ in 0..PLACEMENT_TRIES {
-                let p = [uniform(rng, -ob.spawn_half, ob.spawn_half), uniform(rng, -ob.spawn_half, ob.spawn_half)];
+                let p = [
+                    uniform(rng, -ob.spawn_half, ob.spawn_half),
+                    uniform(rng, -ob.spawn_half, ob.spawn_half),
+                ];
                 if (0..o).all(|q| far(p, self.bodies.pos[n + k + q], ob.min_separation)) {
                     self.bodies.pos[n + k + o] = p;
                     placed = true;
@@ -176,7 +185,10 @@ impl RoundupEnv {
                 }
             }
             if !placed {
-                return Err(EnvError::Placement { what: "obstacles", tries: PLACEMENT_TRIES });
+                return Err(EnvError::Placement {
+                    what: "obstacles",
+                    tries: PLACEMENT_TRIES,
+                });
             }
             self.obstacle_vel[o] = if ob.moving {
                 let a = uniform(rng, 0.0, std::f64::consts::TAU);
@@ -191,8 +203,12 @@ impl RoundupEnv {
             let is_target = idx >= n;
             let mut placed = false;
             for _ in 0..PLACEMENT_TRIES {
-                let p = [uniform(rng, -sp.half, sp.half), uniform(rng, -sp.half, sp.half)];
-                let clear_obstacles = (0..m).all(|q| far(p, self.bodies.pos[n + k + q], obstacle_clear));
+                let p = [
+                    uniform(rng, -sp.half, sp.half),
+                    uniform(rng, -sp.half, sp.half),
+                ];
+                let clear_obstacles =
+                    (0..m).all(|q| far(p, self.bodies.pos[n + k + q], obstacle_clear));
                 let ok = clear_obstacles
                     && if is_target {
                         (n..idx).all(|q| far(p, self.bodies.pos[q], sp.target_target))
@@ -207,7 +223,10 @@ impl RoundupEnv {
                 }
             }
             if !placed {
-                return Err(EnvError::Placement { what: if is_target { "targets" } else { "uavs" }, tries: PLACEMENT_TRIES });
+                return Err(EnvError::Placement {
+                    what: if is_target { "targets" } else { "uavs" },
+                    tries: PLACEMENT_TRIES,
+                });
             }
         }
         for v in self.bodies.vel.iter_mut() {
@@ -221,7 +240,8 @@ impl RoundupEnv {
         if self.cfg.target.strategy == TargetStrategy::External {
             return Err(EnvError::InvalidAction {
                 who: "target",
-                detail: "the scenario's target strategy is `external`: use step_with_targets".into(),
+                detail: "the scenario's target strategy is `external`: use step_with_targets"
+                    .into(),
             });
         }
         self.step_inner(uav_actions, None)
@@ -229,21 +249,38 @@ impl RoundupEnv {
 
     /// Advances one step with the targets driven by `target_actions[j]` ∈ 0..5
     /// (entries of rounded-up targets are ignored).
-    pub fn step_with_targets(&mut self, uav_actions: &[u8], target_actions: &[u8]) -> Result<StepOutcome> {
+    pub fn step_with_targets(
+        &mut self,
+        uav_actions: &[u8],
+        target_actions: &[u8],
+    ) -> Result<StepOutcome> {
         check_actions("target", target_actions, self.k)?;
         self.step_inner(uav_actions, Some(target_actions))
     }
 
-    fn step_inner(&mut self, uav_actions: &[u8], target_actions: Option<&[u8]>) -> Result<StepOutcome> {
+    fn step_inner(
+        &mut self,
+        uav_actions: &[u8],
+        target_actions: Option<&[u8]>,
+    ) -> Result<StepOutcome> {
         if self.finished {
             return Err(EnvError::EpisodeOver);
         }
         check_actions("uav", uav_actions, self.n)?;
         self.apply_actions(uav_actions, target_actions);
-        add_contact_forces(&mut self.bodies, &mut self.contact_sweep, self.cfg.world.contact_margin, self.cfg.world.contact_force);
+        add_contact_forces(
+            &mut self.bodies,
+            &mut self.contact_sweep,
+            self.cfg.world.contact_margin,
+            self.cfg.world.contact_force,
+        );
         self.integrate();
         let captured_now = self.roundup_check();
-        let all_captured = self.active.iter().zip(&self.captured_mask).all(|(a, c)| !a || *c);
+        let all_captured = self
+            .active
+            .iter()
+            .zip(&self.captured_mask)
+            .all(|(a, c)| !a || *c);
         self.compute_rewards(all_captured);
         for j in 0..self.k {
             if self.captured_mask[j] {
@@ -258,7 +295,11 @@ impl RoundupEnv {
         let truncated = !terminal && self.t >= self.cfg.max_steps;
         self.finished = terminal || truncated;
         self.observe();
-        Ok(StepOutcome { terminal, truncated, captured_now })
+        Ok(StepOutcome {
+            terminal,
+            truncated,
+            captured_now,
+        })
     }
 
     /// Phase 1: action forces (with the noise ε of eq. 35 on UAVs) and target escape forces.
@@ -284,7 +325,14 @@ impl RoundupEnv {
                 let d = action_direction(ta[j]);
                 [self.cfg.target.accel * d[0], self.cfg.target.accel * d[1]]
             } else {
-                escape_force(&self.cfg, rest[j], uavs, obstacles, &mut self.heading[j], &mut self.rng_target)
+                escape_force(
+                    &self.cfg,
+                    rest[j],
+                    uavs,
+                    obstacles,
+                    &mut self.heading[j],
+                    &mut self.rng_target,
+                )
             };
         }
         for o in 0..m {
@@ -300,9 +348,21 @@ impl RoundupEnv {
             if i >= n && !self.active[i - n] {
                 continue;
             }
-            let vmax = if i < n { self.cfg.uav.max_speed } else { self.cfg.target.max_speed };
+            let vmax = if i < n {
+                self.cfg.uav.max_speed
+            } else {
+                self.cfg.target.max_speed
+            };
             let f = self.bodies.force[i];
-            integrate_walled(&mut self.bodies.pos[i], &mut self.bodies.vel[i], f, w.dt, w.damping, vmax, w.half_width);
+            integrate_walled(
+                &mut self.bodies.pos[i],
+                &mut self.bodies.vel[i],
+                f,
+                w.dt,
+                w.damping,
+                vmax,
+                w.half_width,
+            );
         }
         if self.cfg.obstacle.moving {
             let lim = self.cfg.obstacle.spawn_half;
@@ -365,10 +425,18 @@ impl RoundupEnv {
                 }
             }
             self.components[i] = Components {
-                dist: if nearest2.is_finite() { -nearest2.sqrt() } else { 0.0 },
+                dist: if nearest2.is_finite() {
+                    -nearest2.sqrt()
+                } else {
+                    0.0
+                },
                 coll,
                 cross: -(boundary(p[0].abs()) + boundary(p[1].abs())),
-                round: if nearest2 <= round_r2 { r.round_bonus } else { 0.0 },
+                round: if nearest2 <= round_r2 {
+                    r.round_bonus
+                } else {
+                    0.0
+                },
                 succ: if all_captured { r.success_bonus } else { 0.0 },
             };
         }
@@ -406,10 +474,15 @@ impl RoundupEnv {
         // Communication adjacency from the sweep (not all N² pairs).
         self.comm.iter_mut().for_each(|x| *x = 0);
         let comm = &mut self.comm;
-        self.comm_sweep.for_each_pair(&pos[..n], rc, |_| true, |i, j, _, _, _| {
-            comm[i * n + j] = 1;
-            comm[j * n + i] = 1;
-        });
+        self.comm_sweep.for_each_pair(
+            &pos[..n],
+            rc,
+            |_| true,
+            |i, j, _, _, _| {
+                comm[i * n + j] = 1;
+                comm[j * n + i] = 1;
+            },
+        );
         let od = self.obs_dim;
         self.obs.iter_mut().for_each(|x| *x = 0.0);
         let other_base = 4;
@@ -466,17 +539,32 @@ impl RoundupEnv {
         let s = &mut self.state;
         let mut w = 0;
         for i in 0..n {
-            s[w..w + 4].copy_from_slice(&[(pos[i][0] / l) as f32, (pos[i][1] / l) as f32, (vel[i][0] / vu) as f32, (vel[i][1] / vu) as f32]);
+            s[w..w + 4].copy_from_slice(&[
+                (pos[i][0] / l) as f32,
+                (pos[i][1] / l) as f32,
+                (vel[i][0] / vu) as f32,
+                (vel[i][1] / vu) as f32,
+            ]);
             w += 4;
         }
         for j in 0..k {
             let (p, v) = (pos[n + j], vel[n + j]);
-            s[w..w + 5].copy_from_slice(&[self.active[j] as u8 as f32, (p[0] / l) as f32, (p[1] / l) as f32, (v[0] / vt) as f32, (v[1] / vt) as f32]);
+            s[w..w + 5].copy_from_slice(&[
+                self.active[j] as u8 as f32,
+                (p[0] / l) as f32,
+                (p[1] / l) as f32,
+                (v[0] / vt) as f32,
+                (v[1] / vt) as f32,
+            ]);
             w += 5;
         }
         for q in 0..m {
             let p = pos[n + k + q];
-            s[w..w + 3].copy_from_slice(&[(p[0] / l) as f32, (p[1] / l) as f32, c.obstacle.radius as f32]);
+            s[w..w + 3].copy_from_slice(&[
+                (p[0] / l) as f32,
+                (p[1] / l) as f32,
+                c.obstacle.radius as f32,
+            ]);
             w += 3;
         }
         s[w] = (self.t as f64 / c.max_steps as f64) as f32;
@@ -627,12 +715,29 @@ impl RoundupEnv {
     }
 
     /// Overwrites positions and velocities (for tests and parity checks). Lengths must match.
-    pub fn set_kinematics(&mut self, uav_pos: &[[f64; 2]], uav_vel: &[[f64; 2]], target_pos: &[[f64; 2]], target_vel: &[[f64; 2]], obstacle_pos: &[[f64; 2]]) -> Result<()> {
+    pub fn set_kinematics(
+        &mut self,
+        uav_pos: &[[f64; 2]],
+        uav_vel: &[[f64; 2]],
+        target_pos: &[[f64; 2]],
+        target_vel: &[[f64; 2]],
+        obstacle_pos: &[[f64; 2]],
+    ) -> Result<()> {
         let (n, k, m) = (self.n, self.k, self.m);
-        let lens = [(uav_pos.len(), n, "uav_pos"), (uav_vel.len(), n, "uav_vel"), (target_pos.len(), k, "target_pos"), (target_vel.len(), k, "target_vel"), (obstacle_pos.len(), m, "obstacle_pos")];
+        let lens = [
+            (uav_pos.len(), n, "uav_pos"),
+            (uav_vel.len(), n, "uav_vel"),
+            (target_pos.len(), k, "target_pos"),
+            (target_vel.len(), k, "target_vel"),
+            (obstacle_pos.len(), m, "obstacle_pos"),
+        ];
         for (got, want, field) in lens {
             if got != want {
-                return Err(crate::error::invalid(field, got, &format!("exactly {want} entries")));
+                return Err(crate::error::invalid(
+                    field,
+                    got,
+                    &format!("exactly {want} entries"),
+                ));
             }
         }
         self.bodies.pos[..n].copy_from_slice(uav_pos);
@@ -654,10 +759,20 @@ impl RoundupEnv {
 
 fn check_actions(who: &'static str, actions: &[u8], want: usize) -> Result<()> {
     if actions.len() != want {
-        return Err(EnvError::InvalidAction { who, detail: format!("expected {want} actions, got {}", actions.len()) });
+        return Err(EnvError::InvalidAction {
+            who,
+            detail: format!("expected {want} actions, got {}", actions.len()),
+        });
     }
-    if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| **a as usize >= N_ACTIONS) {
-        return Err(EnvError::InvalidAction { who, detail: format!("action[{i}] = {a}, allowed 0..{N_ACTIONS}") });
+    if let Some((i, a)) = actions
+        .iter()
+        .enumerate()
+        .find(|(_, a)| **a as usize >= N_ACTIONS)
+    {
+        return Err(EnvError::InvalidAction {
+            who,
+            detail: format!("action[{i}] = {a}, allowed 0..{N_ACTIONS}"),
+        });
     }
     Ok(())
 }

@@ -33,7 +33,12 @@ pub struct MpeTagConfig {
 
 impl Default for MpeTagConfig {
     fn default() -> Self {
-        Self { adversaries: 3, good: 1, obstacles: 2, max_cycles: 25 }
+        Self {
+            adversaries: 3,
+            good: 1,
+            obstacles: 2,
+            max_cycles: 25,
+        }
     }
 }
 
@@ -41,13 +46,21 @@ impl MpeTagConfig {
     /// Checks the counts; the error names the field.
     pub fn validate(&self) -> Result<()> {
         if self.adversaries < 1 || self.adversaries > 4096 {
-            return Err(invalid("adversaries", self.adversaries, "an integer in [1, 4096]"));
+            return Err(invalid(
+                "adversaries",
+                self.adversaries,
+                "an integer in [1, 4096]",
+            ));
         }
         if self.good < 1 || self.good > 4096 {
             return Err(invalid("good", self.good, "an integer in [1, 4096]"));
         }
         if self.obstacles > 4096 {
-            return Err(invalid("obstacles", self.obstacles, "an integer in [0, 4096]"));
+            return Err(invalid(
+                "obstacles",
+                self.obstacles,
+                "an integer in [0, 4096]",
+            ));
         }
         if self.max_cycles < 1 {
             return Err(invalid("max_cycles", self.max_cycles, "an integer >= 1"));
@@ -109,7 +122,11 @@ impl MpeTag {
         let mut accel = vec![];
         let mut max_speed = vec![];
         for i in 0..cfg.adversaries + cfg.good {
-            let (size, a, v) = if i < cfg.adversaries { consts::ADV } else { consts::GOOD };
+            let (size, a, v) = if i < cfg.adversaries {
+                consts::ADV
+            } else {
+                consts::GOOD
+            };
             bodies.push([0.0, 0.0], size, true);
             accel.push(a);
             max_speed.push(v);
@@ -140,7 +157,11 @@ impl MpeTag {
 
     fn obs_dim_of(cfg: &MpeTagConfig, i: usize) -> usize {
         let n = cfg.adversaries + cfg.good;
-        let other_good = if i < cfg.adversaries { cfg.good } else { cfg.good - 1 };
+        let other_good = if i < cfg.adversaries {
+            cfg.good
+        } else {
+            cfg.good - 1
+        };
         4 + 2 * cfg.obstacles + 2 * (n - 1) + 2 * other_good
     }
 
@@ -170,13 +191,26 @@ impl MpeTag {
     }
 
     /// Sets positions and velocities of agents (in order) and landmark positions.
-    pub fn set_state(&mut self, agent_pos: &[[f64; 2]], agent_vel: &[[f64; 2]], landmark_pos: &[[f64; 2]]) -> Result<()> {
+    pub fn set_state(
+        &mut self,
+        agent_pos: &[[f64; 2]],
+        agent_vel: &[[f64; 2]],
+        landmark_pos: &[[f64; 2]],
+    ) -> Result<()> {
         let n = self.n_agents();
         if agent_pos.len() != n || agent_vel.len() != n {
-            return Err(invalid("agent_pos/agent_vel", agent_pos.len(), &format!("exactly {n} entries")));
+            return Err(invalid(
+                "agent_pos/agent_vel",
+                agent_pos.len(),
+                &format!("exactly {n} entries"),
+            ));
         }
         if landmark_pos.len() != self.cfg.obstacles {
-            return Err(invalid("landmark_pos", landmark_pos.len(), &format!("exactly {} entries", self.cfg.obstacles)));
+            return Err(invalid(
+                "landmark_pos",
+                landmark_pos.len(),
+                &format!("exactly {} entries", self.cfg.obstacles),
+            ));
         }
         self.bodies.pos[..n].copy_from_slice(agent_pos);
         self.bodies.vel[..n].copy_from_slice(agent_vel);
@@ -190,11 +224,17 @@ impl MpeTag {
     pub fn step_discrete(&mut self, actions: &[u8]) -> Result<bool> {
         let n = self.n_agents();
         if actions.len() != n {
-            return Err(EnvError::InvalidAction { who: "agent", detail: format!("expected {n} actions, got {}", actions.len()) });
+            return Err(EnvError::InvalidAction {
+                who: "agent",
+                detail: format!("expected {n} actions, got {}", actions.len()),
+            });
         }
         for (i, &a) in actions.iter().enumerate() {
             if a > 4 {
-                return Err(EnvError::InvalidAction { who: "agent", detail: format!("action[{i}] = {a}, allowed 0..5") });
+                return Err(EnvError::InvalidAction {
+                    who: "agent",
+                    detail: format!("action[{i}] = {a}, allowed 0..5"),
+                });
             }
             let d = action_direction(a);
             self.bodies.force[i] = [d[0] * self.accel[i], d[1] * self.accel[i]];
@@ -207,14 +247,23 @@ impl MpeTag {
     pub fn step_continuous(&mut self, actions: &[[f64; 5]]) -> Result<bool> {
         let n = self.n_agents();
         if actions.len() != n {
-            return Err(EnvError::InvalidAction { who: "agent", detail: format!("expected {n} actions, got {}", actions.len()) });
+            return Err(EnvError::InvalidAction {
+                who: "agent",
+                detail: format!("expected {n} actions, got {}", actions.len()),
+            });
         }
         for (i, a) in actions.iter().enumerate() {
             if a.iter().any(|x| !x.is_finite()) {
-                return Err(EnvError::InvalidAction { who: "agent", detail: format!("action[{i}] is not finite") });
+                return Err(EnvError::InvalidAction {
+                    who: "agent",
+                    detail: format!("action[{i}] is not finite"),
+                });
             }
             let c = |x: f64| x.clamp(0.0, 1.0);
-            self.bodies.force[i] = [(c(a[2]) - c(a[1])) * self.accel[i], (c(a[4]) - c(a[3])) * self.accel[i]];
+            self.bodies.force[i] = [
+                (c(a[2]) - c(a[1])) * self.accel[i],
+                (c(a[4]) - c(a[3])) * self.accel[i],
+            ];
         }
         Ok(self.advance())
     }
@@ -224,10 +273,22 @@ impl MpeTag {
         for f in &mut self.bodies.force[n..] {
             *f = [0.0, 0.0];
         }
-        add_contact_forces(&mut self.bodies, &mut self.sweep, consts::CONTACT_MARGIN, consts::CONTACT_FORCE);
+        add_contact_forces(
+            &mut self.bodies,
+            &mut self.sweep,
+            consts::CONTACT_MARGIN,
+            consts::CONTACT_FORCE,
+        );
         for i in 0..n {
             let f = self.bodies.force[i];
-            integrate_mpe(&mut self.bodies.pos[i], &mut self.bodies.vel[i], f, consts::DT, consts::DAMPING, self.max_speed[i]);
+            integrate_mpe(
+                &mut self.bodies.pos[i],
+                &mut self.bodies.vel[i],
+                f,
+                consts::DT,
+                consts::DAMPING,
+                self.max_speed[i],
+            );
         }
         self.compute_rewards();
         self.observe();
@@ -245,14 +306,19 @@ impl MpeTag {
         let rewards = &mut self.rewards;
         let radius = &self.bodies.radius;
         let cutoff = consts::ADV.0 + consts::GOOD.0;
-        self.collide_sweep.for_each_pair(&self.bodies.pos[..n], cutoff, |_| true, |i, j, _, _, d2| {
-            // is_collision: dist < size_i + size_j, between an adversary and a good agent.
-            if (i < a) != (j < a) && d2.sqrt() < radius[i] + radius[j] {
-                touching += 1;
-                let good = if i < a { j } else { i };
-                rewards[good] -= 10.0;
-            }
-        });
+        self.collide_sweep.for_each_pair(
+            &self.bodies.pos[..n],
+            cutoff,
+            |_| true,
+            |i, j, _, _, d2| {
+                // is_collision: dist < size_i + size_j, between an adversary and a good agent.
+                if (i < a) != (j < a) && d2.sqrt() < radius[i] + radius[j] {
+                    touching += 1;
+                    let good = if i < a { j } else { i };
+                    rewards[good] -= 10.0;
+                }
+            },
+        );
         for i in 0..n {
             if i < a {
                 self.rewards[i] = 10.0 * touching as f64;

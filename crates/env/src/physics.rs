@@ -119,10 +119,20 @@ impl SweepAndPrune {
 /// Body `b` receives the negation. At `dist == 0` the direction is undefined (MPE divides
 /// by zero and returns NaN); here it is taken as +x so that coincident bodies separate.
 #[inline]
-pub fn contact_force(delta: [f64; 2], dist: f64, dist_min: f64, margin: f64, strength: f64) -> [f64; 2] {
+pub fn contact_force(
+    delta: [f64; 2],
+    dist: f64,
+    dist_min: f64,
+    margin: f64,
+    strength: f64,
+) -> [f64; 2] {
     let z = -(dist - dist_min) / margin;
     // log(1 + e^z) computed stably (numpy logaddexp(0, z)).
-    let softplus = if z > 0.0 { z + (-z).exp().ln_1p() } else { z.exp().ln_1p() };
+    let softplus = if z > 0.0 {
+        z + (-z).exp().ln_1p()
+    } else {
+        z.exp().ln_1p()
+    };
     let pen = softplus * margin;
     if dist > 0.0 {
         let s = strength * pen / dist;
@@ -134,10 +144,22 @@ pub fn contact_force(delta: [f64; 2], dist: f64, dist_min: f64, margin: f64, str
 
 /// Adds the soft contact forces of all colliding pairs (both bodies `collide`) to
 /// `bodies.force`. Immovable bodies receive no force.
-pub fn add_contact_forces(bodies: &mut Bodies, sweep: &mut SweepAndPrune, margin: f64, strength: f64) {
+pub fn add_contact_forces(
+    bodies: &mut Bodies,
+    sweep: &mut SweepAndPrune,
+    margin: f64,
+    strength: f64,
+) {
     let max_r = bodies.radius.iter().cloned().fold(0.0, f64::max);
     let cutoff = 2.0 * max_r + CONTACT_CUTOFF_MARGINS * margin;
-    let Bodies { pos, radius, movable, collide, force, .. } = bodies;
+    let Bodies {
+        pos,
+        radius,
+        movable,
+        collide,
+        force,
+        ..
+    } = bodies;
     sweep.for_each_pair(
         pos,
         cutoff,
@@ -174,7 +196,14 @@ pub fn clamp_speed(v: &mut [f64; 2], max_speed: f64) {
 /// MPE order (`mpe2` `integrate_state`): p += v·dt; v *= 1 − damping; v += F/m·dt; clamp.
 /// Mass is 1 for every body.
 #[inline]
-pub fn integrate_mpe(p: &mut [f64; 2], v: &mut [f64; 2], f: [f64; 2], dt: f64, damping: f64, max_speed: f64) {
+pub fn integrate_mpe(
+    p: &mut [f64; 2],
+    v: &mut [f64; 2],
+    f: [f64; 2],
+    dt: f64,
+    damping: f64,
+    max_speed: f64,
+) {
     p[0] += v[0] * dt;
     p[1] += v[1] * dt;
     v[0] *= 1.0 - damping;

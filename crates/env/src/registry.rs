@@ -26,13 +26,25 @@ pub const SCENARIOS: [(&str, &str); 4] = [
 pub fn scenario(id: &str) -> Result<Scenario> {
     let base = ScenarioConfig::default();
     let s = match id {
-        "s2-simple-v0" => Scenario::Roundup(ScenarioConfig { id: id.into(), ..base }),
+        "s2-simple-v0" => Scenario::Roundup(ScenarioConfig {
+            id: id.into(),
+            ..base
+        }),
         "s2-complex-v0" => {
-            let mut c = ScenarioConfig { id: id.into(), ..base };
+            let mut c = ScenarioConfig {
+                id: id.into(),
+                ..base
+            };
             c.target.strategy = TargetStrategy::Randomized;
             Scenario::Roundup(c)
         }
-        "s3-simple-v0" => Scenario::Roundup(ScenarioConfig { id: id.into(), uavs: 9, targets: 3, obstacles: 3, ..base }),
+        "s3-simple-v0" => Scenario::Roundup(ScenarioConfig {
+            id: id.into(),
+            uavs: 9,
+            targets: 3,
+            obstacles: 3,
+            ..base
+        }),
         "mpe-tag-v0" => Scenario::MpeTag(MpeTagConfig::default()),
         _ => {
             return Err(EnvError::UnknownScenario {
@@ -47,7 +59,8 @@ pub fn scenario(id: &str) -> Result<Scenario> {
 /// The roundup scenario registered under `id`, or loaded from a `.toml` file path.
 pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
     if id_or_path.ends_with(".toml") {
-        let text = std::fs::read_to_string(id_or_path).map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
+        let text = std::fs::read_to_string(id_or_path)
+            .map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
         return ScenarioConfig::from_toml_str(&text).map_err(|e| match e {
             EnvError::Parse(m) => EnvError::Parse(format!("{id_or_path}: {m}")),
             other => other,
@@ -58,7 +71,9 @@ pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
         Scenario::MpeTag(_) => Err(EnvError::InvalidConfig {
             field: "scenario".into(),
             value: id_or_path.into(),
-            allowed: "a roundup scenario (s2-simple-v0, s2-complex-v0, s3-simple-v0 or a .toml file)".into(),
+            allowed:
+                "a roundup scenario (s2-simple-v0, s2-complex-v0, s3-simple-v0 or a .toml file)"
+                    .into(),
         }),
     }
 }

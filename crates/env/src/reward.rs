@@ -63,7 +63,13 @@ mod tests {
 
     #[test]
     fn total_applies_only_the_two_weights() {
-        let c = Components { dist: -1.0, coll: -2.0, cross: -0.5, round: 10.0, succ: 20.0 };
+        let c = Components {
+            dist: -1.0,
+            coll: -2.0,
+            cross: -0.5,
+            round: 10.0,
+            succ: 20.0,
+        };
         assert!((c.total(0.2, 0.8) - (-3.5 + 2.0 + 16.0)).abs() < 1e-12);
     }
 }

@@ -15,7 +15,11 @@ pub const EDGE_TOLERANCE: f64 = 1e-9;
 /// The largest angular gap (radians, in [0, 2π]) between the bearings of `points` seen
 /// from `centre`. With fewer than two points the gap is 2π. Points that coincide with
 /// the centre are ignored (they have no bearing).
-pub fn largest_bearing_gap(centre: [f64; 2], points: impl IntoIterator<Item = [f64; 2]>, scratch: &mut Vec<f64>) -> f64 {
+pub fn largest_bearing_gap(
+    centre: [f64; 2],
+    points: impl IntoIterator<Item = [f64; 2]>,
+    scratch: &mut Vec<f64>,
+) -> f64 {
     scratch.clear();
     for p in points {
         let dx = p[0] - centre[0];
@@ -37,7 +41,13 @@ pub fn largest_bearing_gap(centre: [f64; 2], points: impl IntoIterator<Item = [f
 
 /// Whether `target` is rounded up by the UAVs at `uavs`: at least `min_uavs` of them
 /// within `radius`, and the target strictly inside the hull of those.
-pub fn is_rounded_up(target: [f64; 2], uavs: &[[f64; 2]], radius: f64, min_uavs: usize, scratch: &mut Vec<f64>) -> bool {
+pub fn is_rounded_up(
+    target: [f64; 2],
+    uavs: &[[f64; 2]],
+    radius: f64,
+    min_uavs: usize,
+    scratch: &mut Vec<f64>,
+) -> bool {
     let r2 = radius * radius;
     let close = uavs.iter().copied().filter(|p| {
         let dx = p[0] - target[0];

@@ -38,7 +38,9 @@ pub struct RandomTeam {
 impl RandomTeam {
     /// A random team drawing from its own stream of `seed`.
     pub fn new(seed: u64) -> Self {
-        Self { rng: stream(seed, Stream::Policy) }
+        Self {
+            rng: stream(seed, Stream::Policy),
+        }
     }
 }
 
@@ -140,22 +142,41 @@ pub fn balanced_assignment(uavs: &[[f64; 2]], targets: &[[f64; 2]]) -> Vec<usize
             }
             let over = load.iter().filter(|&&l| l > base).count();
             for j in 0..k {
-                let cap = if load[j] < base || (load[j] == base && over < extra) { true } else { false };
+                let cap = if load[j] < base || (load[j] == base && over < extra) {
+                    true
+                } else {
+                    false
+                };
                 if !cap {
                     continue;
                 }
                 load[j] += 1;
                 cur[i] = j;
-                rec(i + 1, n, k, base, extra, acc + cost(i, j), cur, load, best, cost);
+                rec(
+                    i + 1,
+                    n,
+                    k,
+                    base,
+                    extra,
+                    acc + cost(i, j),
+                    cur,
+                    load,
+                    best,
+                    cost,
+                );
                 load[j] -= 1;
             }
         }
-        rec(0, n, k, base, extra, 0.0, &mut cur, &mut load, &mut best, &cost);
+        rec(
+            0, n, k, base, extra, 0.0, &mut cur, &mut load, &mut best, &cost,
+        );
         return best.1;
     }
     // Greedy on sorted pairs with capacities base (+1 for the first `extra` filled).
-    let mut pairs: Vec<(f64, usize, usize)> =
-        (0..n).flat_map(|i| (0..k).map(move |j| (0.0, i, j))).map(|(_, i, j)| (cost(i, j), i, j)).collect();
+    let mut pairs: Vec<(f64, usize, usize)> = (0..n)
+        .flat_map(|i| (0..k).map(move |j| (0.0, i, j)))
+        .map(|(_, i, j)| (cost(i, j), i, j))
+        .collect();
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut out = vec![usize::MAX; n];
     let mut load = vec![0usize; k];
@@ -176,7 +197,10 @@ pub fn balanced_assignment(uavs: &[[f64; 2]], targets: &[[f64; 2]]) -> Vec<usize
 }
 
 fn assignment_cost(uavs: &[[f64; 2]], targets: &[[f64; 2]], a: &[usize]) -> f64 {
-    a.iter().enumerate().map(|(i, &j)| dist(uavs[i], targets[j])).sum()
+    a.iter()
+        .enumerate()
+        .map(|(i, &j)| dist(uavs[i], targets[j]))
+        .sum()
 }
 
 /// Order-preserving matching of `members` to `slots` minimising the summed distance
@@ -187,7 +211,11 @@ fn match_slots(members: &[[f64; 2]], slots: &[[f64; 2]]) -> Vec<usize> {
         let mut perm: Vec<usize> = (0..n).collect();
         let mut best = (f64::INFINITY, perm.clone());
         permute(&mut perm, 0, &mut |p| {
-            let c: f64 = p.iter().enumerate().map(|(i, &s)| dist(members[i], slots[s]).powi(2)).sum();
+            let c: f64 = p
+                .iter()
+                .enumerate()
+                .map(|(i, &s)| dist(members[i], slots[s]).powi(2))
+                .sum();
             if c < best.0 {
                 best = (c, p.to_vec());
             }
@@ -197,7 +225,10 @@ fn match_slots(members: &[[f64; 2]], slots: &[[f64; 2]]) -> Vec<usize> {
     let mut taken = vec![false; n];
     let mut out = vec![0; n];
     for (i, m) in members.iter().enumerate() {
-        let s = (0..n).filter(|&s| !taken[s]).min_by(|&a, &b| dist(*m, slots[a]).total_cmp(&dist(*m, slots[b]))).unwrap_or(0);
+        let s = (0..n)
+            .filter(|&s| !taken[s])
+            .min_by(|&a, &b| dist(*m, slots[a]).total_cmp(&dist(*m, slots[b])))
+            .unwrap_or(0);
         taken[s] = true;
         out[i] = s;
     }
@@ -220,7 +251,8 @@ impl Team for HeuristicTeam {
     fn reset(&mut self, env: &RoundupEnv) {
         self.assign.clear();
         self.active_key.clear();
-        self.ring = vec![env.config().target.perception_range + self.params.wide_margin; env.n_targets()];
+        self.ring =
+            vec![env.config().target.perception_range + self.params.wide_margin; env.n_targets()];
     }
 
     fn act(&mut self, env: &RoundupEnv, out: &mut [u8]) {
@@ -256,8 +288,13 @@ impl Team for HeuristicTeam {
             }
             let tv = env.target_vel()[j];
             let q = [tpos[g][0] + tv[0] * hp.lead, tpos[g][1] + tv[1] * hp.lead];
-            let centroid = members.iter().fold([0.0, 0.0], |a, &i| [a[0] + uavs[i][0], a[1] + uavs[i][1]]);
-            let centroid = [centroid[0] / members.len() as f64, centroid[1] / members.len() as f64];
+            let centroid = members
+                .iter()
+                .fold([0.0, 0.0], |a, &i| [a[0] + uavs[i][0], a[1] + uavs[i][1]]);
+            let centroid = [
+                centroid[0] / members.len() as f64,
+                centroid[1] / members.len() as f64,
+            ];
             let phi0 = (centroid[1] - q[1]).atan2(centroid[0] - q[0]) + std::f64::consts::PI;
             let rho = self.ring[j];
             let nm = members.len();
@@ -271,7 +308,10 @@ impl Team for HeuristicTeam {
                         let d = dist(s, *o);
                         let clear = c.obstacle.radius + c.uav.radius + 0.02;
                         if d < clear && d > 1e-9 {
-                            s = [o[0] + (s[0] - o[0]) / d * clear, o[1] + (s[1] - o[1]) / d * clear];
+                            s = [
+                                o[0] + (s[0] - o[0]) / d * clear,
+                                o[1] + (s[1] - o[1]) / d * clear,
+                            ];
                         }
                     }
                     s
@@ -303,7 +343,10 @@ impl Team for HeuristicTeam {
                 } else {
                     slot
                 };
-                let mut v = [(aim[0] - p[0]) * hp.gain + tv[0], (aim[1] - p[1]) * hp.gain + tv[1]];
+                let mut v = [
+                    (aim[0] - p[0]) * hp.gain + tv[0],
+                    (aim[1] - p[1]) * hp.gain + tv[1],
+                ];
                 let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
                 if s > c.uav.max_speed {
                     v = [v[0] / s * c.uav.max_speed, v[1] / s * c.uav.max_speed];
@@ -349,7 +392,10 @@ impl Team for HeuristicTeam {
             let mut best = (f64::INFINITY, 0u8);
             for a in 0..N_ACTIONS as u8 {
                 let dir = action_direction(a);
-                let nv = [keep * vel[i][0] + c.uav.accel * dir[0] * dt, keep * vel[i][1] + c.uav.accel * dir[1] * dt];
+                let nv = [
+                    keep * vel[i][0] + c.uav.accel * dir[0] * dt,
+                    keep * vel[i][1] + c.uav.accel * dir[1] * dt,
+                ];
                 let e = (nv[0] - v[0]).powi(2) + (nv[1] - v[1]).powi(2);
                 if e < best.0 {
                     best = (e, a);
@@ -378,7 +424,14 @@ mod tests {
 
     #[test]
     fn balanced_assignment_gives_three_each() {
-        let uavs = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.4, 0.0], [0.5, 0.0]];
+        let uavs = [
+            [0.0, 0.0],
+            [0.1, 0.0],
+            [0.2, 0.0],
+            [0.3, 0.0],
+            [0.4, 0.0],
+            [0.5, 0.0],
+        ];
         let t = [[0.0, 1.0], [0.0, -1.0]];
         let a = balanced_assignment(&uavs, &t);
         assert_eq!(a.iter().filter(|&&j| j == 0).count(), 3);
@@ -441,7 +494,13 @@ pub fn run_episode(
             r.push(env);
         }
         if out.done() {
-            return Ok(EpisodeSummary { seed, success: out.terminal, steps: env.t(), mean_return: ret, components: comps });
+            return Ok(EpisodeSummary {
+                seed,
+                success: out.terminal,
+                steps: env.t(),
+                mean_return: ret,
+                components: comps,
+            });
         }
     }
 }

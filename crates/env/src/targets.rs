@@ -8,7 +8,7 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ScenarioConfig, TargetStrategy};
+use crate::config::{RandomScope, ScenarioConfig, TargetStrategy};
 use crate::rng::normal;
 
 /// Where the walls start pushing a target back (spec §4.1.4: |p| > 1.6 of the 2.0 arena).
@@ -57,6 +57,17 @@ pub fn escape_force(
             d[1] += 0.5 * dy / d2;
         }
     }
+    let randomized = cfg.target.strategy == TargetStrategy::Randomized;
+    if randomized
+        && (seen || t.random_scope == RandomScope::Step)
+        && rng.random::<f64>() < t.random_prob
+    {
+        // Randomized: with probability `random_prob` the step is a full-force move in a
+        // uniformly random direction (scope `step`: whether or not a UAV is in sight).
+        let a = rng.random::<f64>() * std::f64::consts::TAU;
+        *heading = a;
+        return [t.accel * a.cos(), t.accel * a.sin()];
+    }
     if !seen {
         // Slow random walk, still repelled by walls and obstacles.
         *heading += cfg.target.wander_turn_std * normal(rng);
@@ -77,15 +88,10 @@ pub fn escape_force(
         return [0.0, 0.0];
     }
     let mut dir = [d[0] / n, d[1] / n];
-    if cfg.target.strategy == TargetStrategy::Randomized {
-        if rng.random::<f64>() < cfg.target.random_prob {
-            let a = rng.random::<f64>() * std::f64::consts::TAU;
-            dir = [a.cos(), a.sin()];
-        } else {
-            let a = cfg.target.rotation_std * normal(rng);
-            let (s, c) = a.sin_cos();
-            dir = [c * dir[0] - s * dir[1], s * dir[0] + c * dir[1]];
-        }
+    if randomized {
+        let a = t.rotation_std * normal(rng);
+        let (s, c) = a.sin_cos();
+        dir = [c * dir[0] - s * dir[1], s * dir[0] + c * dir[1]];
     }
     *heading = dir[1].atan2(dir[0]);
     [t.accel * dir[0], t.accel * dir[1]]
