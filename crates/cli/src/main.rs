@@ -2,6 +2,7 @@
 #![warn(missing_docs)]
 
 mod bench;
+mod calibrate;
 mod render;
 mod simulate;
 
@@ -26,6 +27,8 @@ enum Command {
     },
     /// Play episodes with a scripted team and report success rate, steps and return.
     Simulate(simulate::SimulateArgs),
+    /// Print the calibration tables of docs/env.md (scripted teams, before/after calibration).
+    Calibrate(calibrate::CalibrateArgs),
     /// Benchmarks with side-by-side figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -36,6 +39,7 @@ fn main() {
     let result: Result<()> = match cli.command {
         Command::Scenarios { show } => simulate::scenarios(show.as_deref()),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     if let Err(e) = result {

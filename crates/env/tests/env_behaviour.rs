@@ -1,0 +1,217 @@
+//! Behaviour of the roundup environment: layout, rewards, roundup, errors, determinism.
+
+use roundup_env::record::{hash_env_outputs, Fnv};
+use roundup_env::registry::roundup_scenario;
+use roundup_env::scripted::{run_episode, HeuristicTeam, RandomTeam, Team};
+use roundup_env::{BatchEnv, EnvError, RoundupEnv, ScenarioConfig};
+
+fn s2() -> ScenarioConfig {
+    roundup_scenario("s2-simple-v0").unwrap()
+}
+
+/// A calm scene: no noise, targets driven from outside (held still with no-op actions).
+fn still_env() -> RoundupEnv {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    env
+}
+
+#[test]
+fn documented_sizes_for_s2_and_s3() {
+    let env = RoundupEnv::new(s2()).unwrap();
+    assert_eq!(env.obs_dim(), 47);
+    assert_eq!(env.state_dim(), 41);
+    let s3 = RoundupEnv::new(roundup_scenario("s3-simple-v0").unwrap()).unwrap();
+    assert_eq!(s3.obs_dim(), 4 + 40 + 15 + 12);
+    assert_eq!(s3.state_dim(), 61);
+}
+
+#[test]
+fn observation_slots_follow_the_layout() {
+    let mut env = still_env();
+    let uavs = [[0.0, 0.0], [0.3, 0.6], [1.9, 1.9], [-1.9, 1.9], [1.9, -1.9], [-1.9, -1.9]];
+    let zero = [[0.0, 0.0]; 6];
+    env.set_kinematics(&uavs, &zero, &[[0.6, 0.0], [-1.9, 0.0]], &[[0.65, 0.0], [0.0, 0.0]], &[[0.0, -1.0], [1.2, 1.2]]).unwrap();
+    let o = env.obs_of(0);
+    assert_eq!(o.len(), 47);
+    // self
+    assert_eq!(&o[0..4], &[0.0, 0.0, 0.0, 0.0]);
+    // UAV 1 in slot 0: flag, Δp/R_comm
+    assert_eq!(o[4], 1.0);
+    assert!((o[5] - 0.2).abs() < 1e-6 && (o[6] - 0.4).abs() < 1e-6);
+    // UAV 2 (far) in slot 1: all zero
+    assert_eq!(&o[9..14], &[0.0; 5]);
+    // target 0 visible: flag, Δp/R_det, v/vmax_t
+    let t0 = 4 + 25;
+    assert_eq!(o[t0], 1.0);
+    assert!((o[t0 + 1] - 0.4).abs() < 1e-6);
+    assert!((o[t0 + 3] - 0.5).abs() < 1e-6);
+    // target 1 at distance 1.9 > R_det: hidden
+    assert_eq!(&o[t0 + 5..t0 + 10], &[0.0; 5]);
+    // obstacle 0 visible with r_o/R_det, obstacle 1 (distance 1.70) hidden
+    let ob = t0 + 10;
+    assert_eq!(o[ob], 1.0);
+    assert!((o[ob + 2] + 1.0 / 1.5).abs() < 1e-6);
+    assert!((o[ob + 3] - 0.2).abs() < 1e-6);
+    assert_eq!(&o[ob + 4..ob + 8], &[0.0; 4]);
+    // comm adjacency and visibility masks agree with the flags
+    assert_eq!(env.comm()[1], 1);
+    assert_eq!(env.comm()[2], 0);
+    assert_eq!(env.visible()[0], 1);
+    assert_eq!(env.visible()[1], 0);
+}
+
+#[test]
+fn reward_components_of_a_hand_built_scene() {
+    let mut env = still_env();
+    // UAV 0 and 1 overlap deeply (0.06 < 0.3: contacts cannot separate them in one step),
+    // UAV 2 overlaps obstacle 0, UAV 3 is beyond the boundary onset, UAV 4 is near target 0.
+    let uavs = [[-1.0, 1.0], [-0.94, 1.0], [0.0, -0.7], [1.9, 0.0], [0.8, 0.2], [-1.5, -1.5]];
+    let zero = [[0.0, 0.0]; 6];
+    env.set_kinematics(&uavs, &zero, &[[0.8, 0.6], [-1.5, 1.0]], &[[0.0; 2]; 2], &[[0.0, -1.0], [1.5, -1.5]]).unwrap();
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let c = env.components();
+    assert_eq!(c[0].coll, -2.0);
+    assert_eq!(c[1].coll, -2.0);
+    assert_eq!(c[2].coll, -2.0, "UAV–obstacle overlap: 0.3 < 0.15 + 0.3");
+    assert_eq!(c[5].coll, 0.0);
+    assert!((c[3].cross + 1.0).abs() < 1e-9, "eq. 38 at |x| = 1.9 is 1.0: {}", c[3].cross);
+    assert_eq!(c[0].cross, 0.0);
+    assert!((c[4].dist + 0.4).abs() < 1e-9);
+    assert_eq!(c[4].round, 10.0);
+    assert_eq!(c[0].round, 0.0);
+    assert_eq!(c[0].succ, 0.0);
+    let r = env.rewards();
+    assert!((r[4] as f64 - (-0.4 + 0.2 * 10.0)).abs() < 1e-5);
+}
+
+#[test]
+fn a_surrounded_target_is_rounded_up_frozen_and_hidden() {
+    let mut env = still_env();
+    let q = [0.5, 0.5];
+    let ring: Vec<[f64; 2]> = (0..3)
+        .map(|m| {
+            let a = std::f64::consts::TAU * m as f64 / 3.0;
+            [q[0] + 0.3 * a.cos(), q[1] + 0.3 * a.sin()]
+        })
+        .collect();
+    let uavs = [ring[0], ring[1], ring[2], [-1.5, -1.5], [-1.0, -1.5], [-1.5, -1.0]];
+    env.set_kinematics(&uavs, &[[0.0; 2]; 6], &[q, [-1.5, 1.5]], &[[0.0; 2]; 2], &[[1.5, -0.5], [-0.3, -0.2]]).unwrap();
+    let out = env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    assert_eq!(out.captured_now, 1);
+    assert!(!out.terminal && !out.truncated);
+    assert_eq!(env.active(), &[false, true]);
+    assert_eq!(env.captured_at()[0], Some(1));
+    // The rounded-up target no longer appears in any observation.
+    for i in 0..6 {
+        let t0 = 4 + 25;
+        assert_eq!(&env.obs_of(i)[t0..t0 + 5], &[0.0; 5]);
+    }
+    // It is frozen: pushing it changes nothing.
+    let before = env.target_pos()[0];
+    env.step_with_targets(&[0; 6], &[2, 0]).unwrap();
+    assert_eq!(env.target_pos()[0], before);
+}
+
+#[test]
+fn capturing_every_target_is_terminal_and_pays_success() {
+    let mut c = s2();
+    c.targets = 1;
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(3).unwrap();
+    let q = [0.0, 0.0];
+    let uavs = [[0.3, 0.0], [-0.15, 0.26], [-0.15, -0.26], [1.5, 1.5], [1.5, -1.5], [-1.5, 1.5]];
+    env.set_kinematics(&uavs, &[[0.0; 2]; 6], &[q], &[[0.0; 2]], &[[1.0, 0.0], [-1.0, -1.2]]).unwrap();
+    let out = env.step_with_targets(&[0; 6], &[0]).unwrap();
+    assert!(out.terminal && out.done());
+    assert!(env.components().iter().all(|c| c.succ == 20.0));
+    assert_eq!(env.step_with_targets(&[0; 6], &[0]), Err(EnvError::EpisodeOver));
+}
+
+#[test]
+fn time_limit_is_a_truncation() {
+    let mut c = s2();
+    c.max_steps = 5;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(0).unwrap();
+    for t in 0..5 {
+        let out = env.step(&[0; 6]).unwrap();
+        assert_eq!(out.truncated, t == 4);
+        assert!(!out.terminal);
+    }
+}
+
+#[test]
+fn bad_actions_are_rejected_with_a_message() {
+    let mut env = RoundupEnv::new(s2()).unwrap();
+    env.reset(0).unwrap();
+    let e = env.step(&[0; 5]).unwrap_err();
+    assert!(e.to_string().contains("expected 6 actions"), "{e}");
+    let e = env.step(&[0, 0, 7, 0, 0, 0]).unwrap_err();
+    assert!(e.to_string().contains("action[2] = 7"), "{e}");
+}
+
+fn episode_hash(seed: u64) -> u64 {
+    let mut env = RoundupEnv::new(s2()).unwrap();
+    let mut team = RandomTeam::new(seed);
+    env.reset(seed).unwrap();
+    team.reset(&env);
+    let mut h = Fnv::default();
+    hash_env_outputs(&mut h, &env);
+    let mut a = [0u8; 6];
+    loop {
+        team.act(&env, &mut a);
+        let out = env.step(&a).unwrap();
+        hash_env_outputs(&mut h, &env);
+        if out.done() {
+            return h.finish();
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_episode_different_seeds_differ() {
+    assert_eq!(episode_hash(7), episode_hash(7));
+    assert_ne!(episode_hash(7), episode_hash(8));
+}
+
+#[test]
+fn batch_is_identical_serial_and_parallel() {
+    let run = |parallel: bool| {
+        let mut b = BatchEnv::new(&s2(), 8, 42, parallel).unwrap();
+        let mut h = Fnv::default();
+        let mut rng = roundup_env::rng::stream(5, roundup_env::rng::Stream::Policy);
+        let mut acts = vec![0u8; 8 * 6];
+        let mut ended = 0;
+        for _ in 0..450 {
+            for a in acts.iter_mut() {
+                *a = rand::RngExt::random_range(&mut rng, 0..5u8);
+            }
+            b.step(&acts).unwrap();
+            h.f32s(b.obs());
+            h.f32s(b.rewards());
+            ended += b.ended().iter().flatten().count();
+        }
+        assert!(ended >= 16, "auto-reset must have happened: {ended}");
+        h.finish()
+    };
+    assert_eq!(run(false), run(true));
+}
+
+#[test]
+fn heuristic_meets_the_calibration_bar_and_random_does_not() {
+    // Issue bar: on s2-simple-v0 over 200 episodes, heuristic ≥ 50 %, random ≤ 2 %.
+    let mut env = RoundupEnv::new(s2()).unwrap();
+    let count = |team: &mut dyn Team, env: &mut RoundupEnv| {
+        (0..200u64).filter(|&e| run_episode(env, team, roundup_env::rng::mix_seed(0, e), None).unwrap().success).count()
+    };
+    let h = count(&mut HeuristicTeam::new(), &mut env);
+    let r = count(&mut RandomTeam::new(0), &mut env);
+    assert!(h >= 100, "heuristic succeeded in {h}/200");
+    assert!(r <= 4, "random succeeded in {r}/200");
+}
