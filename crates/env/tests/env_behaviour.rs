@@ -71,7 +71,7 @@ fn reward_components_of_a_hand_built_scene() {
     // UAV 2 overlaps obstacle 0, UAV 3 is beyond the boundary onset, UAV 4 is near target 0.
     let uavs = [[-1.0, 1.0], [-0.94, 1.0], [0.0, -0.7], [1.9, 0.0], [0.8, 0.2], [-1.5, -1.5]];
     let zero = [[0.0, 0.0]; 6];
-    env.set_kinematics(&uavs, &zero, &[[0.8, 0.6], [-1.5, 1.0]], &[[0.0; 2]; 2], &[[0.0, -1.0], [1.5, -1.5]]).unwrap();
+    env.set_kinematics(&uavs, &zero, &[[0.8, 0.6], [-1.6, -0.2]], &[[0.0; 2]; 2], &[[0.0, -1.0], [1.5, -1.5]]).unwrap();
     env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
     let c = env.components();
     assert_eq!(c[0].coll, -2.0);
