@@ -243,7 +243,7 @@ impl MpeTag {
     }
 
     /// One step with continuous actions in [0, 1]⁵ (clipped, as mpe2's ClipOutOfBoundsWrapper):
-    /// `u = [a2 − a1, a4 − a3]·accel`. Returns `truncated`.
+    /// `u = [a2 − a1, a4 − a3]·accel`, the differences taken in float32 as mpe2 does. Returns `truncated`.
     pub fn step_continuous(&mut self, actions: &[[f64; 5]]) -> Result<bool> {
         let n = self.n_agents();
         if actions.len() != n {
@@ -259,11 +259,12 @@ impl MpeTag {
                     detail: format!("action[{i}] is not finite"),
                 });
             }
-            let c = |x: f64| x.clamp(0.0, 1.0);
-            self.bodies.force[i] = [
-                (c(a[2]) - c(a[1])) * self.accel[i],
-                (c(a[4]) - c(a[3])) * self.accel[i],
-            ];
+            // mpe2's Box action space is float32 and `a[2] - a[1]` is taken in float32 before
+            // it is added to the float64 force: do the same, bit for bit.
+            let c = |x: f64| (x as f32).clamp(0.0, 1.0);
+            let ux = (c(a[2]) - c(a[1])) as f64;
+            let uy = (c(a[4]) - c(a[3])) as f64;
+            self.bodies.force[i] = [ux * self.accel[i], uy * self.accel[i]];
         }
         Ok(self.advance())
     }

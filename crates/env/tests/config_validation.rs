@@ -34,7 +34,10 @@ fn non_positive_ranges_are_rejected() {
 #[test]
 fn unknown_keys_are_rejected() {
     let e = err_of("uav_count = 6");
-    assert!(e.contains("unknown field") && e.contains("uav_count"), "{e}");
+    assert!(
+        e.contains("unknown field") && e.contains("uav_count"),
+        "{e}"
+    );
     let e = err_of("[uav]\nspeed = 1.0");
     assert!(e.contains("unknown field") && e.contains("speed"), "{e}");
 }
@@ -51,7 +54,9 @@ fn unplaceable_obstacles_are_rejected() {
         let mut env = RoundupEnv::new(c).unwrap();
         match env.reset(0) {
             Ok(()) => {}
-            Err(EnvError::Placement { what, .. }) => assert!(what == "obstacles" || what == "uavs" || what == "targets"),
+            Err(EnvError::Placement { what, .. }) => {
+                assert!(what == "obstacles" || what == "uavs" || what == "targets")
+            }
             Err(other) => panic!("unexpected error {other}"),
         }
     }
@@ -60,7 +65,10 @@ fn unplaceable_obstacles_are_rejected() {
 #[test]
 fn unknown_scenario_lists_the_registered_ones() {
     let e = scenario("s9-v0").unwrap_err().to_string();
-    assert!(e.contains("s2-simple-v0") && e.contains("mpe-tag-v0"), "{e}");
+    assert!(
+        e.contains("s2-simple-v0") && e.contains("mpe-tag-v0"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -79,7 +87,8 @@ fn shipped_scenario_files_parse() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let p = entry.unwrap().path();
         if p.extension().is_some_and(|e| e == "toml") {
-            roundup_scenario(p.to_str().unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            roundup_scenario(p.to_str().unwrap())
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             n += 1;
         }
     }

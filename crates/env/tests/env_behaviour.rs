@@ -32,9 +32,23 @@ fn documented_sizes_for_s2_and_s3() {
 #[test]
 fn observation_slots_follow_the_layout() {
     let mut env = still_env();
-    let uavs = [[0.0, 0.0], [0.3, 0.6], [1.9, 1.9], [-1.9, 1.9], [1.9, -1.9], [-1.9, -1.9]];
+    let uavs = [
+        [0.0, 0.0],
+        [0.3, 0.6],
+        [1.9, 1.9],
+        [-1.9, 1.9],
+        [1.9, -1.9],
+        [-1.9, -1.9],
+    ];
     let zero = [[0.0, 0.0]; 6];
-    env.set_kinematics(&uavs, &zero, &[[0.6, 0.0], [-1.9, 0.0]], &[[0.65, 0.0], [0.0, 0.0]], &[[0.0, -1.0], [1.2, 1.2]]).unwrap();
+    env.set_kinematics(
+        &uavs,
+        &zero,
+        &[[0.6, 0.0], [-1.9, 0.0]],
+        &[[0.65, 0.0], [0.0, 0.0]],
+        &[[0.0, -1.0], [1.2, 1.2]],
+    )
+    .unwrap();
     let o = env.obs_of(0);
     assert_eq!(o.len(), 47);
     // self
@@ -69,16 +83,34 @@ fn reward_components_of_a_hand_built_scene() {
     let mut env = still_env();
     // UAV 0 and 1 overlap deeply (0.06 < 0.3: contacts cannot separate them in one step),
     // UAV 2 overlaps obstacle 0, UAV 3 is beyond the boundary onset, UAV 4 is near target 0.
-    let uavs = [[-1.0, 1.0], [-0.94, 1.0], [0.0, -0.7], [1.9, 0.0], [0.8, 0.2], [-1.5, -1.5]];
+    let uavs = [
+        [-1.0, 1.0],
+        [-0.94, 1.0],
+        [0.0, -0.7],
+        [1.9, 0.0],
+        [0.8, 0.2],
+        [-1.5, -1.5],
+    ];
     let zero = [[0.0, 0.0]; 6];
-    env.set_kinematics(&uavs, &zero, &[[0.8, 0.6], [-1.6, -0.2]], &[[0.0; 2]; 2], &[[0.0, -1.0], [1.5, -1.5]]).unwrap();
+    env.set_kinematics(
+        &uavs,
+        &zero,
+        &[[0.8, 0.6], [-1.6, -0.2]],
+        &[[0.0; 2]; 2],
+        &[[0.0, -1.0], [1.5, -1.5]],
+    )
+    .unwrap();
     env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
     let c = env.components();
     assert_eq!(c[0].coll, -2.0);
     assert_eq!(c[1].coll, -2.0);
     assert_eq!(c[2].coll, -2.0, "UAV–obstacle overlap: 0.3 < 0.15 + 0.3");
     assert_eq!(c[5].coll, 0.0);
-    assert!((c[3].cross + 1.0).abs() < 1e-9, "eq. 38 at |x| = 1.9 is 1.0: {}", c[3].cross);
+    assert!(
+        (c[3].cross + 1.0).abs() < 1e-9,
+        "eq. 38 at |x| = 1.9 is 1.0: {}",
+        c[3].cross
+    );
     assert_eq!(c[0].cross, 0.0);
     assert!((c[4].dist + 0.4).abs() < 1e-9);
     assert_eq!(c[4].round, 10.0);
@@ -98,8 +130,22 @@ fn a_surrounded_target_is_rounded_up_frozen_and_hidden() {
             [q[0] + 0.3 * a.cos(), q[1] + 0.3 * a.sin()]
         })
         .collect();
-    let uavs = [ring[0], ring[1], ring[2], [-1.5, -1.5], [-1.0, -1.5], [-1.5, -1.0]];
-    env.set_kinematics(&uavs, &[[0.0; 2]; 6], &[q, [-1.5, 1.5]], &[[0.0; 2]; 2], &[[1.5, -0.5], [-0.3, -0.2]]).unwrap();
+    let uavs = [
+        ring[0],
+        ring[1],
+        ring[2],
+        [-1.5, -1.5],
+        [-1.0, -1.5],
+        [-1.5, -1.0],
+    ];
+    env.set_kinematics(
+        &uavs,
+        &[[0.0; 2]; 6],
+        &[q, [-1.5, 1.5]],
+        &[[0.0; 2]; 2],
+        &[[1.5, -0.5], [-0.3, -0.2]],
+    )
+    .unwrap();
     let out = env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
     assert_eq!(out.captured_now, 1);
     assert!(!out.terminal && !out.truncated);
@@ -125,12 +171,29 @@ fn capturing_every_target_is_terminal_and_pays_success() {
     let mut env = RoundupEnv::new(c).unwrap();
     env.reset(3).unwrap();
     let q = [0.0, 0.0];
-    let uavs = [[0.3, 0.0], [-0.15, 0.26], [-0.15, -0.26], [1.5, 1.5], [1.5, -1.5], [-1.5, 1.5]];
-    env.set_kinematics(&uavs, &[[0.0; 2]; 6], &[q], &[[0.0; 2]], &[[1.0, 0.0], [-1.0, -1.2]]).unwrap();
+    let uavs = [
+        [0.3, 0.0],
+        [-0.15, 0.26],
+        [-0.15, -0.26],
+        [1.5, 1.5],
+        [1.5, -1.5],
+        [-1.5, 1.5],
+    ];
+    env.set_kinematics(
+        &uavs,
+        &[[0.0; 2]; 6],
+        &[q],
+        &[[0.0; 2]],
+        &[[1.0, 0.0], [-1.0, -1.2]],
+    )
+    .unwrap();
     let out = env.step_with_targets(&[0; 6], &[0]).unwrap();
     assert!(out.terminal && out.done());
     assert!(env.components().iter().all(|c| c.succ == 20.0));
-    assert_eq!(env.step_with_targets(&[0; 6], &[0]), Err(EnvError::EpisodeOver));
+    assert_eq!(
+        env.step_with_targets(&[0; 6], &[0]),
+        Err(EnvError::EpisodeOver)
+    );
 }
 
 #[test]
@@ -208,7 +271,13 @@ fn heuristic_meets_the_calibration_bar_and_random_does_not() {
     // Issue bar: on s2-simple-v0 over 200 episodes, heuristic ≥ 50 %, random ≤ 2 %.
     let mut env = RoundupEnv::new(s2()).unwrap();
     let count = |team: &mut dyn Team, env: &mut RoundupEnv| {
-        (0..200u64).filter(|&e| run_episode(env, team, roundup_env::rng::mix_seed(0, e), None).unwrap().success).count()
+        (0..200u64)
+            .filter(|&e| {
+                run_episode(env, team, roundup_env::rng::mix_seed(0, e), None)
+                    .unwrap()
+                    .success
+            })
+            .count()
     };
     let h = count(&mut HeuristicTeam::new(), &mut env);
     let r = count(&mut RandomTeam::new(0), &mut env);
