@@ -1,13 +1,176 @@
-//! `roundup bench`.
+//! `roundup bench`: throughput of the simulators, one thread and all threads.
+//!
+//! Actions come from a pre-drawn pool (64 random joint actions per environment slot,
+//! cycled), so the figure measures the simulator, not the random-number generator.
 
-use anyhow::Result;
-use clap::Subcommand;
+use anyhow::{bail, Result};
+use clap::{Args, Subcommand};
+use rand::RngExt;
+use rayon::prelude::*;
+use roundup_env::mpe_tag::{MpeTag, MpeTagConfig};
+use roundup_env::registry;
+use roundup_env::rng::{mix_seed, stream, Stream};
+use roundup_env::BatchEnv;
+use std::time::Instant;
+
+use crate::simulate::apply_overrides;
 
 /// Benchmarks.
 #[derive(Subcommand, Debug)]
-pub enum BenchCommand {}
+pub enum BenchCommand {
+    /// Env-steps per second of a roundup scenario (batched, auto-reset, random actions).
+    Env(EnvBench),
+    /// Env-steps per second of `mpe-tag-v0` (for the side-by-side with mpe2 and JaxMARL).
+    MpeTag(MpeBench),
+}
+
+/// Arguments of `roundup bench env`.
+#[derive(Args, Debug)]
+pub struct EnvBench {
+    /// Scenario id or `.toml` path.
+    #[arg(long, default_value = "s2-simple-v0")]
+    pub scenario: String,
+    /// Number of environments in the batch.
+    #[arg(long, default_value_t = 1024)]
+    pub envs: usize,
+    /// Seconds to measure for each of the two thread settings.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// Scenario overrides, as in `simulate`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Finish with one JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `roundup bench mpe-tag`.
+#[derive(Args, Debug)]
+pub struct MpeBench {
+    /// Adversaries.
+    #[arg(long, default_value_t = 6)]
+    pub adversaries: usize,
+    /// Good agents.
+    #[arg(long, default_value_t = 2)]
+    pub good: usize,
+    /// Obstacles.
+    #[arg(long, default_value_t = 2)]
+    pub obstacles: usize,
+    /// Number of environments.
+    #[arg(long, default_value_t = 1024)]
+    pub envs: usize,
+    /// Seconds to measure for each of the two thread settings.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// Finish with one JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Runs a benchmark.
 pub fn run(cmd: &BenchCommand) -> Result<()> {
-    match *cmd {}
+    match cmd {
+        BenchCommand::Env(a) => bench_env(a),
+        BenchCommand::MpeTag(a) => bench_mpe(a),
+    }
+}
+
+fn check(envs: usize, seconds: f64) -> Result<()> {
+    if envs == 0 {
+        bail!("--envs must be >= 1");
+    }
+    if !(seconds > 0.0 && seconds <= 3600.0) {
+        bail!("--seconds must be in (0, 3600], got {seconds}");
+    }
+    Ok(())
+}
+
+/// Steps `step()` repeatedly for about `seconds`; returns calls per second.
+fn time_loop(seconds: f64, mut step: impl FnMut(usize) -> Result<()>) -> Result<f64> {
+    // Warm up (allocation, caches, thread pool).
+    for i in 0..3 {
+        step(i)?;
+    }
+    let t0 = Instant::now();
+    let mut calls = 0usize;
+    while t0.elapsed().as_secs_f64() < seconds {
+        step(calls)?;
+        calls += 1;
+    }
+    Ok(calls as f64 / t0.elapsed().as_secs_f64())
+}
+
+fn bench_env(a: &EnvBench) -> Result<()> {
+    check(a.envs, a.seconds)?;
+    let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
+    let n = cfg.uavs;
+    let mut rng = stream(0, Stream::Policy);
+    let pool: Vec<Vec<u8>> = (0..64).map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect()).collect();
+    let mut rates = vec![];
+    for parallel in [false, true] {
+        let mut batch = BatchEnv::new(&cfg, a.envs, 0, parallel)?;
+        let r = time_loop(a.seconds, |i| Ok(batch.step(&pool[i % pool.len()])?))?;
+        rates.push(r * a.envs as f64);
+    }
+    let threads = rayon::current_num_threads();
+    println!("scenario {} (N={}, K={}, M={}), {} envs", cfg.id, cfg.uavs, cfg.targets, cfg.obstacles, a.envs);
+    println!("1 thread     {:>12.0} env-steps/s", rates[0]);
+    println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"bench": "env", "scenario": cfg.id, "uavs": cfg.uavs, "targets": cfg.targets, "obstacles": cfg.obstacles,
+                "envs": a.envs, "steps_per_s_1_thread": rates[0], "steps_per_s_all": rates[1], "threads": threads})
+        );
+    }
+    Ok(())
+}
+
+fn bench_mpe(a: &MpeBench) -> Result<()> {
+    check(a.envs, a.seconds)?;
+    let cfg = MpeTagConfig { adversaries: a.adversaries, good: a.good, obstacles: a.obstacles, max_cycles: 25 };
+    let proto = MpeTag::new(cfg.clone())?;
+    let n = proto.n_agents();
+    let mut rng = stream(0, Stream::Policy);
+    let pool: Vec<Vec<u8>> = (0..64).map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect()).collect();
+    let mut rates = vec![];
+    for parallel in [false, true] {
+        let mut envs: Vec<MpeTag> = (0..a.envs)
+            .map(|e| {
+                let mut m = proto.clone();
+                m.reset(mix_seed(0, e as u64));
+                m
+            })
+            .collect();
+        let mut episodes = vec![0u64; a.envs];
+        let mut step = |i: usize| -> Result<()> {
+            let acts = &pool[i % pool.len()];
+            let one = |(e, (env, ep)): (usize, (&mut MpeTag, &mut u64))| -> Result<()> {
+                if env.step_discrete(&acts[e * n..(e + 1) * n])? {
+                    *ep += 1;
+                    env.reset(mix_seed(*ep, e as u64));
+                }
+                Ok(())
+            };
+            if parallel {
+                envs.par_iter_mut().zip(episodes.par_iter_mut()).enumerate().try_for_each(one)
+            } else {
+                envs.iter_mut().zip(episodes.iter_mut()).enumerate().try_for_each(one)
+            }
+        };
+        let r = time_loop(a.seconds, &mut step)?;
+        rates.push(r * a.envs as f64);
+    }
+    let threads = rayon::current_num_threads();
+    println!("mpe-tag-v0 ({} adversaries, {} good, {} obstacles), {} envs", a.adversaries, a.good, a.obstacles, a.envs);
+    println!("1 thread     {:>12.0} env-steps/s", rates[0]);
+    println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"bench": "mpe-tag", "adversaries": a.adversaries, "good": a.good, "obstacles": a.obstacles,
+                "envs": a.envs, "steps_per_s_1_thread": rates[0], "steps_per_s_all": rates[1], "threads": threads})
+        );
+    }
+    Ok(())
 }
