@@ -105,7 +105,9 @@ fn bench_env(a: &EnvBench) -> Result<()> {
     let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
     let n = cfg.uavs;
     let mut rng = stream(0, Stream::Policy);
-    let pool: Vec<Vec<u8>> = (0..64).map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect()).collect();
+    let pool: Vec<Vec<u8>> = (0..64)
+        .map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect())
+        .collect();
     let mut rates = vec![];
     for parallel in [false, true] {
         let mut batch = BatchEnv::new(&cfg, a.envs, 0, parallel)?;
@@ -113,7 +115,10 @@ fn bench_env(a: &EnvBench) -> Result<()> {
         rates.push(r * a.envs as f64);
     }
     let threads = rayon::current_num_threads();
-    println!("scenario {} (N={}, K={}, M={}), {} envs", cfg.id, cfg.uavs, cfg.targets, cfg.obstacles, a.envs);
+    println!(
+        "scenario {} (N={}, K={}, M={}), {} envs",
+        cfg.id, cfg.uavs, cfg.targets, cfg.obstacles, a.envs
+    );
     println!("1 thread     {:>12.0} env-steps/s", rates[0]);
     println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
     if a.json {
@@ -128,11 +133,18 @@ fn bench_env(a: &EnvBench) -> Result<()> {
 
 fn bench_mpe(a: &MpeBench) -> Result<()> {
     check(a.envs, a.seconds)?;
-    let cfg = MpeTagConfig { adversaries: a.adversaries, good: a.good, obstacles: a.obstacles, max_cycles: 25 };
+    let cfg = MpeTagConfig {
+        adversaries: a.adversaries,
+        good: a.good,
+        obstacles: a.obstacles,
+        max_cycles: 25,
+    };
     let proto = MpeTag::new(cfg.clone())?;
     let n = proto.n_agents();
     let mut rng = stream(0, Stream::Policy);
-    let pool: Vec<Vec<u8>> = (0..64).map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect()).collect();
+    let pool: Vec<Vec<u8>> = (0..64)
+        .map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect())
+        .collect();
     let mut rates = vec![];
     for parallel in [false, true] {
         let mut envs: Vec<MpeTag> = (0..a.envs)
@@ -153,16 +165,25 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
                 Ok(())
             };
             if parallel {
-                envs.par_iter_mut().zip(episodes.par_iter_mut()).enumerate().try_for_each(one)
+                envs.par_iter_mut()
+                    .zip(episodes.par_iter_mut())
+                    .enumerate()
+                    .try_for_each(one)
             } else {
-                envs.iter_mut().zip(episodes.iter_mut()).enumerate().try_for_each(one)
+                envs.iter_mut()
+                    .zip(episodes.iter_mut())
+                    .enumerate()
+                    .try_for_each(one)
             }
         };
         let r = time_loop(a.seconds, &mut step)?;
         rates.push(r * a.envs as f64);
     }
     let threads = rayon::current_num_threads();
-    println!("mpe-tag-v0 ({} adversaries, {} good, {} obstacles), {} envs", a.adversaries, a.good, a.obstacles, a.envs);
+    println!(
+        "mpe-tag-v0 ({} adversaries, {} good, {} obstacles), {} envs",
+        a.adversaries, a.good, a.obstacles, a.envs
+    );
     println!("1 thread     {:>12.0} env-steps/s", rates[0]);
     println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
     if a.json {

@@ -20,11 +20,12 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ScenarioConfig, TargetStrategy};
 use crate::error::{EnvError, Result};
+use crate::neighbours::Neighbours;
 use crate::physics::{
     action_direction, add_contact_forces, integrate_walled, Bodies, SweepAndPrune,
 };
 use crate::reward::{boundary, Components};
-use crate::rng::{normal, stream, uniform, Stream};
+use crate::rng::{stream, uniform, NormalStream, Stream};
 use crate::roundup::is_rounded_up;
 use crate::targets::escape_force;
 
@@ -66,11 +67,11 @@ pub struct RoundupEnv {
     bodies: Bodies,
     obstacle_vel: Vec<[f64; 2]>,
     contact_sweep: SweepAndPrune,
-    comm_sweep: SweepAndPrune,
+    near: Neighbours,
     active: Vec<bool>,
     captured_at: Vec<Option<usize>>,
     heading: Vec<f64>,
-    rng_noise: ChaCha8Rng,
+    rng_noise: NormalStream,
     rng_target: ChaCha8Rng,
     t: usize,
     finished: bool,
@@ -85,6 +86,7 @@ pub struct RoundupEnv {
     target_obs: Vec<f32>,
     // Scratch.
     captured_mask: Vec<bool>,
+    nearest2: Vec<f64>,
     uav_scratch: Vec<[f64; 2]>,
     angle_scratch: Vec<f64>,
 }
@@ -116,11 +118,12 @@ impl RoundupEnv {
             bodies,
             obstacle_vel: vec![[0.0, 0.0]; m],
             contact_sweep: SweepAndPrune::default(),
-            comm_sweep: SweepAndPrune::default(),
+            near: Neighbours::default(),
+            nearest2: vec![f64::INFINITY; n],
             active: vec![true; k],
             captured_at: vec![None; k],
             heading: vec![0.0; k],
-            rng_noise: stream(0, Stream::UavNoise),
+            rng_noise: NormalStream::new(stream(0, Stream::UavNoise)),
             rng_target: stream(0, Stream::Target),
             t: 0,
             finished: true,
@@ -143,7 +146,7 @@ impl RoundupEnv {
     pub fn reset(&mut self, seed: u64) -> Result<()> {
         self.seed = seed;
         let mut rng = stream(seed, Stream::Reset);
-        self.rng_noise = stream(seed, Stream::UavNoise);
+        self.rng_noise = NormalStream::new(stream(seed, Stream::UavNoise));
         self.rng_target = stream(seed, Stream::Target);
         self.place(&mut rng)?;
         self.t = 0;
@@ -158,6 +161,7 @@ impl RoundupEnv {
         self.components
             .iter_mut()
             .for_each(|c| *c = Components::default());
+        self.refresh_neighbours();
         self.observe();
         Ok(())
     }
@@ -275,6 +279,7 @@ impl RoundupEnv {
             self.cfg.world.contact_force,
         );
         self.integrate();
+        self.refresh_neighbours();
         let captured_now = self.roundup_check();
         let all_captured = self
             .active
@@ -311,10 +316,16 @@ impl RoundupEnv {
             let d = action_direction(a);
             let mut f = [accel_u * d[0], accel_u * d[1]];
             if noise > 0.0 {
-                f[0] += noise * normal(&mut self.rng_noise);
-                f[1] += noise * normal(&mut self.rng_noise);
+                f[0] += noise * self.rng_noise.sample();
+                f[1] += noise * self.rng_noise.sample();
             }
             self.bodies.force[i] = f;
+        }
+        if target_actions.is_none() {
+            // Which UAVs each target perceives (pre-step positions).
+            let rt = self.cfg.target.perception_range;
+            self.near
+                .gather(&self.bodies.pos[..n + k], n, &self.active, rt, 0.0);
         }
         let (uavs, rest) = self.bodies.pos.split_at(n);
         let obstacles = &rest[k..k + m];
@@ -325,10 +336,11 @@ impl RoundupEnv {
                 let d = action_direction(ta[j]);
                 [self.cfg.target.accel * d[0], self.cfg.target.accel * d[1]]
             } else {
+                let seen = self.near.of_target(j).iter().map(|p| uavs[p.0 as usize]);
                 escape_force(
                     &self.cfg,
                     rest[j],
-                    uavs,
+                    seen,
                     obstacles,
                     &mut self.heading[j],
                     &mut self.rng_target,
@@ -383,18 +395,21 @@ impl RoundupEnv {
     /// Phase 4: marks in `captured_mask` the active targets rounded up now (spec A3).
     fn roundup_check(&mut self) -> usize {
         let n = self.n;
-        self.uav_scratch.clear();
-        self.uav_scratch.extend_from_slice(&self.bodies.pos[..n]);
         let mut count = 0;
         for j in 0..self.k {
-            let hit = self.active[j]
-                && is_rounded_up(
-                    self.bodies.pos[n + j],
+            let hit = self.active[j] && {
+                let pos = &self.bodies.pos;
+                self.uav_scratch.clear();
+                self.uav_scratch
+                    .extend(self.near.of_target(j).iter().map(|p| pos[p.0 as usize]));
+                is_rounded_up(
+                    pos[n + j],
                     &self.uav_scratch,
                     self.cfg.roundup.radius,
                     self.cfg.roundup.min_uavs,
                     &mut self.angle_scratch,
-                );
+                )
+            };
             self.captured_mask[j] = hit;
             count += hit as usize;
         }
@@ -407,15 +422,25 @@ impl RoundupEnv {
         let r = &self.cfg.reward;
         let round_r2 = self.cfg.roundup.radius * self.cfg.roundup.radius;
         let pos = &self.bodies.pos;
+        // Nearest active target: from the neighbour pairs, scanning all targets only for a
+        // UAV that has none within the neighbour cutoff.
+        self.nearest2.iter_mut().for_each(|d| *d = f64::INFINITY);
+        for &(i, _, d2) in self.near.uav_target() {
+            let d = &mut self.nearest2[i as usize];
+            *d = d.min(d2);
+        }
         for i in 0..n {
             let p = pos[i];
-            let mut nearest2 = f64::INFINITY;
-            for j in 0..k {
-                if self.active[j] {
-                    let q = pos[n + j];
-                    nearest2 = nearest2.min((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+            if self.nearest2[i].is_infinite() {
+                for j in 0..k {
+                    if self.active[j] {
+                        let q = pos[n + j];
+                        self.nearest2[i] =
+                            self.nearest2[i].min((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+                    }
                 }
             }
+            let nearest2 = self.nearest2[i];
             let mut coll = 0.0;
             let ob_r = self.cfg.uav.radius + self.cfg.obstacle.radius;
             for o in 0..m {
@@ -440,24 +465,31 @@ impl RoundupEnv {
                 succ: if all_captured { r.success_bonus } else { 0.0 },
             };
         }
-        // UAV–UAV overlaps (eq. 39): pairs closer than 2·d_u, found by the sweep.
-        let pair_d = 2.0 * self.cfg.uav.radius;
-        let penalty = r.collision_penalty;
-        let comps = &mut self.components;
-        self.comm_sweep.for_each_pair(
-            &self.bodies.pos[..n],
-            pair_d,
-            |_| true,
-            |i, j, _, _, d2| {
-                if d2 < pair_d * pair_d {
-                    comps[i].coll -= penalty;
-                    comps[j].coll -= penalty;
-                }
-            },
-        );
+        // UAV–UAV overlaps (eq. 39): pairs closer than 2·d_u.
+        let pair_d2 = (2.0 * self.cfg.uav.radius).powi(2);
+        for &(i, j, d2) in self.near.uav_uav() {
+            if d2 < pair_d2 {
+                self.components[i as usize].coll -= r.collision_penalty;
+                self.components[j as usize].coll -= r.collision_penalty;
+            }
+        }
         for i in 0..n {
             self.rewards[i] = self.components[i].total(r.w_round, r.w_succ) as f32;
         }
+    }
+
+    /// Gathers the UAV–UAV and UAV–target pairs that rewards and observations need.
+    fn refresh_neighbours(&mut self) {
+        let c = &self.cfg;
+        let ut = c.uav.detection_range.max(c.roundup.radius);
+        let uu = c.uav.comm_range.max(2.0 * c.uav.radius);
+        self.near.gather(
+            &self.bodies.pos[..self.n + self.k],
+            self.n,
+            &self.active,
+            ut,
+            uu,
+        );
     }
 
     /// Phase 7: observations (spec §4.2), global state, comm adjacency and visibility.
@@ -471,18 +503,22 @@ impl RoundupEnv {
         let rd = c.uav.detection_range;
         let pos = &self.bodies.pos;
         let vel = &self.bodies.vel;
-        // Communication adjacency from the sweep (not all N² pairs).
+        // Communication adjacency and target visibility from the neighbour pairs.
         self.comm.iter_mut().for_each(|x| *x = 0);
-        let comm = &mut self.comm;
-        self.comm_sweep.for_each_pair(
-            &pos[..n],
-            rc,
-            |_| true,
-            |i, j, _, _, _| {
-                comm[i * n + j] = 1;
-                comm[j * n + i] = 1;
-            },
-        );
+        for &(i, j, d2) in self.near.uav_uav() {
+            if d2 <= rc * rc {
+                let (i, j) = (i as usize, j as usize);
+                self.comm[i * n + j] = 1;
+                self.comm[j * n + i] = 1;
+            }
+        }
+        self.visible.iter_mut().for_each(|x| *x = 0);
+        for &(i, j, d2) in self.near.uav_target() {
+            if self.active[j as usize] && d2 <= rd * rd {
+                self.visible[i as usize * k + j as usize] = 1;
+            }
+        }
+        let comm = &self.comm;
         let od = self.obs_dim;
         self.obs.iter_mut().for_each(|x| *x = 0.0);
         let other_base = 4;
@@ -511,9 +547,7 @@ impl RoundupEnv {
                 let q = pos[n + j];
                 let dx = q[0] - p[0];
                 let dy = q[1] - p[1];
-                let seen = self.active[j] && dx * dx + dy * dy <= rd * rd;
-                self.visible[i * k + j] = seen as u8;
-                if seen {
+                if self.visible[i * k + j] == 1 {
                     let s = target_base + 5 * j;
                     o[s] = 1.0;
                     o[s + 1] = (dx / rd) as f32;
@@ -745,6 +779,7 @@ impl RoundupEnv {
         self.bodies.pos[n..n + k].copy_from_slice(target_pos);
         self.bodies.vel[n..n + k].copy_from_slice(target_vel);
         self.bodies.pos[n + k..].copy_from_slice(obstacle_pos);
+        self.refresh_neighbours();
         self.observe();
         Ok(())
     }

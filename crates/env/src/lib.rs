@@ -18,6 +18,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod mpe_tag;
+pub mod neighbours;
 pub mod physics;
 pub mod record;
 pub mod registry;

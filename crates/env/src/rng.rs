@@ -46,6 +46,35 @@ pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// A stream of standard normal samples that uses both values of each Box–Muller pair
+/// (half the `ln`/`sqrt` cost of [`normal`]); bit-reproducible like its generator.
+#[derive(Debug, Clone)]
+pub struct NormalStream {
+    rng: ChaCha8Rng,
+    spare: Option<f64>,
+}
+
+impl NormalStream {
+    /// A normal stream over `rng`.
+    pub fn new(rng: ChaCha8Rng) -> Self {
+        Self { rng, spare: None }
+    }
+
+    /// The next standard normal sample.
+    #[inline]
+    pub fn sample(&mut self) -> f64 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        let u1: f64 = 1.0 - self.rng.random::<f64>();
+        let u2: f64 = self.rng.random::<f64>();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+}
+
 /// A uniform sample in [lo, hi).
 pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()

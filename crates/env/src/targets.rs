@@ -14,13 +14,14 @@ use crate::rng::normal;
 /// Where the walls start pushing a target back (spec §4.1.4: |p| > 1.6 of the 2.0 arena).
 const WALL_ONSET_FRAC: f64 = 0.8;
 
-/// The escape force of target `j` at `pos`, given the UAV and obstacle positions.
+/// The escape force of a target at `pos`, given (at least) the UAVs within its perception
+/// range, in index order, and the obstacle positions.
 /// `heading` is the target's random-walk heading, updated in place.
 #[allow(clippy::too_many_arguments)]
 pub fn escape_force(
     cfg: &ScenarioConfig,
     pos: [f64; 2],
-    uavs: &[[f64; 2]],
+    uavs: impl Iterator<Item = [f64; 2]>,
     obstacles: &[[f64; 2]],
     heading: &mut f64,
     rng: &mut ChaCha8Rng,
