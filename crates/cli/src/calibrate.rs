@@ -108,5 +108,25 @@ pub fn run(a: &CalibrateArgs) -> Result<()> {
             );
         }
     }
+    println!("\n### Heuristic team vs the targets' top speed (R_tdet 0.6)\n");
+    println!("| scenario | team | target setting | success | mean steps | mean return |");
+    println!("|---|---|---|---|---|---|");
+    for v in ["1.0", "1.1", "1.2", "1.3"] {
+        let set = [
+            "target.perception_range=0.6".to_string(),
+            format!("target.max_speed={v}"),
+        ];
+        let sets: Vec<&str> = set.iter().map(|s| s.as_str()).collect();
+        println!(
+            "{}",
+            row(
+                "s2-simple-v0",
+                "heuristic",
+                &format!("R_tdet 0.6, v_max {v}"),
+                &sets,
+                a
+            )?
+        );
+    }
     Ok(())
 }

@@ -123,12 +123,27 @@ where
             .draw_series(DashedLineSeries::new(pts, 6, 4, BLACK.stroke_width(1)))
             .map_err(err)?;
     }
+    // Start positions: hollow markers.
+    chart
+        .draw_series(
+            rec.uav[0]
+                .iter()
+                .map(|p| Circle::new((p[0], p[1]), 4, UAV.stroke_width(1))),
+        )
+        .map_err(err)?;
+    chart
+        .draw_series(
+            rec.target[0]
+                .iter()
+                .map(|p| Circle::new((p[0], p[1]), 4, TARGET.stroke_width(1))),
+        )
+        .map_err(err)?;
     // Current positions.
     chart
         .draw_series(
             rec.uav[steps]
                 .iter()
-                .map(|p| Circle::new((p[0], p[1]), px(rec.radii[0]), UAV.filled())),
+                .map(|p| Circle::new((p[0], p[1]), px(rec.radii[0]), UAV.mix(0.8).filled())),
         )
         .map_err(err)?
         .label("UAV")
@@ -153,7 +168,11 @@ where
         )))
         .map_err(err)?
         .label("roundup (dashed)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(1)));
+        .legend(|(x, y)| {
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (6, 0)], BLACK.stroke_width(1))
+                + PathElement::new(vec![(10, 0), (16, 0)], BLACK.stroke_width(1))
+        });
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))

@@ -8,8 +8,8 @@
 use rayon::prelude::*;
 
 use crate::config::ScenarioConfig;
-use crate::env::{RoundupEnv, StepOutcome};
-use crate::error::Result;
+use crate::env::RoundupEnv;
+use crate::error::{EnvError, Result};
 use crate::rng::mix_seed;
 
 /// Summary of an episode that ended in the last `step`.
@@ -23,12 +23,61 @@ pub struct EpisodeEnd {
     pub mean_return: f64,
 }
 
+/// One environment of the batch and its episode bookkeeping.
+#[derive(Debug, Clone)]
+struct Slot {
+    env: RoundupEnv,
+    /// Reset seeds derive from `(seed, index, episode)`.
+    seed: u64,
+    index: u64,
+    episode: u64,
+    ret: f64,
+    terminal: bool,
+    truncated: bool,
+    ended: Option<EpisodeEnd>,
+}
+
+impl Slot {
+    fn reset_seed(&self) -> u64 {
+        mix_seed(self.seed, (self.index << 32) + self.episode)
+    }
+
+    /// Steps, auto-resets if done, and writes the outputs into this slot's rows.
+    fn step(
+        &mut self,
+        actions: &[u8],
+        obs: &mut [f32],
+        state: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<()> {
+        let out = self.env.step(actions)?;
+        let n = rewards.len() as f64;
+        self.ret += self.env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n;
+        rewards.copy_from_slice(self.env.rewards());
+        self.terminal = out.terminal;
+        self.truncated = out.truncated;
+        self.ended = None;
+        if out.done() {
+            self.ended = Some(EpisodeEnd {
+                success: out.terminal,
+                steps: self.env.t(),
+                mean_return: self.ret,
+            });
+            self.episode += 1;
+            self.ret = 0.0;
+            let s = self.reset_seed();
+            self.env.reset(s)?;
+        }
+        obs.copy_from_slice(self.env.obs());
+        state.copy_from_slice(self.env.state());
+        Ok(())
+    }
+}
+
 /// A batch of environments (see the module doc).
 pub struct BatchEnv {
-    envs: Vec<RoundupEnv>,
-    seed: u64,
-    episode: Vec<u64>,
-    returns: Vec<f64>,
+    slots: Vec<Slot>,
+    n: usize,
     obs: Vec<f32>,
     state: Vec<f32>,
     rewards: Vec<f32>,
@@ -46,108 +95,83 @@ impl BatchEnv {
         }
         let proto = RoundupEnv::new(cfg.clone())?;
         let (n, od, sd) = (proto.n_uavs(), proto.obs_dim(), proto.state_dim());
-        let mut me = Self {
-            envs: vec![proto; b],
-            seed,
-            episode: vec![0; b],
-            returns: vec![0.0; b],
-            obs: vec![0.0; b * n * od],
-            state: vec![0.0; b * sd],
+        let mut slots = Vec::with_capacity(b);
+        let mut obs = vec![0.0; b * n * od];
+        let mut state = vec![0.0; b * sd];
+        for i in 0..b {
+            let mut slot = Slot {
+                env: proto.clone(),
+                seed,
+                index: i as u64,
+                episode: 0,
+                ret: 0.0,
+                terminal: false,
+                truncated: false,
+                ended: None,
+            };
+            let s = slot.reset_seed();
+            slot.env.reset(s)?;
+            obs[i * n * od..(i + 1) * n * od].copy_from_slice(slot.env.obs());
+            state[i * sd..(i + 1) * sd].copy_from_slice(slot.env.state());
+            slots.push(slot);
+        }
+        Ok(Self {
+            slots,
+            n,
+            obs,
+            state,
             rewards: vec![0.0; b * n],
             terminal: vec![false; b],
             truncated: vec![false; b],
             ended: vec![None; b],
             parallel,
-        };
-        for i in 0..b {
-            let s = mix_seed(seed, (i as u64) << 32);
-            me.envs[i].reset(s)?;
-            me.copy_out(i);
-        }
-        Ok(me)
-    }
-
-    fn copy_out(&mut self, i: usize) {
-        let e = &self.envs[i];
-        let (no, ns, nr) = (e.obs().len(), e.state().len(), e.rewards().len());
-        self.obs[i * no..(i + 1) * no].copy_from_slice(e.obs());
-        self.state[i * ns..(i + 1) * ns].copy_from_slice(e.state());
-        self.rewards[i * nr..(i + 1) * nr].copy_from_slice(e.rewards());
+        })
     }
 
     /// Steps every environment with `actions` (`[B, N]`, row-major). Finished environments
     /// are reset at once; their episode summary is in [`Self::ended`] until the next step.
     pub fn step(&mut self, actions: &[u8]) -> Result<()> {
-        let b = self.envs.len();
-        let n = self.envs[0].n_uavs();
+        let (b, n) = (self.slots.len(), self.n);
         if actions.len() != b * n {
-            return Err(crate::error::EnvError::InvalidAction {
+            return Err(EnvError::InvalidAction {
                 who: "uav",
                 detail: format!("expected B·N = {} actions, got {}", b * n, actions.len()),
             });
         }
-        let od = self.envs[0].obs_dim();
-        let sd = self.envs[0].state_dim();
-        let seed = self.seed;
-        let work = |(i, (((((env, acts), obs), state), rewards), (ep, ret))): (
-            usize,
-            (
-                (
-                    (((&mut RoundupEnv, &[u8]), &mut [f32]), &mut [f32]),
-                    &mut [f32],
-                ),
-                (&mut u64, &mut f64),
-            ),
-        )|
-         -> Result<(StepOutcome, Option<EpisodeEnd>)> {
-            let out = env.step(acts)?;
-            *ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-            rewards.copy_from_slice(env.rewards());
-            let mut end = None;
-            if out.done() {
-                end = Some(EpisodeEnd {
-                    success: out.terminal,
-                    steps: env.t(),
-                    mean_return: *ret,
-                });
-                *ep += 1;
-                *ret = 0.0;
-                env.reset(mix_seed(seed, ((i as u64) << 32) + *ep))?;
-            }
-            obs.copy_from_slice(env.obs());
-            state.copy_from_slice(env.state());
-            Ok((out, end))
-        };
-        let parts = self
-            .envs
-            .iter_mut()
-            .zip(actions.chunks(n))
-            .zip(self.obs.chunks_mut(n * od))
-            .zip(self.state.chunks_mut(sd))
-            .zip(self.rewards.chunks_mut(n))
-            .zip(self.episode.iter_mut().zip(self.returns.iter_mut()));
-        let results: Vec<Result<(StepOutcome, Option<EpisodeEnd>)>> = if self.parallel {
-            let parts: Vec<_> = parts.collect();
-            parts.into_par_iter().enumerate().map(work).collect()
+        let od = self.obs.len() / b;
+        let sd = self.state.len() / b;
+        if self.parallel {
+            self.slots
+                .par_iter_mut()
+                .zip(actions.par_chunks(n))
+                .zip(self.obs.par_chunks_mut(od))
+                .zip(self.state.par_chunks_mut(sd))
+                .zip(self.rewards.par_chunks_mut(n))
+                .try_for_each(|((((slot, a), o), s), r)| slot.step(a, o, s, r))?;
         } else {
-            parts.enumerate().map(work).collect()
-        };
-        for (i, r) in results.into_iter().enumerate() {
-            let (out, end) = r?;
-            self.terminal[i] = out.terminal;
-            self.truncated[i] = out.truncated;
-            self.ended[i] = end;
+            self.slots
+                .iter_mut()
+                .zip(actions.chunks(n))
+                .zip(self.obs.chunks_mut(od))
+                .zip(self.state.chunks_mut(sd))
+                .zip(self.rewards.chunks_mut(n))
+                .try_for_each(|((((slot, a), o), s), r)| slot.step(a, o, s, r))?;
+        }
+        for (i, slot) in self.slots.iter().enumerate() {
+            self.terminal[i] = slot.terminal;
+            self.truncated[i] = slot.truncated;
+            self.ended[i] = slot.ended;
         }
         Ok(())
     }
 
     /// Number of environments B.
     pub fn len(&self) -> usize {
-        self.envs.len()
+        self.slots.len()
     }
     /// Whether the batch is empty (never: B ≥ 1).
     pub fn is_empty(&self) -> bool {
-        self.envs.is_empty()
+        self.slots.is_empty()
     }
     /// Observations `[B, N, obs_dim]` (after auto-reset for finished environments).
     pub fn obs(&self) -> &[f32] {
@@ -173,8 +197,8 @@ impl BatchEnv {
     pub fn ended(&self) -> &[Option<EpisodeEnd>] {
         &self.ended
     }
-    /// The environments themselves (read-only), e.g. for scripted policies.
-    pub fn envs(&self) -> &[RoundupEnv] {
-        &self.envs
+    /// Environment `i` (read-only), e.g. for scripted policies or rendering.
+    pub fn env(&self, i: usize) -> &RoundupEnv {
+        &self.slots[i].env
     }
 }

@@ -108,7 +108,9 @@ impl Neighbours {
 mod tests {
     use super::*;
 
-    fn sets(nb: &Neighbours) -> (Vec<(u32, u32)>, Vec<(u32, u32)>) {
+    type PairSets = (Vec<(u32, u32)>, Vec<(u32, u32)>);
+
+    fn sets(nb: &Neighbours) -> PairSets {
         let mut uu: Vec<_> = nb.uav_uav().iter().map(|p| (p.0, p.1)).collect();
         uu.sort();
         let ut: Vec<_> = nb.uav_target().iter().map(|p| (p.0, p.1)).collect();

@@ -7,6 +7,7 @@ use crate::mpe_tag::MpeTagConfig;
 
 /// A registered scenario: either a roundup world or the MPE `simple_tag` reproduction.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // built once per run; boxing would only add noise
 pub enum Scenario {
     /// A roundup world (paper §5.1).
     Roundup(ScenarioConfig),

@@ -118,59 +118,18 @@ pub fn balanced_assignment(uavs: &[[f64; 2]], targets: &[[f64; 2]]) -> Vec<usize
     // targets take the extra is allowed in the exact search below.
     let cost = |i: usize, j: usize| dist(uavs[i], targets[j]);
     if n <= 9 {
-        let mut best = (f64::INFINITY, vec![0; n]);
-        let mut cur = vec![0; n];
-        let mut load = vec![0usize; k];
-        fn rec(
-            i: usize,
-            n: usize,
-            k: usize,
-            base: usize,
-            extra: usize,
-            acc: f64,
-            cur: &mut Vec<usize>,
-            load: &mut Vec<usize>,
-            best: &mut (f64, Vec<usize>),
-            cost: &dyn Fn(usize, usize) -> f64,
-        ) {
-            if acc >= best.0 {
-                return;
-            }
-            if i == n {
-                *best = (acc, cur.clone());
-                return;
-            }
-            let over = load.iter().filter(|&&l| l > base).count();
-            for j in 0..k {
-                let cap = if load[j] < base || (load[j] == base && over < extra) {
-                    true
-                } else {
-                    false
-                };
-                if !cap {
-                    continue;
-                }
-                load[j] += 1;
-                cur[i] = j;
-                rec(
-                    i + 1,
-                    n,
-                    k,
-                    base,
-                    extra,
-                    acc + cost(i, j),
-                    cur,
-                    load,
-                    best,
-                    cost,
-                );
-                load[j] -= 1;
-            }
-        }
-        rec(
-            0, n, k, base, extra, 0.0, &mut cur, &mut load, &mut best, &cost,
-        );
-        return best.1;
+        let mut search = ExactAssignment {
+            base,
+            extra,
+            cost: (0..n)
+                .map(|i| (0..k).map(|j| cost(i, j)).collect())
+                .collect(),
+            best: (f64::INFINITY, vec![0; n]),
+            cur: vec![0; n],
+            load: vec![0; k],
+        };
+        search.run(0, 0.0);
+        return search.best.1;
     }
     // Greedy on sorted pairs with capacities base (+1 for the first `extra` filled).
     let mut pairs: Vec<(f64, usize, usize)> = (0..n)
@@ -194,6 +153,40 @@ pub fn balanced_assignment(uavs: &[[f64; 2]], targets: &[[f64; 2]]) -> Vec<usize
         }
     }
     out
+}
+
+/// Branch-and-bound over balanced assignments (loads `base` or `base + 1`, at most `extra`
+/// targets with the larger load).
+struct ExactAssignment {
+    base: usize,
+    extra: usize,
+    cost: Vec<Vec<f64>>,
+    best: (f64, Vec<usize>),
+    cur: Vec<usize>,
+    load: Vec<usize>,
+}
+
+impl ExactAssignment {
+    fn run(&mut self, i: usize, acc: f64) {
+        if acc >= self.best.0 {
+            return;
+        }
+        if i == self.cur.len() {
+            self.best = (acc, self.cur.clone());
+            return;
+        }
+        let over = self.load.iter().filter(|&&l| l > self.base).count();
+        for j in 0..self.load.len() {
+            let has_room =
+                self.load[j] < self.base || (self.load[j] == self.base && over < self.extra);
+            if has_room {
+                self.load[j] += 1;
+                self.cur[i] = j;
+                self.run(i + 1, acc + self.cost[i][j]);
+                self.load[j] -= 1;
+            }
+        }
+    }
 }
 
 fn assignment_cost(uavs: &[[f64; 2]], targets: &[[f64; 2]], a: &[usize]) -> f64 {

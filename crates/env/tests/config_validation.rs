@@ -47,8 +47,10 @@ fn unplaceable_obstacles_are_rejected() {
     let e = err_of("obstacles = 40");
     assert!(e.contains("`obstacles`"), "{e}");
     // Passing the cheap area check but failing at placement: a clear error, not a hang.
-    let mut c = ScenarioConfig::default();
-    c.obstacles = 12;
+    let mut c = ScenarioConfig {
+        obstacles: 12,
+        ..Default::default()
+    };
     c.obstacle.min_separation = 0.9;
     if c.validate().is_ok() {
         let mut env = RoundupEnv::new(c).unwrap();

@@ -43,7 +43,8 @@ proptest! {
         env.reset(0).unwrap();
         // Every UAV and target on one point.
         let p = [[x, y]; 6];
-        env.set_kinematics(&p, &[[0.0; 2]; 6], &[[x, y]; 2], &[[0.0; 2]; 2], &env.obstacle_pos().to_vec()).unwrap();
+        let obstacles = env.obstacle_pos().to_vec();
+        env.set_kinematics(&p, &[[0.0; 2]; 6], &[[x, y]; 2], &[[0.0; 2]; 2], &obstacles).unwrap();
         for _ in 0..3 {
             if env.step_with_targets(&[0; 6], &[0; 2]).unwrap().done() { break; }
             prop_assert!(env.uav_pos().iter().all(|p| p[0].is_finite() && p[1].is_finite()));

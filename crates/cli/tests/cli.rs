@@ -1,0 +1,133 @@
+//! The `roundup` binary: outputs users and scripts rely on, and clear errors.
+
+use std::process::Command;
+
+fn roundup(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_roundup"))
+        .args(args)
+        .output()
+        .expect("run roundup")
+}
+
+#[test]
+fn simulate_json_last_line_has_the_documented_keys() {
+    let out = roundup(&[
+        "simulate",
+        "--scenario",
+        "s2-simple-v0",
+        "--policy",
+        "heuristic",
+        "--episodes",
+        "6",
+        "--seed",
+        "0",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let last = text.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    for key in [
+        "scenario",
+        "policy",
+        "episodes",
+        "success_rate",
+        "mean_steps",
+        "mean_return",
+    ] {
+        assert!(v.get(key).is_some(), "missing `{key}` in {last}");
+    }
+    assert_eq!(v["episodes"], 6);
+    let sr = v["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&sr));
+}
+
+#[test]
+fn simulate_is_reproducible() {
+    let args = [
+        "simulate",
+        "--policy",
+        "random",
+        "--episodes",
+        "4",
+        "--seed",
+        "11",
+        "--json",
+    ];
+    let a = String::from_utf8(roundup(&args).stdout).unwrap();
+    let b = String::from_utf8(roundup(&args).stdout).unwrap();
+    assert_eq!(a.lines().last(), b.lines().last());
+}
+
+#[test]
+fn unknown_scenario_is_a_clear_error() {
+    let out = roundup(&["simulate", "--scenario", "nope-v0", "--episodes", "1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("unknown scenario `nope-v0`") && err.contains("s2-simple-v0"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_override_names_the_field() {
+    let out = roundup(&["simulate", "--set", "uavs=2", "--episodes", "1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("`uavs`") && err.contains(">= 3"), "{err}");
+    let out = roundup(&["simulate", "--set", "target.speed=2", "--episodes", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("unknown key `speed`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn render_writes_png_svg_and_gif() {
+    let dir = std::env::temp_dir().join(format!("roundup-render-{}", std::process::id()));
+    let out = roundup(&[
+        "simulate",
+        "--episodes",
+        "1",
+        "--render",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (f, magic) in [
+        ("trajectory.png", &b"\x89PNG"[..]),
+        ("episode.gif", &b"GIF8"[..]),
+        ("trajectory.svg", &b"<svg"[..]),
+    ] {
+        let bytes = std::fs::read(dir.join(f)).unwrap();
+        assert!(bytes.len() > 1000, "{f} is too small");
+        assert!(
+            bytes.windows(magic.len()).take(64).any(|w| w == magic),
+            "{f} is not what it claims"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn scenarios_lists_every_registered_id() {
+    let out = roundup(&["scenarios"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for id in [
+        "s2-simple-v0",
+        "s2-complex-v0",
+        "s3-simple-v0",
+        "mpe-tag-v0",
+    ] {
+        assert!(text.contains(id), "{id} missing");
+    }
+}
