@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates results/bench_env.md: simulator throughput on this machine.
-#   scripts/bench_env.sh [seconds]        (needs /tmp/mpeenv with mpe2 1.1.1 for the side-by-side)
+#   scripts/bench_env.sh [seconds]
+# Optional peers, measured in the same run when installed:
+#   /tmp/mpeenv  (pip install mpe2==1.1.1)   and   /tmp/jaxenv  (pip install jax jaxmarl)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-3}
@@ -23,17 +25,27 @@ out=results/bench_env.md
     python3 -c "import json,sys; d=json.loads(sys.argv[1]); print(f\"| {d['scenario']} | {d['uavs']}/{d['targets']}/{d['obstacles']} | {d['envs']} | {d['steps_per_s_1_thread']:,.0f} | {d['steps_per_s_all']:,.0f} | {d['steps_per_s_1_thread']*d['uavs']:,.0f} |\")" "$j"
   done
   echo
-  echo "## mpe-tag-v0 (MPE simple_tag physics) and the peers"
+  echo "## mpe-tag-v0 (MPE simple_tag physics) and JaxMARL, back to back"
   echo
-  echo "| agents (adv/good/obst) | envs | 1 thread | all threads | vs JaxMARL CPU 135k (1 thread) |"
-  echo "|---|---|---|---|---|"
+  echo "JaxMARL: \`taskset -c 1 /tmp/jaxenv/bin/python scripts/bench_jaxmarl.py\` (jit, vmap over the envs, 100 steps per compiled scan, compile excluded, one core); roundup: \`roundup bench mpe-tag\`, 1024 envs."
+  echo
+  echo "| agents (adv/good/obst) | envs | roundup 1 thread | roundup all threads | JaxMARL CPU 1 thread | ratio (1 thread) |"
+  echo "|---|---|---|---|---|---|"
   for cfg in "3 1 2" "6 2 2" "24 8 2"; do
     set -- $cfg
     j=$($bin bench mpe-tag --adversaries $1 --good $2 --obstacles $3 --envs 1024 --seconds "$secs" --json | tail -1)
-    python3 -c "import json,sys; d=json.loads(sys.argv[1]); r=d['steps_per_s_1_thread']; print(f\"| {d['adversaries']}/{d['good']}/{d['obstacles']} | {d['envs']} | {r:,.0f} | {d['steps_per_s_all']:,.0f} | {r/135000:.1f}x |\")" "$j"
+    jx='{"steps_per_s": null}'
+    if [ -x /tmp/jaxenv/bin/python ]; then
+      jx=$(taskset -c 1 /tmp/jaxenv/bin/python scripts/bench_jaxmarl.py --adversaries $1 --good $2 --obstacles $3 --envs 1024 2>/dev/null | tail -1)
+    fi
+    python3 -c "
+import json,sys
+d=json.loads(sys.argv[1]); x=json.loads(sys.argv[2]).get('steps_per_s'); r=d['steps_per_s_1_thread']
+jx=f'{x:,.0f}' if x else 'not measured'; ratio=f'{r/x:.1f}x' if x else '–'
+print(f\"| {d['adversaries']}/{d['good']}/{d['obstacles']} | {d['envs']} | {r:,.0f} | {d['steps_per_s_all']:,.0f} | {jx} | {ratio} |\")" "$j" "$jx"
   done
   echo
-  echo "JaxMARL 0.2.0 \`MPE_simple_tag_v3\` on CPU, 6/2/2, 1024 envs, one thread: ~135k env-steps/s (figure measured on this kind of machine, shared/design/architecture.md; JaxMARL itself is not installed here, so the last column compares against that figure, not a back-to-back run)."
+  echo "For reference, the figure recorded in shared/design/architecture.md for JaxMARL at 6/2/2 with 1024 envs on one thread is ~135k env-steps/s."
   if [ -x /tmp/mpeenv/bin/python ]; then
     echo
     echo "## Side by side with mpe2 1.1.1 (measured in the same run: \`scripts/bench_mpe2.py --seconds $secs\`)"

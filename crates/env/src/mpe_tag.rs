@@ -306,20 +306,26 @@ impl MpeTag {
         self.rewards.iter_mut().for_each(|r| *r = 0.0);
         let rewards = &mut self.rewards;
         let radius = &self.bodies.radius;
-        let cutoff = consts::ADV.0 + consts::GOOD.0;
-        self.collide_sweep.for_each_pair(
-            &self.bodies.pos[..n],
-            cutoff,
-            |_| true,
-            |i, j, _, _, d2| {
-                // is_collision: dist < size_i + size_j, between an adversary and a good agent.
-                if (i < a) != (j < a) && d2.sqrt() < radius[i] + radius[j] {
-                    touching += 1;
-                    let good = if i < a { j } else { i };
-                    rewards[good] -= 10.0;
+        // is_collision: dist < size_i + size_j, between an adversary and a good agent.
+        let mut hit = |i: usize, j: usize, d2: f64| {
+            if (i < a) != (j < a) && d2.sqrt() < radius[i] + radius[j] {
+                touching += 1;
+                rewards[if i < a { j } else { i }] -= 10.0;
+            }
+        };
+        let pos = &self.bodies.pos[..n];
+        if n <= crate::physics::CONTACT_SCAN_MAX {
+            for i in 0..a {
+                for j in a..n {
+                    let d2 = (pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2);
+                    hit(i, j, d2);
                 }
-            },
-        );
+            }
+        } else {
+            let cutoff = consts::ADV.0 + consts::GOOD.0;
+            self.collide_sweep
+                .for_each_pair(pos, cutoff, |_| true, |i, j, _, _, d2| hit(i, j, d2));
+        }
         for i in 0..n {
             if i < a {
                 self.rewards[i] = 10.0 * touching as f64;
@@ -339,30 +345,23 @@ impl MpeTag {
         for i in 0..n {
             let o = &mut self.obs[self.obs_offsets[i]..self.obs_offsets[i + 1]];
             let p = pos[i];
-            let mut w = 0;
-            let mut put = |x: f64| {
-                o[w] = x as f32;
-                w += 1;
-            };
-            put(vel[i][0]);
-            put(vel[i][1]);
-            put(p[0]);
-            put(p[1]);
-            for l in &pos[n..] {
-                put(l[0] - p[0]);
-                put(l[1] - p[1]);
+            let (head, rest) = o.split_at_mut(4);
+            head.copy_from_slice(&[vel[i][0] as f32, vel[i][1] as f32, p[0] as f32, p[1] as f32]);
+            let (landmarks, rest) = rest.split_at_mut(2 * (pos.len() - n));
+            for (slot, l) in landmarks.chunks_exact_mut(2).zip(&pos[n..]) {
+                slot[0] = (l[0] - p[0]) as f32;
+                slot[1] = (l[1] - p[1]) as f32;
             }
-            for (j, q) in pos[..n].iter().enumerate() {
-                if j != i {
-                    put(q[0] - p[0]);
-                    put(q[1] - p[1]);
-                }
+            let (others, good_vel) = rest.split_at_mut(2 * (n - 1));
+            let other_pos = pos[..i].iter().chain(&pos[i + 1..n]);
+            for (slot, q) in others.chunks_exact_mut(2).zip(other_pos) {
+                slot[0] = (q[0] - p[0]) as f32;
+                slot[1] = (q[1] - p[1]) as f32;
             }
-            for (j, v) in vel[..n].iter().enumerate() {
-                if j != i && j >= a {
-                    put(v[0]);
-                    put(v[1]);
-                }
+            let goods = (a..n).filter(|&j| j != i).map(|j| vel[j]);
+            for (slot, v) in good_vel.chunks_exact_mut(2).zip(goods) {
+                slot[0] = v[0] as f32;
+                slot[1] = v[1] as f32;
             }
         }
     }

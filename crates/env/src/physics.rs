@@ -12,6 +12,9 @@
 /// scale and is skipped (exp(−40) ≈ 4e-18).
 pub const CONTACT_CUTOFF_MARGINS: f64 = 40.0;
 
+/// Up to this many bodies, contacts are found by scanning all pairs.
+pub const CONTACT_SCAN_MAX: usize = 32;
+
 /// Structure-of-arrays rigid discs.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Bodies {
@@ -151,7 +154,8 @@ pub fn add_contact_forces(
     strength: f64,
 ) {
     let max_r = bodies.radius.iter().cloned().fold(0.0, f64::max);
-    let cutoff = 2.0 * max_r + CONTACT_CUTOFF_MARGINS * margin;
+    let reach = CONTACT_CUTOFF_MARGINS * margin;
+    let cutoff = 2.0 * max_r + reach;
     let Bodies {
         pos,
         radius,
@@ -160,27 +164,41 @@ pub fn add_contact_forces(
         force,
         ..
     } = bodies;
-    sweep.for_each_pair(
-        pos,
-        cutoff,
-        |i| collide[i],
-        |i, j, dx, dy, d2| {
-            let dist_min = radius[i] + radius[j];
-            let dist = d2.sqrt();
-            if dist > dist_min + CONTACT_CUTOFF_MARGINS * margin {
-                return;
+    let mut apply = |i: usize, j: usize, dx: f64, dy: f64, d2: f64| {
+        let dist_min = radius[i] + radius[j];
+        if d2 > (dist_min + reach) * (dist_min + reach) {
+            return;
+        }
+        let dist = d2.sqrt();
+        let f = contact_force([dx, dy], dist, dist_min, margin, strength);
+        if movable[i] {
+            force[i][0] += f[0];
+            force[i][1] += f[1];
+        }
+        if movable[j] {
+            force[j][0] -= f[0];
+            force[j][1] -= f[1];
+        }
+    };
+    let n = pos.len();
+    if n <= CONTACT_SCAN_MAX {
+        // Small worlds: scan all pairs in index order (as mpe2 does); faster than sorting.
+        for i in 0..n {
+            if !collide[i] {
+                continue;
             }
-            let f = contact_force([dx, dy], dist, dist_min, margin, strength);
-            if movable[i] {
-                force[i][0] += f[0];
-                force[i][1] += f[1];
+            for j in i + 1..n {
+                if !collide[j] || !(movable[i] || movable[j]) {
+                    continue;
+                }
+                let dx = pos[i][0] - pos[j][0];
+                let dy = pos[i][1] - pos[j][1];
+                apply(i, j, dx, dy, dx * dx + dy * dy);
             }
-            if movable[j] {
-                force[j][0] -= f[0];
-                force[j][1] -= f[1];
-            }
-        },
-    );
+        }
+    } else {
+        sweep.for_each_pair(pos, cutoff, |i| collide[i], apply);
+    }
 }
 
 /// Scales `v` down to `max_speed` if it is faster (MPE's speed clamp).
