@@ -85,6 +85,14 @@ fn check(envs: usize, seconds: f64) -> Result<()> {
     Ok(())
 }
 
+/// 64 pre-drawn joint actions of `len` discrete actions each, cycled by the benchmarks.
+fn action_pool(len: usize) -> Vec<Vec<u8>> {
+    let mut rng = stream(0, Stream::Policy);
+    (0..64)
+        .map(|_| (0..len).map(|_| rng.random_range(0..5u8)).collect())
+        .collect()
+}
+
 /// Steps `step()` repeatedly for about `seconds`; returns calls per second.
 fn time_loop(seconds: f64, mut step: impl FnMut(usize) -> Result<()>) -> Result<f64> {
     // Warm up (allocation, caches, thread pool).
@@ -103,11 +111,7 @@ fn time_loop(seconds: f64, mut step: impl FnMut(usize) -> Result<()>) -> Result<
 fn bench_env(a: &EnvBench) -> Result<()> {
     check(a.envs, a.seconds)?;
     let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
-    let n = cfg.uavs;
-    let mut rng = stream(0, Stream::Policy);
-    let pool: Vec<Vec<u8>> = (0..64)
-        .map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect())
-        .collect();
+    let pool = action_pool(a.envs * cfg.uavs);
     let mut rates = vec![];
     for parallel in [false, true] {
         let mut batch = BatchEnv::new(&cfg, a.envs, 0, parallel)?;
@@ -141,10 +145,7 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
     };
     let proto = MpeTag::new(cfg.clone())?;
     let n = proto.n_agents();
-    let mut rng = stream(0, Stream::Policy);
-    let pool: Vec<Vec<u8>> = (0..64)
-        .map(|_| (0..a.envs * n).map(|_| rng.random_range(0..5u8)).collect())
-        .collect();
+    let pool = action_pool(a.envs * n);
     let mut rates = vec![];
     for parallel in [false, true] {
         let mut envs: Vec<MpeTag> = (0..a.envs)
