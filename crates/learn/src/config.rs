@@ -1,0 +1,210 @@
+//! Training configuration: one struct, every field documented, defaults from the spec
+//! (A38–A42, §4.5, §4.7). `configs/algo/<algo>.toml` holds one commented file per algorithm;
+//! `--set key=value` overrides single keys. Unknown keys and out-of-range values are
+//! rejected with the field's name.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{LearnError, Result};
+
+/// The learning algorithms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algo {
+    /// Independent DQN with individual rewards (no mixer).
+    Idqn,
+    /// VDN: `Q_tot = Σ_i Q_i`, team reward.
+    Vdn,
+    /// QMIX: monotonic hypernetwork mixer on the global state, team reward.
+    Qmix,
+}
+
+impl Algo {
+    /// The algorithm's name as in configs and run directories.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Idqn => "idqn",
+            Algo::Vdn => "vdn",
+            Algo::Qmix => "qmix",
+        }
+    }
+}
+
+/// Everything a training run needs (see the module doc).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Algorithm: `idqn`, `vdn` or `qmix`.
+    pub algo: Algo,
+    /// Scenario id or TOML path (default the paper's main scenario).
+    pub scenario: String,
+    /// Training episodes (paper Table 2: 2000).
+    pub episodes: usize,
+    /// Master seed: env resets, exploration, replay sampling and network init derive from it.
+    pub seed: u64,
+    /// Adam learning rate (Table 2: 1e-3).
+    pub lr: f64,
+    /// Discount γ (Table 2: 0.9).
+    pub gamma: f64,
+    /// Minibatch size in transitions (Table 2: 64).
+    pub batch_size: usize,
+    /// Replay capacity in transitions (NCC demo: 1e5).
+    pub buffer_size: usize,
+    /// Transitions collected before the first update (A38: 2000).
+    pub warmup: usize,
+    /// One update every this many environment steps (A38: 1; 2–4 for speed).
+    pub train_every: usize,
+    /// Global gradient-norm clip (A38: 10).
+    pub grad_clip: f64,
+    /// Hidden width of the agent network (spec §4.7: 64).
+    pub hidden: usize,
+    /// ε-greedy: initial exploration rate.
+    pub eps_start: f64,
+    /// ε-greedy: final exploration rate (A38: 0.05).
+    pub eps_end: f64,
+    /// ε-greedy: episodes of linear decay (A38: 1000).
+    pub eps_episodes: usize,
+    /// Hard target-network copy every this many episodes (A38: 20).
+    pub target_update_episodes: usize,
+    /// Double-Q targets (pymarl); false = the NCC demo's plain max.
+    pub double_q: bool,
+    /// QMIX: mixing embedding width (pymarl: 32).
+    pub qmix_embed: usize,
+    /// QMIX: hypernetwork hidden width (pymarl: 64).
+    pub qmix_hyper: usize,
+    /// Greedy evaluation every this many training episodes (A40: 50).
+    pub eval_every: usize,
+    /// Episodes per periodic evaluation (A40: 20, fixed seeds).
+    pub eval_episodes: usize,
+    /// Episodes of the final greedy evaluation (A40: 200).
+    pub final_eval_episodes: usize,
+    /// Checkpoint every this many episodes (0 = only at the end).
+    pub checkpoint_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Vdn,
+            scenario: "s2-simple-v0".into(),
+            episodes: 2000,
+            seed: 0,
+            lr: 1e-3,
+            gamma: 0.9,
+            batch_size: 64,
+            buffer_size: 100_000,
+            warmup: 2000,
+            train_every: 1,
+            grad_clip: 10.0,
+            hidden: 64,
+            eps_start: 1.0,
+            eps_end: 0.05,
+            eps_episodes: 1000,
+            target_update_episodes: 20,
+            double_q: true,
+            qmix_embed: 32,
+            qmix_hyper: 64,
+            eval_every: 50,
+            eval_episodes: 20,
+            final_eval_episodes: 200,
+            checkpoint_every: 100,
+        }
+    }
+}
+
+fn bad(field: &str, value: impl std::fmt::Display, allowed: &str) -> LearnError {
+    LearnError::InvalidConfig {
+        field: field.into(),
+        value: value.to_string(),
+        allowed: allowed.into(),
+    }
+}
+
+impl TrainConfig {
+    /// Parses TOML (unknown keys rejected) and validates.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let c: TrainConfig = toml::from_str(text).map_err(|e| LearnError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The configuration as TOML (`config.resolved.toml`).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a TrainConfig always serialises")
+    }
+
+    /// Applies `key=value` overrides, then validates.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Self> {
+        let mut doc: toml::Table =
+            toml::from_str(&self.to_toml_string()).map_err(|e| LearnError::Parse(e.to_string()))?;
+        for o in overrides {
+            let (key, raw) = o
+                .split_once('=')
+                .ok_or_else(|| bad("--set", o, "KEY=VALUE"))?;
+            if !doc.contains_key(key) {
+                return Err(bad(
+                    key,
+                    raw,
+                    "a key of the training config (see configs/algo/*.toml)",
+                ));
+            }
+            let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+                Ok(t) => t["v"].clone(),
+                Err(_) => toml::Value::String(raw.to_string()),
+            };
+            doc.insert(key.to_string(), value);
+        }
+        Self::from_toml_str(&toml::to_string(&doc).map_err(|e| LearnError::Parse(e.to_string()))?)
+    }
+
+    /// Checks every value; the error names the field and the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |f: &str, v: usize| {
+            if v >= 1 {
+                Ok(())
+            } else {
+                Err(bad(f, v, "an integer >= 1"))
+            }
+        };
+        pos("episodes", self.episodes)?;
+        pos("batch_size", self.batch_size)?;
+        pos("buffer_size", self.buffer_size)?;
+        pos("train_every", self.train_every)?;
+        pos("hidden", self.hidden)?;
+        pos("target_update_episodes", self.target_update_episodes)?;
+        pos("qmix_embed", self.qmix_embed)?;
+        pos("qmix_hyper", self.qmix_hyper)?;
+        pos("eval_every", self.eval_every)?;
+        pos("final_eval_episodes", self.final_eval_episodes)?;
+        if !(self.lr > 0.0 && self.lr < 1.0) {
+            return Err(bad("lr", self.lr, "a number in (0, 1)"));
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return Err(bad("gamma", self.gamma, "a number in [0, 1)"));
+        }
+        if !(self.grad_clip > 0.0) {
+            return Err(bad("grad_clip", self.grad_clip, "a number > 0"));
+        }
+        for (f, v) in [("eps_start", self.eps_start), ("eps_end", self.eps_end)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(bad(f, v, "a number in [0, 1]"));
+            }
+        }
+        if self.warmup < self.batch_size {
+            return Err(bad("warmup", self.warmup, "an integer >= batch_size"));
+        }
+        if self.buffer_size < self.warmup {
+            return Err(bad("buffer_size", self.buffer_size, "an integer >= warmup"));
+        }
+        Ok(())
+    }
+
+    /// ε of the ε-greedy schedule at training episode `episode` (0-based): linear decay.
+    pub fn epsilon(&self, episode: usize) -> f64 {
+        if self.eps_episodes == 0 {
+            return self.eps_end;
+        }
+        let f = (episode as f64 / self.eps_episodes as f64).min(1.0);
+        self.eps_start + f * (self.eps_end - self.eps_start)
+    }
+}

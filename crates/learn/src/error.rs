@@ -1,0 +1,43 @@
+//! Errors of the learning crate.
+
+use thiserror::Error;
+
+/// What can go wrong when configuring or running training.
+#[derive(Debug, Error)]
+pub enum LearnError {
+    /// A configuration value is out of range.
+    #[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+    InvalidConfig {
+        /// The key.
+        field: String,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        allowed: String,
+    },
+    /// A config file could not be parsed.
+    #[error("cannot parse training config: {0}")]
+    Parse(String),
+    /// The environment refused something.
+    #[error(transparent)]
+    Env(#[from] roundup_env::EnvError),
+    /// Reading or writing the run directory failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A checkpoint or run directory is not what was expected.
+    #[error("bad run directory {path}: {detail}")]
+    BadRun {
+        /// The directory.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+/// Shorthand.
+pub type Result<T> = std::result::Result<T, LearnError>;

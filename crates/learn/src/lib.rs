@@ -1,0 +1,21 @@
+//! # roundup-learn
+//!
+//! Multi-agent reinforcement learning for the roundup simulator, on burn (flex CPU backend
+//! by default, chosen at run time through the `Device`).
+//!
+//! * [`nn`]: building blocks (MLP, seeded init, polyak updates, global-norm clipping,
+//!   Gumbel-softmax ST, Gaussian KL).
+//! * [`replay`]: the replay buffer.
+//! * [`q_learning`]: IDQN / VDN / QMIX as one learner with a pluggable mixer.
+//! * [`trainer`]: the training loop, evaluation and the run directory.
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod error;
+pub mod metrics;
+pub mod nn;
+pub mod q_learning;
+pub mod replay;
+
+pub use config::{Algo, TrainConfig};
+pub use error::{LearnError, Result};

@@ -1,0 +1,222 @@
+//! Small building blocks on burn: an MLP, seeded Xavier initialisation, polyak (soft) and
+//! hard target updates, global-norm gradient clipping, straight-through Gumbel-softmax and
+//! the Gaussian KL. Everything else (autodiff, LSTM, optimisers) is burn's own.
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::nn::{Linear, LinearConfig};
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::TensorData;
+use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::NormalStream;
+
+/// A ReLU MLP: `in → hidden… → out` (no activation on the output).
+#[derive(Module, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    /// An MLP with the given layer widths, e.g. `[53, 64, 64, 5]`.
+    pub fn new(widths: &[usize], device: &Device) -> Self {
+        let layers = widths
+            .windows(2)
+            .map(|w| LinearConfig::new(w[0], w[1]).init(device))
+            .collect();
+        Self { layers }
+    }
+
+    /// Forward pass over rows `[R, in] → [R, out]`.
+    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter().enumerate() {
+            x = l.forward(x);
+            if i < last {
+                x = relu(x);
+            }
+        }
+        x
+    }
+}
+
+struct XavierInit {
+    normal: NormalStream,
+}
+
+impl ModuleMapper for XavierInit {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.map(|t| {
+            let dims = t.dims();
+            let device = t.device();
+            let require_grad = t.is_require_grad();
+            let numel: usize = dims.iter().product();
+            let values: Vec<f32> = if D >= 2 {
+                // Linear weights are stored [fan_in, fan_out].
+                let std = (2.0 / (dims[0] + dims[D - 1]) as f64).sqrt();
+                (0..numel)
+                    .map(|_| (std * self.normal.sample()) as f32)
+                    .collect()
+            } else {
+                vec![0.0; numel]
+            };
+            Tensor::<D>::from_data(TensorData::new(values, dims.to_vec()), &device)
+                .set_require_grad(require_grad)
+        })
+    }
+}
+
+/// Re-initialises every weight with Xavier-normal values and every bias with zeros, drawn
+/// from `rng` (so initialisation is reproducible and independent of burn's global seed).
+pub fn xavier_init<M: Module>(module: M, rng: ChaCha8Rng) -> M {
+    module.map(&mut XavierInit {
+        normal: NormalStream::new(rng),
+    })
+}
+
+struct Flatten {
+    out: Vec<Tensor<1>>,
+}
+
+impl ModuleVisitor for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let n: usize = t.dims().iter().product();
+        self.out.push(t.reshape([n]));
+    }
+}
+
+/// All float parameters of `module`, flattened, in visiting order.
+pub fn flat_params<M: Module>(module: &M) -> Vec<Tensor<1>> {
+    let mut v = Flatten { out: vec![] };
+    module.visit(&mut v);
+    v.out
+}
+
+struct Polyak {
+    source: std::vec::IntoIter<Tensor<1>>,
+    tau: f64,
+}
+
+impl ModuleMapper for Polyak {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let src = self
+            .source
+            .next()
+            .expect("polyak: modules of the same structure");
+        let tau = self.tau;
+        param.map(|t| {
+            let shape = t.shape();
+            t.mul_scalar(1.0 - tau)
+                .add(src.reshape(shape).mul_scalar(tau))
+                .detach()
+        })
+    }
+}
+
+/// Soft target update `θ' ← (1 − τ)θ' + τθ` (τ = 1 is a hard copy). Both modules must have
+/// the same structure.
+pub fn soft_update<M: Module>(target: M, online: &M, tau: f64) -> M {
+    let source = flat_params(online)
+        .into_iter()
+        .map(|t| t.detach())
+        .collect::<Vec<_>>();
+    target.map(&mut Polyak {
+        source: source.into_iter(),
+        tau,
+    })
+}
+
+struct GradNorm<'a> {
+    grads: &'a GradientsParams,
+    sum_sq: f64,
+}
+
+impl ModuleVisitor for GradNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            let s: f32 = g.powf_scalar(2.0).sum().into_scalar();
+            self.sum_sq += s as f64;
+        }
+    }
+}
+
+struct GradScale<'a> {
+    grads: &'a mut GradientsParams,
+    scale: f64,
+}
+
+impl ModuleVisitor for GradScale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register::<D>(param.id, g.mul_scalar(self.scale));
+        }
+    }
+}
+
+/// Clips the gradients of `module` to a global L2 norm of at most `max_norm` (as PyTorch's
+/// `clip_grad_norm_`); returns the norm before clipping.
+pub fn clip_grad_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
+    let mut v = GradNorm { grads, sum_sq: 0.0 };
+    module.visit(&mut v);
+    let norm = v.sum_sq.sqrt();
+    if norm > max_norm && norm.is_finite() {
+        let mut s = GradScale {
+            grads,
+            scale: max_norm / (norm + 1e-6),
+        };
+        module.visit(&mut s);
+    }
+    norm
+}
+
+/// Straight-through Gumbel-softmax over the last dim: forward value `onehot(argmax(y))`,
+/// gradient of `y = softmax((logits + g)/τ)`. `gumbel` holds the noise g (pass zeros for the
+/// deterministic argmax); drawing it outside keeps runs reproducible.
+pub fn gumbel_softmax_st<const D: usize>(
+    logits: Tensor<D>,
+    gumbel: Tensor<D>,
+    tau: f64,
+) -> Tensor<D> {
+    let y = softmax((logits + gumbel).div_scalar(tau), D - 1);
+    // The maximum of each row is 1, the rest 0 (ties have probability zero with noise).
+    let hard: Tensor<D> = (y.clone() - y.clone().max_dim(D - 1))
+        .greater_equal_elem(0.0)
+        .float()
+        .detach();
+    hard - y.clone().detach() + y
+}
+
+/// Gumbel(0, 1) noise `−log(−log(U + 1e−20) + 1e−20)` of `shape`, from `rng`.
+pub fn gumbel_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+    use rand::RngExt;
+    (0..len)
+        .map(|_| {
+            let u: f64 = rng.random::<f64>();
+            (-(-(u + 1e-20).ln() + 1e-20).ln()) as f32
+        })
+        .collect()
+}
+
+/// KL(N(μ1, σ1²) ‖ N(μ2, σ2²)) summed over the last dim, from means and log-stds.
+pub fn gaussian_kl<const D: usize>(
+    mu1: Tensor<D>,
+    logstd1: Tensor<D>,
+    mu2: Tensor<D>,
+    logstd2: Tensor<D>,
+) -> Tensor<D> {
+    let var1 = logstd1.clone().mul_scalar(2.0).exp();
+    let var2 = logstd2.clone().mul_scalar(2.0).exp();
+    let diff = (mu1 - mu2).powf_scalar(2.0);
+    (logstd2 - logstd1 + (var1 + diff).div(var2.mul_scalar(2.0)) - 0.5).sum_dim(D - 1)
+}
+
+/// A `[rows, cols]` float tensor from a row-major slice.
+pub fn tensor2(values: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::<2>::from_data(TensorData::new(values.to_vec(), [rows, cols]), device)
+}
+
+/// The values of a tensor as a `Vec<f32>`.
+pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("float tensor")
+}

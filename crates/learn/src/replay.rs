@@ -1,0 +1,205 @@
+//! A FIFO replay buffer of joint transitions with the masks the algorithms need, and seeded
+//! uniform sampling. Storage is flat (structure of arrays), one row per transition.
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+/// One transition, borrowed from the environment's buffers.
+pub struct TransitionRef<'a> {
+    /// Observations `[N, obs_dim]` at t.
+    pub obs: &'a [f32],
+    /// Global state at t.
+    pub state: &'a [f32],
+    /// Communication adjacency `[N, N]` at t.
+    pub comm: &'a [u8],
+    /// Actions `[N]`.
+    pub actions: &'a [u8],
+    /// Individual rewards `[N]` (R_ex of eq. 36).
+    pub rewards: &'a [f32],
+    /// Observations at t+1.
+    pub next_obs: &'a [f32],
+    /// Global state at t+1.
+    pub next_state: &'a [f32],
+    /// Communication adjacency at t+1.
+    pub next_comm: &'a [u8],
+    /// All targets rounded up (a true terminal state; a time-out is not).
+    pub terminal: bool,
+}
+
+/// A sampled minibatch, row-major.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    /// Batch size B.
+    pub size: usize,
+    /// `[B, N, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// `[B, state_dim]`.
+    pub state: Vec<f32>,
+    /// `[B, N, N]`.
+    pub comm: Vec<f32>,
+    /// `[B, N]`.
+    pub actions: Vec<u8>,
+    /// `[B, N]`.
+    pub rewards: Vec<f32>,
+    /// `[B, N, obs_dim]`.
+    pub next_obs: Vec<f32>,
+    /// `[B, state_dim]`.
+    pub next_state: Vec<f32>,
+    /// `[B, N, N]`.
+    pub next_comm: Vec<f32>,
+    /// `[B]`, 1.0 where terminal.
+    pub terminal: Vec<f32>,
+}
+
+/// The replay buffer (see the module doc).
+#[derive(Debug, Clone)]
+pub struct ReplayBuffer {
+    capacity: usize,
+    len: usize,
+    head: usize,
+    n: usize,
+    od: usize,
+    sd: usize,
+    obs: Vec<f32>,
+    state: Vec<f32>,
+    comm: Vec<u8>,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    next_obs: Vec<f32>,
+    next_state: Vec<f32>,
+    next_comm: Vec<u8>,
+    terminal: Vec<u8>,
+}
+
+impl ReplayBuffer {
+    /// An empty buffer for `n` agents with the given observation and state sizes.
+    pub fn new(capacity: usize, n: usize, obs_dim: usize, state_dim: usize) -> Self {
+        Self {
+            capacity,
+            len: 0,
+            head: 0,
+            n,
+            od: obs_dim,
+            sd: state_dim,
+            obs: vec![0.0; capacity * n * obs_dim],
+            state: vec![0.0; capacity * state_dim],
+            comm: vec![0; capacity * n * n],
+            actions: vec![0; capacity * n],
+            rewards: vec![0.0; capacity * n],
+            next_obs: vec![0.0; capacity * n * obs_dim],
+            next_state: vec![0.0; capacity * state_dim],
+            next_comm: vec![0; capacity * n * n],
+            terminal: vec![0; capacity],
+        }
+    }
+
+    /// Number of stored transitions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is stored yet.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Appends a transition, overwriting the oldest when full.
+    pub fn push(&mut self, t: &TransitionRef<'_>) {
+        let (i, n, od, sd) = (self.head, self.n, self.od, self.sd);
+        self.obs[i * n * od..(i + 1) * n * od].copy_from_slice(t.obs);
+        self.state[i * sd..(i + 1) * sd].copy_from_slice(t.state);
+        self.comm[i * n * n..(i + 1) * n * n].copy_from_slice(t.comm);
+        self.actions[i * n..(i + 1) * n].copy_from_slice(t.actions);
+        self.rewards[i * n..(i + 1) * n].copy_from_slice(t.rewards);
+        self.next_obs[i * n * od..(i + 1) * n * od].copy_from_slice(t.next_obs);
+        self.next_state[i * sd..(i + 1) * sd].copy_from_slice(t.next_state);
+        self.next_comm[i * n * n..(i + 1) * n * n].copy_from_slice(t.next_comm);
+        self.terminal[i] = t.terminal as u8;
+        self.head = (self.head + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+
+    /// Samples `size` transitions uniformly with replacement into `out`.
+    pub fn sample_into(&self, rng: &mut ChaCha8Rng, size: usize, out: &mut Batch) {
+        let (n, od, sd) = (self.n, self.od, self.sd);
+        out.size = size;
+        for v in [
+            &mut out.obs,
+            &mut out.next_obs,
+            &mut out.state,
+            &mut out.next_state,
+            &mut out.comm,
+            &mut out.next_comm,
+            &mut out.rewards,
+            &mut out.terminal,
+        ] {
+            v.clear();
+        }
+        out.actions.clear();
+        for _ in 0..size {
+            let i = rng.random_range(0..self.len);
+            out.obs
+                .extend_from_slice(&self.obs[i * n * od..(i + 1) * n * od]);
+            out.next_obs
+                .extend_from_slice(&self.next_obs[i * n * od..(i + 1) * n * od]);
+            out.state
+                .extend_from_slice(&self.state[i * sd..(i + 1) * sd]);
+            out.next_state
+                .extend_from_slice(&self.next_state[i * sd..(i + 1) * sd]);
+            out.comm.extend(
+                self.comm[i * n * n..(i + 1) * n * n]
+                    .iter()
+                    .map(|&c| c as f32),
+            );
+            out.next_comm.extend(
+                self.next_comm[i * n * n..(i + 1) * n * n]
+                    .iter()
+                    .map(|&c| c as f32),
+            );
+            out.actions
+                .extend_from_slice(&self.actions[i * n..(i + 1) * n]);
+            out.rewards
+                .extend_from_slice(&self.rewards[i * n..(i + 1) * n]);
+            out.terminal.push(self.terminal[i] as f32);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn fifo_overwrites_the_oldest_and_sampling_is_seeded() {
+        let mut rb = ReplayBuffer::new(3, 2, 1, 1);
+        for k in 0..5u8 {
+            let obs = [k as f32, k as f32];
+            let t = TransitionRef {
+                obs: &obs,
+                state: &[k as f32],
+                comm: &[0, 1, 1, 0],
+                actions: &[k, k],
+                rewards: &[1.0, 2.0],
+                next_obs: &obs,
+                next_state: &[k as f32],
+                next_comm: &[0, 1, 1, 0],
+                terminal: k == 4,
+            };
+            rb.push(&t);
+        }
+        assert_eq!(rb.len(), 3);
+        let mut b = Batch::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        rb.sample_into(&mut rng, 50, &mut b);
+        assert!(
+            b.actions.iter().all(|&a| (2..=4).contains(&a)),
+            "only the 3 newest remain"
+        );
+        let mut b2 = Batch::default();
+        rb.sample_into(&mut ChaCha8Rng::seed_from_u64(0), 50, &mut b2);
+        assert_eq!(b.actions, b2.actions);
+        assert_eq!(b.obs.len(), 50 * 2);
+        assert_eq!(b.comm.len(), 50 * 4);
+    }
+}

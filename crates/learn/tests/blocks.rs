@@ -1,0 +1,160 @@
+//! Building blocks and learner invariants.
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roundup_learn::nn::{
+    flat_params, gaussian_kl, gumbel_softmax_st, soft_update, tensor2, to_vec, xavier_init, Mlp,
+};
+use roundup_learn::q_learning::{QLearner, QMixer};
+use roundup_learn::replay::Batch;
+use roundup_learn::{Algo, TrainConfig};
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+#[test]
+fn soft_update_moves_parameters_by_exactly_tau() {
+    let d = device();
+    let a = xavier_init(Mlp::new(&[3, 4, 2], &d), ChaCha8Rng::seed_from_u64(1));
+    let b = xavier_init(Mlp::new(&[3, 4, 2], &d), ChaCha8Rng::seed_from_u64(2));
+    let before: Vec<Vec<f32>> = flat_params(&a).into_iter().map(to_vec).collect();
+    let online: Vec<Vec<f32>> = flat_params(&b).into_iter().map(to_vec).collect();
+    let moved = soft_update(a, &b, 0.25);
+    let after: Vec<Vec<f32>> = flat_params(&moved).into_iter().map(to_vec).collect();
+    for ((x0, x1), y) in before.iter().zip(&after).zip(&online) {
+        for ((p0, p1), q) in x0.iter().zip(x1).zip(y) {
+            assert!((p1 - (0.75 * p0 + 0.25 * q)).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn gumbel_st_forward_is_one_hot_and_gradient_is_nonzero() {
+    let d = device();
+    let logits = tensor2(&[0.1, 2.0, -1.0, 0.5, 0.4, 0.3], 2, 3, &d).require_grad();
+    let noise = tensor2(&[0.0; 6], 2, 3, &d);
+    let y = gumbel_softmax_st(logits.clone(), noise, 1.0);
+    let v = to_vec(y.clone());
+    assert_eq!(v, vec![0.0, 1.0, 0.0, 1.0, 0.0, 0.0]);
+    let w = tensor2(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 2, 3, &d);
+    let grads = (y * w).sum().backward();
+    let g = to_vec(logits.grad(&grads).unwrap());
+    assert!(
+        g.iter().any(|x| x.abs() > 1e-6),
+        "straight-through gradient must flow: {g:?}"
+    );
+}
+
+#[test]
+fn gaussian_kl_of_identical_distributions_is_zero_and_positive_otherwise() {
+    let d = Device::flex();
+    let mu = tensor2(&[0.3, -1.0, 2.0], 1, 3, &d);
+    let ls = tensor2(&[0.1, -0.5, 0.0], 1, 3, &d);
+    let same: f32 = gaussian_kl(mu.clone(), ls.clone(), mu.clone(), ls.clone())
+        .sum()
+        .into_scalar();
+    assert!(same.abs() < 1e-6);
+    let other: f32 = gaussian_kl(mu.clone(), ls.clone(), mu.add_scalar(0.5), ls)
+        .sum()
+        .into_scalar();
+    assert!(other > 0.0);
+}
+
+#[test]
+fn qmix_is_monotonic_in_every_agent_value() {
+    let d = device();
+    let mixer = xavier_init(QMixer::new(4, 7, 8, 16, &d), ChaCha8Rng::seed_from_u64(3));
+    let q = Tensor::<2>::from_data(
+        TensorData::new(vec![0.5f32, -1.0, 2.0, 0.1, 1.0, 0.0, -0.3, 0.7], [2, 4]),
+        &d,
+    )
+    .require_grad();
+    let s = Tensor::<2>::from_data(
+        TensorData::new(
+            (0..14).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(),
+            [2, 7],
+        ),
+        &d,
+    );
+    let grads = mixer.forward(q.clone(), s).sum().backward();
+    let g = to_vec(q.grad(&grads).unwrap());
+    assert!(
+        g.iter().all(|&x| x >= 0.0),
+        "∂Q_tot/∂Q_i must be ≥ 0: {g:?}"
+    );
+}
+
+fn toy_batch(b: usize, n: usize, od: usize, sd: usize) -> Batch {
+    let f = |len: usize, k: f32| {
+        (0..len)
+            .map(|i| ((i as f32 + k) * 0.13).sin())
+            .collect::<Vec<f32>>()
+    };
+    Batch {
+        size: b,
+        obs: f(b * n * od, 0.0),
+        state: f(b * sd, 1.0),
+        comm: vec![1.0; b * n * n],
+        actions: (0..b * n).map(|i| (i % 5) as u8).collect(),
+        rewards: f(b * n, 2.0),
+        next_obs: f(b * n * od, 3.0),
+        next_state: f(b * sd, 4.0),
+        next_comm: vec![1.0; b * n * n],
+        terminal: (0..b).map(|i| (i % 7 == 0) as u8 as f32).collect(),
+    }
+}
+
+#[test]
+fn every_value_learner_takes_finite_steps_that_lower_the_loss() {
+    for algo in [Algo::Idqn, Algo::Vdn, Algo::Qmix] {
+        let cfg = TrainConfig {
+            algo,
+            ..Default::default()
+        };
+        let mut l = QLearner::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0));
+        let batch = toy_batch(32, 6, 47, 41);
+        let first = l.update(&batch).get("losses/td").unwrap();
+        let mut last = first;
+        for _ in 0..30 {
+            last = l.update(&batch).get("losses/td").unwrap();
+            assert!(last.is_finite(), "{algo:?}");
+        }
+        assert!(
+            last < first,
+            "{algo:?}: loss {first} -> {last} on a fixed batch"
+        );
+        let mut acts = [0u8; 6];
+        l.act(
+            &batch.obs[..6 * 47],
+            0.0,
+            &mut ChaCha8Rng::seed_from_u64(1),
+            &mut acts,
+        );
+        assert!(acts.iter().all(|&a| a < 5));
+    }
+}
+
+#[test]
+fn bad_training_configs_name_the_field() {
+    let e = TrainConfig::from_toml_str("gamma = 1.5")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`gamma`") && e.contains("[0, 1)"), "{e}");
+    let e = TrainConfig::from_toml_str("lr_actor = 0.1")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unknown field"), "{e}");
+    let e = TrainConfig::default()
+        .with_overrides(&["batch_size=0".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`batch_size`"), "{e}");
+    let e = TrainConfig::default()
+        .with_overrides(&["nope=1".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`nope`"), "{e}");
+}
