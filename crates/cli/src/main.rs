@@ -5,6 +5,7 @@ mod bench;
 mod calibrate;
 mod render;
 mod simulate;
+mod train;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -27,6 +28,10 @@ enum Command {
     },
     /// Play episodes with a scripted team and report success rate, steps and return.
     Simulate(simulate::SimulateArgs),
+    /// Train a learner (idqn, vdn, qmix) and write a run directory.
+    Train(train::TrainArgs),
+    /// Greedy evaluation of a trained run.
+    Eval(train::EvalArgs),
     /// Print the calibration tables of docs/env.md (scripted teams, before/after calibration).
     Calibrate(calibrate::CalibrateArgs),
     /// Benchmarks with side-by-side figures.
@@ -40,6 +45,8 @@ fn main() {
         Command::Scenarios { show } => simulate::scenarios(show.as_deref()),
         Command::Simulate(args) => simulate::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Train(args) => train::run_train(&args),
+        Command::Eval(args) => train::run_eval(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     if let Err(e) = result {

@@ -182,7 +182,7 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&self.gamma) {
             return Err(bad("gamma", self.gamma, "a number in [0, 1)"));
         }
-        if !(self.grad_clip > 0.0) {
+        if self.grad_clip.is_nan() || self.grad_clip <= 0.0 {
             return Err(bad("grad_clip", self.grad_clip, "a number > 0"));
         }
         for (f, v) in [("eps_start", self.eps_start), ("eps_end", self.eps_end)] {

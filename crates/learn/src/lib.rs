@@ -16,6 +16,15 @@ pub mod metrics;
 pub mod nn;
 pub mod q_learning;
 pub mod replay;
+pub mod run;
+pub mod trainer;
 
 pub use config::{Algo, TrainConfig};
 pub use error::{LearnError, Result};
+
+pub use burn::prelude::Device;
+
+/// The default training device: burn's flex CPU backend with autodiff.
+pub fn cpu_device() -> Device {
+    Device::flex().autodiff()
+}

@@ -232,4 +232,11 @@ impl QLearner {
     pub fn nets(&self) -> &QNets {
         &self.nets
     }
+
+    /// Replaces the online (and target) networks, e.g. with loaded weights.
+    pub fn set_nets(&mut self, nets: QNets) {
+        self.target = soft_update(self.target.clone(), &nets, 1.0);
+        self.acting = nets.valid();
+        self.nets = nets;
+    }
 }

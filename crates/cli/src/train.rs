@@ -1,0 +1,172 @@
+//! `roundup train` and `roundup eval`.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use roundup_env::registry;
+use roundup_learn::q_learning::QLearner;
+use roundup_learn::run::read_run;
+use roundup_learn::trainer::{evaluate, load_weights, train};
+use roundup_learn::{Algo, TrainConfig};
+use std::path::PathBuf;
+
+/// Arguments of `roundup train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Algorithm: idqn, vdn or qmix.
+    #[arg(long, default_value = "vdn")]
+    pub algo: String,
+    /// Scenario id or `.toml` path.
+    #[arg(long, default_value = "s2-simple-v0")]
+    pub scenario: String,
+    /// Training episodes (overrides the config).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Master seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Training config file (default: configs/algo/<algo>.toml when present, else built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Parent directory of the run directory.
+    #[arg(long, default_value = "runs")]
+    pub out: PathBuf,
+    /// Override a training-config key, e.g. `--set train_every=4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Finish with one JSON line (the run summary).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `roundup eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A run directory written by `roundup train`.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Greedy evaluation episodes (fixed evaluation seeds).
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    /// Finish with one JSON line: success_rate, mean_steps, mean_return.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn algo_of(name: &str) -> Result<Algo> {
+    Ok(match name {
+        "idqn" => Algo::Idqn,
+        "vdn" => Algo::Vdn,
+        "qmix" => Algo::Qmix,
+        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix; commnet, ncc_vdn, maddpg and hccl are not implemented yet)"),
+    })
+}
+
+fn device() -> roundup_learn::Device {
+    roundup_learn::cpu_device()
+}
+
+/// `roundup train`.
+pub fn run_train(a: &TrainArgs) -> Result<()> {
+    let algo = algo_of(&a.algo)?;
+    let default_file = PathBuf::from(format!("configs/algo/{}.toml", algo.name()));
+    let mut cfg = match (&a.config, default_file.exists()) {
+        (Some(p), _) => TrainConfig::from_toml_str(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        )?,
+        (None, true) => TrainConfig::from_toml_str(&std::fs::read_to_string(&default_file)?)?,
+        (None, false) => TrainConfig::default(),
+    };
+    cfg.algo = algo;
+    cfg.scenario = a.scenario.clone();
+    if let Some(e) = a.episodes {
+        cfg.episodes = e;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    let cfg = cfg.with_overrides(&a.overrides)?;
+    let scenario = registry::roundup_scenario(&cfg.scenario)?;
+    let command_line = std::env::args().collect::<Vec<_>>().join(" ");
+    let bar = ProgressBar::new(cfg.episodes as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}  [{elapsed} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let summary = train(
+        &cfg,
+        &scenario,
+        &a.out,
+        &command_line,
+        &device(),
+        &mut |p| {
+            bar.set_position(p.episode as u64);
+            bar.set_message(format!(
+                "success {:.2}  {:.0} steps/s",
+                p.success_rate, p.sps
+            ));
+        },
+    )?;
+    bar.finish_and_clear();
+    let ev = &summary.final_eval;
+    println!("run           {}", summary.run_dir.display());
+    println!("algo          {}", summary.algo);
+    println!("episodes      {}", summary.episodes);
+    println!(
+        "final eval    success {:.3} over {} episodes, mean steps {}, mean return {:.2}",
+        ev.success_rate,
+        ev.episodes,
+        ev.mean_steps
+            .map(|s| format!("{s:.1}"))
+            .unwrap_or("–".into()),
+        ev.mean_return
+    );
+    println!(
+        "train success {:.3} (last 100 episodes)",
+        summary.train_success_last100
+    );
+    println!(
+        "wall_s        {:.1}  ({} env steps, {} updates)",
+        summary.wall_s, summary.env_steps, summary.updates
+    );
+    if a.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    }
+    Ok(())
+}
+
+/// `roundup eval`.
+pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes must be >= 1");
+    }
+    let (cfg, scenario) = read_run(&a.run)?;
+    let probe = roundup_env::RoundupEnv::new(scenario.clone())?;
+    let d = device();
+    let mut learner = QLearner::new(
+        &cfg,
+        probe.n_uavs(),
+        probe.obs_dim(),
+        probe.state_dim(),
+        &d,
+        roundup_env::rng::stream(0, roundup_env::rng::Stream::Policy),
+    );
+    load_weights(&mut learner, &a.run.join("model.safetensors"))?;
+    let ev = evaluate(&learner, &scenario, a.episodes)?;
+    println!("run           {}", a.run.display());
+    println!("success_rate  {:.3}", ev.success_rate);
+    println!(
+        "mean_steps    {}",
+        ev.mean_steps
+            .map(|s| format!("{s:.1}"))
+            .unwrap_or("–".into())
+    );
+    println!("mean_return   {:.2}", ev.mean_return);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"run": a.run, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return})
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! A tiny end-to-end training run of every value learner: the run directory has every file,
+//! metrics use the stable names, and reloaded weights reproduce the final evaluation.
+
+use roundup_env::registry::roundup_scenario;
+use roundup_learn::q_learning::QLearner;
+use roundup_learn::run::read_run;
+use roundup_learn::trainer::{evaluate, load_weights, train};
+use roundup_learn::{cpu_device, Algo, TrainConfig};
+
+#[test]
+fn tiny_runs_write_a_complete_run_directory_and_reload() {
+    let root = std::env::temp_dir().join(format!("roundup-smoke-{}", std::process::id()));
+    let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
+    scenario.max_steps = 30;
+    for algo in [Algo::Idqn, Algo::Vdn, Algo::Qmix] {
+        let cfg = TrainConfig {
+            algo,
+            episodes: 4,
+            warmup: 40,
+            batch_size: 16,
+            buffer_size: 1000,
+            eval_every: 2,
+            eval_episodes: 2,
+            final_eval_episodes: 3,
+            checkpoint_every: 2,
+            target_update_episodes: 2,
+            ..Default::default()
+        };
+        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {}).unwrap();
+        assert_eq!(
+            s.env_steps,
+            4 * 30,
+            "{algo:?}: nothing is captured in 30 steps"
+        );
+        assert!(s.updates > 50, "{algo:?}: {} updates", s.updates);
+        for f in [
+            "config.resolved.toml",
+            "scenario.resolved.toml",
+            "meta.json",
+            "metrics.csv",
+            "eval.jsonl",
+            "model.safetensors",
+            "summary.json",
+        ] {
+            assert!(s.run_dir.join(f).exists(), "{algo:?}: {f} missing");
+        }
+        let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+        assert!(csv.starts_with("env_step,episode,name,value"));
+        for name in [
+            "charts/success_rate",
+            "charts/episode_return",
+            "losses/td",
+            "eval/success_rate",
+            "rewards/dist",
+        ] {
+            assert!(csv.contains(name), "{algo:?}: metric {name} missing");
+        }
+        let evals = std::fs::read_to_string(s.run_dir.join("eval.jsonl")).unwrap();
+        assert_eq!(
+            evals.lines().count(),
+            3,
+            "two periodic evaluations and the final one"
+        );
+        // Reload the weights into a fresh learner: the final evaluation is reproduced exactly.
+        let (cfg2, scen2) = read_run(&s.run_dir).unwrap();
+        assert_eq!(cfg2, cfg);
+        let mut fresh = QLearner::new(
+            &cfg2,
+            6,
+            47,
+            41,
+            &cpu_device(),
+            roundup_env::rng::stream(99, roundup_env::rng::Stream::Policy),
+        );
+        load_weights(&mut fresh, &s.run_dir.join("model.safetensors")).unwrap();
+        let ev = evaluate(&fresh, &scen2, 3).unwrap();
+        assert_eq!(ev, s.final_eval, "{algo:?}");
+    }
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn shipped_algo_configs_parse() {
+    for a in ["idqn", "vdn", "qmix"] {
+        let p = format!("{}/../../configs/algo/{a}.toml", env!("CARGO_MANIFEST_DIR"));
+        let c = TrainConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        assert_eq!(c.algo.name(), a);
+        assert_eq!(
+            c,
+            TrainConfig {
+                algo: c.algo,
+                ..Default::default()
+            },
+            "{a}.toml must restate the defaults"
+        );
+    }
+}
