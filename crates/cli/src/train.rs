@@ -13,7 +13,7 @@ use std::path::PathBuf;
 /// Arguments of `roundup train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Algorithm: idqn, vdn or qmix.
+    /// Algorithm: idqn, vdn, qmix or commnet.
     #[arg(long, default_value = "vdn")]
     pub algo: String,
     /// Scenario id or `.toml` path.
@@ -58,7 +58,8 @@ fn algo_of(name: &str) -> Result<Algo> {
         "idqn" => Algo::Idqn,
         "vdn" => Algo::Vdn,
         "qmix" => Algo::Qmix,
-        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix; commnet, ncc_vdn, maddpg and hccl are not implemented yet)"),
+        "commnet" => Algo::CommNet,
+        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix, commnet; ncc_vdn, maddpg and hccl are not implemented yet)"),
     })
 }
 

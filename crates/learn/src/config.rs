@@ -17,6 +17,9 @@ pub enum Algo {
     Vdn,
     /// QMIX: monotonic hypernetwork mixer on the global state, team reward.
     Qmix,
+    /// CommNet agents (mean of the neighbours' hidden states), trained like IDQN.
+    #[serde(rename = "commnet")]
+    CommNet,
 }
 
 impl Algo {
@@ -26,6 +29,7 @@ impl Algo {
             Algo::Idqn => "idqn",
             Algo::Vdn => "vdn",
             Algo::Qmix => "qmix",
+            Algo::CommNet => "commnet",
         }
     }
 }
@@ -34,7 +38,7 @@ impl Algo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Algorithm: `idqn`, `vdn` or `qmix`.
+    /// Algorithm: `idqn`, `vdn`, `qmix` or `commnet`.
     pub algo: Algo,
     /// Scenario id or TOML path (default the paper's main scenario).
     pub scenario: String,
@@ -68,6 +72,8 @@ pub struct TrainConfig {
     pub target_update_episodes: usize,
     /// Double-Q targets (pymarl); false = the NCC demo's plain max.
     pub double_q: bool,
+    /// CommNet: communication rounds (spec §4.7: 2).
+    pub commnet_rounds: usize,
     /// QMIX: mixing embedding width (pymarl: 32).
     pub qmix_embed: usize,
     /// QMIX: hypernetwork hidden width (pymarl: 64).
@@ -102,6 +108,7 @@ impl Default for TrainConfig {
             eps_episodes: 1000,
             target_update_episodes: 20,
             double_q: true,
+            commnet_rounds: 2,
             qmix_embed: 32,
             qmix_hyper: 64,
             eval_every: 50,

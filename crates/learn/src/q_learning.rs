@@ -1,7 +1,9 @@
 //! The value-based learner: IDQN, VDN and QMIX are three configurations of one learner
 //! with a pluggable mixer (as EPyMARL composes them). Spec §4.7, pymarl `q_learner.py`.
 //!
-//! * Agent network (parameters shared across UAVs): `x_i = [o_i; onehot(i)] → 64 → 64 → 5`.
+//! * Agent network (parameters shared across UAVs, input `x_i = [o_i; onehot(i)]`): an MLP
+//!   `→ 64 → 64 → 5`, or CommNet (spec §4.7: `h⁰ = ReLU(W₀x)`, two rounds of
+//!   `hˡ_i = tanh(W_H hˡ⁻¹_i + W_C mean_{j∈N(i)} hˡ⁻¹_j)` over the comm neighbours, `Q = W_Q h²`).
 //! * Mixer: none (IDQN: one TD error per agent, individual rewards), VDN (`Q_tot = Σ_i Q_i`,
 //!   team reward `Σ_i R_ex_i`, A42) or QMIX (pymarl hypernetwork mixer on the global state).
 //! * Targets: double-Q (`argmax` from the online net, value from the target net), hard copy
@@ -12,7 +14,7 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::activation::elu;
+use burn::tensor::activation::{elu, relu, tanh};
 use burn::tensor::{Int, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -61,11 +63,78 @@ impl QMixer {
     }
 }
 
+/// CommNet (Sukhbaatar et al. 2016) as in the NCC demo: communication by averaging the
+/// hidden states of the UAVs in comm range, two rounds.
+#[derive(Module, Debug)]
+pub struct CommNet {
+    encoder: Linear,
+    self_w: Vec<Linear>,
+    comm_w: Vec<Linear>,
+    head: Linear,
+}
+
+impl CommNet {
+    /// A CommNet with `rounds` communication rounds.
+    pub fn new(input: usize, hidden: usize, rounds: usize, device: &Device) -> Self {
+        Self {
+            encoder: LinearConfig::new(input, hidden).init(device),
+            self_w: (0..rounds)
+                .map(|_| LinearConfig::new(hidden, hidden).init(device))
+                .collect(),
+            comm_w: (0..rounds)
+                .map(|_| {
+                    LinearConfig::new(hidden, hidden)
+                        .with_bias(false)
+                        .init(device)
+                })
+                .collect(),
+            head: LinearConfig::new(hidden, roundup_env::N_ACTIONS).init(device),
+        }
+    }
+
+    /// Q-values `[B·N, 5]` from inputs `[B·N, in]` and comm adjacency `[B, N, N]` (0/1, no self).
+    pub fn forward(&self, x: Tensor<2>, comm: Tensor<3>) -> Tensor<2> {
+        let [b, n, _] = comm.dims();
+        // Row-normalised adjacency: the mean over neighbours (0 for a UAV with none).
+        let degree = comm.clone().sum_dim(2).clamp_min(1.0);
+        let mean = comm.div(degree);
+        let mut h = relu(self.encoder.forward(x));
+        let width = h.dims()[1];
+        for (ws, wc) in self.self_w.iter().zip(&self.comm_w) {
+            let c: Tensor<2> = mean
+                .clone()
+                .matmul(h.clone().reshape([b, n, width]))
+                .reshape([b * n, width]);
+            h = tanh(ws.forward(h) + wc.forward(c));
+        }
+        self.head.forward(h)
+    }
+}
+
+/// The agent network: a plain MLP or CommNet.
+#[derive(Module, Debug)]
+pub enum AgentNet {
+    /// Independent MLP per agent (shared weights).
+    Mlp(Mlp),
+    /// CommNet over the comm graph.
+    CommNet(CommNet),
+}
+
+impl AgentNet {
+    /// Q-values `[B·N, 5]`; `comm` is only read by CommNet.
+    pub fn forward(&self, x: Tensor<2>, comm: impl FnOnce() -> Tensor<3>) -> Tensor<2> {
+        match self {
+            AgentNet::Mlp(m) => m.forward(x),
+            AgentNet::CommNet(c) => c.forward(x, comm()),
+        }
+    }
+}
+
 /// The trainable networks of the learner.
 #[derive(Module, Debug)]
 pub struct QNets {
     /// Shared agent network.
-    pub agent: Mlp,
+    pub agent: AgentNet,
     /// QMIX mixer (absent for IDQN and VDN).
     pub mixer: Option<QMixer>,
 }
@@ -83,6 +152,10 @@ pub struct QLearner {
     optim: ModuleOptimizer,
     /// Gradient steps taken.
     pub updates: u64,
+}
+
+fn comm_tensor(comm: &[f32], b: usize, n: usize, device: &Device) -> Tensor<3> {
+    Tensor::<3>::from_data(TensorData::new(comm.to_vec(), [b, n, n]), device)
 }
 
 fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
@@ -107,10 +180,16 @@ impl QLearner {
         let h = cfg.hidden;
         let mixer = (cfg.algo == Algo::Qmix)
             .then(|| QMixer::new(n, state_dim, cfg.qmix_embed, cfg.qmix_hyper, device));
-        let nets = QNets {
-            agent: Mlp::new(&[obs_dim + n, h, h, roundup_env::N_ACTIONS], device),
-            mixer,
+        let agent = match cfg.algo {
+            Algo::CommNet => {
+                AgentNet::CommNet(CommNet::new(obs_dim + n, h, cfg.commnet_rounds, device))
+            }
+            _ => AgentNet::Mlp(Mlp::new(
+                &[obs_dim + n, h, h, roundup_env::N_ACTIONS],
+                device,
+            )),
         };
+        let nets = QNets { agent, mixer };
         let nets = xavier_init(nets, init_rng);
         let target = soft_update(nets.clone(), &nets, 1.0);
         Self {
@@ -127,11 +206,23 @@ impl QLearner {
         }
     }
 
-    /// ε-greedy actions for one joint observation `[N, obs_dim]` (ε = 0: greedy).
-    pub fn act(&self, obs: &[f32], epsilon: f64, rng: &mut ChaCha8Rng, out: &mut [u8]) {
+    /// ε-greedy actions for one joint observation `[N, obs_dim]` with comm adjacency `[N, N]`
+    /// (ε = 0: greedy). A UAV's action depends on its own observation and, for CommNet, on the
+    /// hidden states of the UAVs in its comm range.
+    pub fn act(
+        &self,
+        obs: &[f32],
+        comm: &[u8],
+        epsilon: f64,
+        rng: &mut ChaCha8Rng,
+        out: &mut [u8],
+    ) {
         let (n, od) = (self.n, self.obs_dim);
         let x = tensor2(&with_ids(obs, n, n, od), n, od + n, &self.device);
-        let q = to_vec(self.acting.agent.forward(x));
+        let d = &self.device;
+        let q = to_vec(self.acting.agent.forward(x, || {
+            comm_tensor(&comm.iter().map(|&c| c as f32).collect::<Vec<_>>(), 1, n, d)
+        }));
         for (i, a) in out.iter_mut().enumerate() {
             // Draw the exploration coin for every agent so the stream does not depend on ε.
             let explore = rng.random::<f64>() < epsilon;
@@ -157,16 +248,27 @@ impl QLearner {
         let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, d);
         let actions: Vec<i64> = batch.actions.iter().map(|&a| a as i64).collect();
         let actions = Tensor::<2, Int>::from_data(TensorData::new(actions, [rows, 1]), d);
+        let comm = || comm_tensor(&batch.comm, b, n, d);
+        let next_comm = || comm_tensor(&batch.next_comm, b, n, d);
         let q_taken: Tensor<2> = self
             .nets
             .agent
-            .forward(x)
+            .forward(x, comm)
             .gather(1, actions)
             .reshape([b, n]);
         // Bootstrapped value of the next state.
-        let q_next_target = self.target.agent.forward(x_next.clone()).detach();
+        let q_next_target = self
+            .target
+            .agent
+            .forward(x_next.clone(), next_comm)
+            .detach();
         let q_next: Tensor<2> = if self.cfg.double_q {
-            let greedy = self.nets.agent.forward(x_next).detach().argmax(1);
+            let greedy = self
+                .nets
+                .agent
+                .forward(x_next, next_comm)
+                .detach()
+                .argmax(1);
             q_next_target.gather(1, greedy).reshape([b, n])
         } else {
             q_next_target.max_dim(1).reshape([b, n])
@@ -180,7 +282,7 @@ impl QLearner {
         let rewards = tensor2(&batch.rewards, b, n, d);
         let gamma = self.cfg.gamma;
         let (pred, target): (Tensor<2>, Tensor<2>) = match self.algo {
-            Algo::Idqn => (
+            Algo::Idqn | Algo::CommNet => (
                 q_taken.clone(),
                 rewards + q_next.mul(not_done).mul_scalar(gamma),
             ),

@@ -94,7 +94,7 @@ pub fn evaluate(
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
-            learner.act(env.obs(), 0.0, &mut rng, &mut actions);
+            learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
             let out = env.step(&actions)?;
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             if out.done() {
@@ -177,7 +177,7 @@ pub fn train(
             obs.copy_from_slice(env.obs());
             state.copy_from_slice(env.state());
             comm.copy_from_slice(env.comm());
-            learner.act(&obs, eps, &mut explore, &mut actions);
+            learner.act(&obs, &comm, eps, &mut explore, &mut actions);
             let out = env.step(&actions)?;
             env_steps += 1;
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;

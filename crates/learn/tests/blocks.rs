@@ -109,7 +109,7 @@ fn toy_batch(b: usize, n: usize, od: usize, sd: usize) -> Batch {
 
 #[test]
 fn every_value_learner_takes_finite_steps_that_lower_the_loss() {
-    for algo in [Algo::Idqn, Algo::Vdn, Algo::Qmix] {
+    for algo in [Algo::Idqn, Algo::Vdn, Algo::Qmix, Algo::CommNet] {
         let cfg = TrainConfig {
             algo,
             ..Default::default()
@@ -129,6 +129,7 @@ fn every_value_learner_takes_finite_steps_that_lower_the_loss() {
         let mut acts = [0u8; 6];
         l.act(
             &batch.obs[..6 * 47],
+            &[1; 36],
             0.0,
             &mut ChaCha8Rng::seed_from_u64(1),
             &mut acts,
@@ -157,4 +158,27 @@ fn bad_training_configs_name_the_field() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("`nope`"), "{e}");
+}
+
+#[test]
+fn commnet_hears_only_uavs_in_comm_range() {
+    use roundup_learn::q_learning::CommNet;
+    let d = Device::flex();
+    let net = xavier_init(CommNet::new(4, 8, 2, &d), ChaCha8Rng::seed_from_u64(5));
+    // 3 agents: 0–1 linked, 2 isolated.
+    let comm = Tensor::<3>::from_data(
+        TensorData::new(vec![0f32, 1., 0., 1., 0., 0., 0., 0., 0.], [1, 3, 3]),
+        &d,
+    );
+    let base: Vec<f32> = (0..12).map(|i| (i as f32 * 0.3).cos()).collect();
+    let q = |x: &[f32]| to_vec(net.forward(tensor2(x, 3, 4, &d), comm.clone()));
+    let q0 = q(&base);
+    let mut far = base.clone();
+    far[8] += 1.0; // agent 2's input
+    let q_far = q(&far);
+    assert_eq!(&q0[..5], &q_far[..5], "agent 0 must not hear agent 2");
+    let mut near = base.clone();
+    near[4] += 1.0; // agent 1's input
+    let q_near = q(&near);
+    assert_ne!(&q0[..5], &q_near[..5], "agent 0 hears agent 1");
 }
