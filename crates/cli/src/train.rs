@@ -13,7 +13,7 @@ use std::path::PathBuf;
 /// Arguments of `roundup train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Algorithm: idqn, vdn, qmix or commnet.
+    /// Algorithm: idqn, vdn, qmix, commnet or ncc_vdn.
     #[arg(long, default_value = "vdn")]
     pub algo: String,
     /// Scenario id or `.toml` path.
@@ -59,7 +59,8 @@ fn algo_of(name: &str) -> Result<Algo> {
         "vdn" => Algo::Vdn,
         "qmix" => Algo::Qmix,
         "commnet" => Algo::CommNet,
-        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix, commnet; ncc_vdn, maddpg and hccl are not implemented yet)"),
+        "ncc_vdn" => Algo::NccVdn,
+        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix, commnet, ncc_vdn; maddpg and hccl are not implemented yet)"),
     })
 }
 

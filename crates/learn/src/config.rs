@@ -20,6 +20,8 @@ pub enum Algo {
     /// CommNet agents (mean of the neighbours' hidden states), trained like IDQN.
     #[serde(rename = "commnet")]
     CommNet,
+    /// NCC-VDN: neighbourhood cognition consistency (GCN, cognition VAE, KL, reconstruction) on VDN.
+    NccVdn,
 }
 
 impl Algo {
@@ -30,6 +32,7 @@ impl Algo {
             Algo::Vdn => "vdn",
             Algo::Qmix => "qmix",
             Algo::CommNet => "commnet",
+            Algo::NccVdn => "ncc_vdn",
         }
     }
 }
@@ -38,7 +41,7 @@ impl Algo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Algorithm: `idqn`, `vdn`, `qmix` or `commnet`.
+    /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet` or `ncc_vdn`.
     pub algo: Algo,
     /// Scenario id or TOML path (default the paper's main scenario).
     pub scenario: String,
@@ -74,6 +77,12 @@ pub struct TrainConfig {
     pub double_q: bool,
     /// CommNet: communication rounds (spec §4.7: 2).
     pub commnet_rounds: usize,
+    /// NCC-VDN: cognition dimension (NCC demo: = hidden 32; spec §4.7: 32).
+    pub ncc_cognition_dim: usize,
+    /// NCC-VDN: weight of the neighbour KL (NCC demo α_KL: 0.1).
+    pub ncc_alpha_kl: f64,
+    /// NCC-VDN: weight of the observation reconstruction (NCC demo α_L2: 0.1).
+    pub ncc_alpha_rec: f64,
     /// QMIX: mixing embedding width (pymarl: 32).
     pub qmix_embed: usize,
     /// QMIX: hypernetwork hidden width (pymarl: 64).
@@ -109,6 +118,9 @@ impl Default for TrainConfig {
             target_update_episodes: 20,
             double_q: true,
             commnet_rounds: 2,
+            ncc_cognition_dim: 32,
+            ncc_alpha_kl: 0.1,
+            ncc_alpha_rec: 0.1,
             qmix_embed: 32,
             qmix_hyper: 64,
             eval_every: 50,
@@ -180,6 +192,16 @@ impl TrainConfig {
         pos("hidden", self.hidden)?;
         pos("target_update_episodes", self.target_update_episodes)?;
         pos("qmix_embed", self.qmix_embed)?;
+        pos("commnet_rounds", self.commnet_rounds)?;
+        pos("ncc_cognition_dim", self.ncc_cognition_dim)?;
+        for (f, v) in [
+            ("ncc_alpha_kl", self.ncc_alpha_kl),
+            ("ncc_alpha_rec", self.ncc_alpha_rec),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(f, v, "a finite number >= 0"));
+            }
+        }
         pos("qmix_hyper", self.qmix_hyper)?;
         pos("eval_every", self.eval_every)?;
         pos("final_eval_episodes", self.final_eval_episodes)?;

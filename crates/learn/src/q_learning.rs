@@ -14,10 +14,11 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::activation::{elu, relu, tanh};
+use burn::tensor::activation::{elu, log_softmax, relu, tanh};
 use burn::tensor::{Int, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::NormalStream;
 
 use crate::config::{Algo, TrainConfig};
 use crate::metrics::Metrics;
@@ -111,21 +112,118 @@ impl CommNet {
     }
 }
 
-/// The agent network: a plain MLP or CommNet.
+/// NCC (Mao et al. 2020) agent as in the NCC demo's `NetVaeNCC`, on the *dynamic* comm
+/// graph (spec §4.7): encoder, one GCN layer `H = ReLU(Â W_g h)` with
+/// `Â = D^{-1/2}(C_t + I)D^{-1/2}`, a cognition VAE head `Ĉ = μ + σ⊙ε`, `Q = W_Q W_o[A; Ĉ]`,
+/// and a decoder that reconstructs the observation from `Ĉ`.
 #[derive(Module, Debug)]
+pub struct NccNet {
+    encoder: Linear,
+    gcn: Linear,
+    a_head: Linear,
+    mu_head: Linear,
+    logstd_head: Linear,
+    out: Linear,
+    q_head: Linear,
+    decoder: Mlp,
+}
+
+/// The outputs of an NCC forward pass.
+pub struct NccOut {
+    /// Q-values `[B·N, 5]`.
+    pub q: Tensor<2>,
+    /// Sampled (or mean) cognition `[B·N, c]`.
+    pub cognition: Tensor<2>,
+    /// Reconstructed observation `[B·N, obs_dim]`.
+    pub reconstruction: Tensor<2>,
+}
+
+impl NccNet {
+    /// An NCC agent for inputs of size `input` reconstructing observations of size `obs_dim`.
+    pub fn new(
+        input: usize,
+        obs_dim: usize,
+        hidden: usize,
+        cognition: usize,
+        device: &Device,
+    ) -> Self {
+        let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
+        Self {
+            encoder: lin(input, hidden),
+            gcn: lin(hidden, hidden),
+            a_head: lin(hidden, hidden),
+            mu_head: lin(hidden, cognition),
+            logstd_head: lin(hidden, cognition),
+            out: lin(hidden + cognition, hidden),
+            q_head: lin(hidden, roundup_env::N_ACTIONS),
+            decoder: Mlp::new(&[cognition, hidden, hidden, obs_dim], device),
+        }
+    }
+
+    /// Forward pass; `noise` is ε for `Ĉ = μ + σ⊙ε` (None: `Ĉ = μ`).
+    pub fn forward(&self, x: Tensor<2>, comm: Tensor<3>, noise: Option<Tensor<2>>) -> NccOut {
+        let [b, n, _] = comm.dims();
+        let device = comm.device();
+        let h = relu(self.encoder.forward(x));
+        let width = h.dims()[1];
+        let eye: Tensor<3> = Tensor::<2>::eye(n, &device).reshape([1, n, n]);
+        let adj = comm + eye;
+        let inv_sqrt: Tensor<3> = adj.clone().sum_dim(2).powf_scalar(-0.5); // [B, N, 1]
+        let norm = inv_sqrt.clone() * adj * inv_sqrt.swap_dims(1, 2);
+        let g: Tensor<3> = self.gcn.forward(h).reshape([b, n, width]);
+        let big_h: Tensor<2> = relu(norm.matmul(g)).reshape([b * n, width]);
+        let a = self.a_head.forward(big_h.clone());
+        let mu = self.mu_head.forward(big_h.clone());
+        let cognition = match noise {
+            Some(eps) => mu + self.logstd_head.forward(big_h).clamp(-5.0, 2.0).exp() * eps,
+            None => mu,
+        };
+        let q = self
+            .q_head
+            .forward(self.out.forward(Tensor::cat(vec![a, cognition.clone()], 1)));
+        let reconstruction = self.decoder.forward(cognition.clone());
+        NccOut {
+            q,
+            cognition,
+            reconstruction,
+        }
+    }
+}
+
+/// NCC's neighbourhood consistency: `mean_i mean_{j∈N(i)} KL(softmax Ĉ_j ‖ softmax Ĉ_i)`
+/// (the demo's KLDivLoss on softmaxed samples), over comm neighbours `[B, N, N]`.
+pub fn neighbour_kl(cognition: Tensor<2>, comm: Tensor<3>) -> Tensor<1> {
+    let [b, n, _] = comm.dims();
+    let c = cognition.dims()[1];
+    let logp: Tensor<3> = log_softmax(cognition, 1).reshape([b, n, c]);
+    let p = logp.clone().exp();
+    let neg_entropy: Tensor<3> = (p.clone() * logp.clone()).sum_dim(2).swap_dims(1, 2); // [B, 1, N]: Σ p_j log p_j
+    let cross = logp.matmul(p.swap_dims(1, 2)); // [B, N, N]: (i, j) = Σ_d log p_i · p_j
+    let kl = neg_entropy - cross; // KL(p_j ‖ p_i) at (i, j)
+    let degree = comm.clone().sum_dim(2).clamp_min(1.0);
+    (kl * comm).sum_dim(2).div(degree).mean().reshape([1])
+}
+
+/// The agent network: a plain MLP, CommNet or NCC.
+#[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)] // one per learner
 pub enum AgentNet {
     /// Independent MLP per agent (shared weights).
     Mlp(Mlp),
     /// CommNet over the comm graph.
     CommNet(CommNet),
+    /// NCC over the dynamic comm graph.
+    Ncc(NccNet),
 }
 
 impl AgentNet {
-    /// Q-values `[B·N, 5]`; `comm` is only read by CommNet.
+    /// Q-values `[B·N, 5]` (deterministic: NCC uses `Ĉ = μ`); `comm` is only built for the
+    /// networks that read it.
     pub fn forward(&self, x: Tensor<2>, comm: impl FnOnce() -> Tensor<3>) -> Tensor<2> {
         match self {
             AgentNet::Mlp(m) => m.forward(x),
             AgentNet::CommNet(c) => c.forward(x, comm()),
+            AgentNet::Ncc(c) => c.forward(x, comm(), None).q,
         }
     }
 }
@@ -150,8 +248,13 @@ pub struct QLearner {
     target: QNets,
     acting: QNets,
     optim: ModuleOptimizer,
+    noise: NormalStream,
     /// Gradient steps taken.
     pub updates: u64,
+}
+
+fn gaussian(noise: &mut NormalStream, len: usize) -> Vec<f32> {
+    (0..len).map(|_| noise.sample() as f32).collect()
 }
 
 fn comm_tensor(comm: &[f32], b: usize, n: usize, device: &Device) -> Tensor<3> {
@@ -190,6 +293,9 @@ impl QLearner {
             )),
         };
         let nets = QNets { agent, mixer };
+        // One stream for the weights, a second (same seed, next stream id) for NCC's ε.
+        let mut noise_rng = init_rng.clone();
+        noise_rng.set_stream(init_rng.get_stream().wrapping_add(1_000));
         let nets = xavier_init(nets, init_rng);
         let target = soft_update(nets.clone(), &nets, 1.0);
         Self {
@@ -202,6 +308,7 @@ impl QLearner {
             target,
             nets,
             optim: AdamConfig::new().init(),
+            noise: NormalStream::new(noise_rng),
             updates: 0,
         }
     }
@@ -250,12 +357,23 @@ impl QLearner {
         let actions = Tensor::<2, Int>::from_data(TensorData::new(actions, [rows, 1]), d);
         let comm = || comm_tensor(&batch.comm, b, n, d);
         let next_comm = || comm_tensor(&batch.next_comm, b, n, d);
-        let q_taken: Tensor<2> = self
-            .nets
-            .agent
-            .forward(x, comm)
-            .gather(1, actions)
-            .reshape([b, n]);
+        // NCC samples its cognition and adds the consistency and reconstruction terms.
+        let (q_all, aux) = match &self.nets.agent {
+            AgentNet::Ncc(net) => {
+                let c = self.cfg.ncc_cognition_dim;
+                let eps = tensor2(&gaussian(&mut self.noise, rows * c), rows, c, d);
+                let out = net.forward(x, comm(), Some(eps));
+                let obs = tensor2(&batch.obs, rows, od, d);
+                let kl = neighbour_kl(out.cognition, comm());
+                let rec = (out.reconstruction - obs)
+                    .powf_scalar(2.0)
+                    .mean()
+                    .reshape([1]);
+                (out.q, Some((kl, rec)))
+            }
+            agent => (agent.forward(x, comm), None),
+        };
+        let q_taken: Tensor<2> = q_all.gather(1, actions).reshape([b, n]);
         // Bootstrapped value of the next state.
         let q_next_target = self
             .target
@@ -286,7 +404,7 @@ impl QLearner {
                 q_taken.clone(),
                 rewards + q_next.mul(not_done).mul_scalar(gamma),
             ),
-            Algo::Vdn => {
+            Algo::Vdn | Algo::NccVdn => {
                 let r_team = rewards.sum_dim(1);
                 (
                     q_taken.clone().sum_dim(1),
@@ -310,8 +428,16 @@ impl QLearner {
             }
         };
         let td = pred - target.detach();
-        let loss = td.powf_scalar(2.0).mean();
+        let mut loss = td.powf_scalar(2.0).mean();
         let loss_value: f32 = loss.clone().into_scalar();
+        let mut extra = vec![];
+        if let Some((kl, rec)) = aux {
+            extra.push(("losses/ncc_kl", kl.clone().into_scalar::<f32>() as f64));
+            extra.push(("losses/recon", rec.clone().into_scalar::<f32>() as f64));
+            loss = loss
+                + kl.mul_scalar(self.cfg.ncc_alpha_kl)
+                + rec.mul_scalar(self.cfg.ncc_alpha_rec);
+        }
         let q_mean: f32 = q_taken.detach().mean().into_scalar();
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets);
         let grad_norm = clip_grad_norm(&self.nets, &mut grads, self.cfg.grad_clip);
@@ -322,6 +448,9 @@ impl QLearner {
         m.set("losses/td", loss_value as f64);
         m.set("diag/q_taken", q_mean as f64);
         m.set("diag/grad_norm", grad_norm);
+        for (k, v) in extra {
+            m.set(k, v);
+        }
         m
     }
 

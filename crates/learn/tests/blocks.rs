@@ -109,7 +109,13 @@ fn toy_batch(b: usize, n: usize, od: usize, sd: usize) -> Batch {
 
 #[test]
 fn every_value_learner_takes_finite_steps_that_lower_the_loss() {
-    for algo in [Algo::Idqn, Algo::Vdn, Algo::Qmix, Algo::CommNet] {
+    for algo in [
+        Algo::Idqn,
+        Algo::Vdn,
+        Algo::Qmix,
+        Algo::CommNet,
+        Algo::NccVdn,
+    ] {
         let cfg = TrainConfig {
             algo,
             ..Default::default()
@@ -181,4 +187,27 @@ fn commnet_hears_only_uavs_in_comm_range() {
     near[4] += 1.0; // agent 1's input
     let q_near = q(&near);
     assert_ne!(&q0[..5], &q_near[..5], "agent 0 hears agent 1");
+}
+
+#[test]
+fn ncc_neighbour_kl_is_zero_for_identical_cognitions_and_ignores_non_neighbours() {
+    use roundup_learn::q_learning::neighbour_kl;
+    let d = Device::flex();
+    let same = tensor2(&[0.2, -0.1, 0.7, 0.2, -0.1, 0.7, 0.2, -0.1, 0.7], 3, 3, &d);
+    let all = Tensor::<3>::from_data(
+        TensorData::new(vec![0f32, 1., 1., 1., 0., 1., 1., 1., 0.], [1, 3, 3]),
+        &d,
+    );
+    let z: f32 = neighbour_kl(same, all.clone()).into_scalar();
+    assert!(z.abs() < 1e-6);
+    let differ = tensor2(&[0.2, -0.1, 0.7, 0.2, -0.1, 0.7, 3.0, 0.0, -2.0], 3, 3, &d);
+    let linked: f32 = neighbour_kl(differ.clone(), all).into_scalar();
+    assert!(linked > 0.0);
+    // Agent 2 linked to nobody: its difference does not count.
+    let pair = Tensor::<3>::from_data(
+        TensorData::new(vec![0f32, 1., 0., 1., 0., 0., 0., 0., 0.], [1, 3, 3]),
+        &d,
+    );
+    let isolated: f32 = neighbour_kl(differ, pair).into_scalar();
+    assert!(isolated.abs() < 1e-6);
 }
