@@ -4,16 +4,16 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
-use roundup_learn::q_learning::QLearner;
+use roundup_learn::learner::build;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate, load_weights, train};
+use roundup_learn::trainer::{evaluate, train};
 use roundup_learn::{Algo, TrainConfig};
 use std::path::PathBuf;
 
 /// Arguments of `roundup train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Algorithm: idqn, vdn, qmix, commnet or ncc_vdn.
+    /// Algorithm: idqn, vdn, qmix, commnet, ncc_vdn or maddpg.
     #[arg(long, default_value = "vdn")]
     pub algo: String,
     /// Scenario id or `.toml` path.
@@ -54,13 +54,12 @@ pub struct EvalArgs {
 }
 
 fn algo_of(name: &str) -> Result<Algo> {
-    Ok(match name {
-        "idqn" => Algo::Idqn,
-        "vdn" => Algo::Vdn,
-        "qmix" => Algo::Qmix,
-        "commnet" => Algo::CommNet,
-        "ncc_vdn" => Algo::NccVdn,
-        other => bail!("unknown algorithm `{other}` (allowed: idqn, vdn, qmix, commnet, ncc_vdn; maddpg and hccl are not implemented yet)"),
+    Algo::from_name(name).with_context(|| {
+        let all: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
+        format!(
+            "unknown algorithm `{name}` (allowed: {}; hccl is not implemented yet)",
+            all.join(", ")
+        )
     })
 }
 
@@ -145,16 +144,14 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let (cfg, scenario) = read_run(&a.run)?;
     let probe = roundup_env::RoundupEnv::new(scenario.clone())?;
     let d = device();
-    let mut learner = QLearner::new(
+    let mut learner = build(
         &cfg,
-        probe.n_uavs(),
-        probe.obs_dim(),
-        probe.state_dim(),
+        &probe,
         &d,
         roundup_env::rng::stream(0, roundup_env::rng::Stream::Policy),
     );
-    load_weights(&mut learner, &a.run.join("model.safetensors"))?;
-    let ev = evaluate(&learner, &scenario, a.episodes)?;
+    learner.load(&a.run.join("model.safetensors"))?;
+    let ev = evaluate(learner.as_ref(), &scenario, a.episodes)?;
     println!("run           {}", a.run.display());
     println!("success_rate  {:.3}", ev.success_rate);
     println!(

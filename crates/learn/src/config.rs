@@ -22,6 +22,8 @@ pub enum Algo {
     CommNet,
     /// NCC-VDN: neighbourhood cognition consistency (GCN, cognition VAE, KL, reconstruction) on VDN.
     NccVdn,
+    /// MADDPG: centralised critic, Gumbel straight-through actors, individual rewards.
+    Maddpg,
 }
 
 impl Algo {
@@ -33,7 +35,23 @@ impl Algo {
             Algo::Qmix => "qmix",
             Algo::CommNet => "commnet",
             Algo::NccVdn => "ncc_vdn",
+            Algo::Maddpg => "maddpg",
         }
+    }
+
+    /// Every algorithm, in the order of the paper's tables.
+    pub const ALL: [Algo; 6] = [
+        Algo::Idqn,
+        Algo::Vdn,
+        Algo::Qmix,
+        Algo::CommNet,
+        Algo::NccVdn,
+        Algo::Maddpg,
+    ];
+
+    /// The algorithm called `name`.
+    pub fn from_name(name: &str) -> Option<Algo> {
+        Algo::ALL.into_iter().find(|a| a.name() == name)
     }
 }
 
@@ -41,7 +59,7 @@ impl Algo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet` or `ncc_vdn`.
+    /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet`, `ncc_vdn` or `maddpg`.
     pub algo: Algo,
     /// Scenario id or TOML path (default the paper's main scenario).
     pub scenario: String,
@@ -83,6 +101,10 @@ pub struct TrainConfig {
     pub ncc_alpha_kl: f64,
     /// NCC-VDN: weight of the observation reconstruction (NCC demo α_L2: 0.1).
     pub ncc_alpha_rec: f64,
+    /// MADDPG: critic hidden width (spec §4.7: 128).
+    pub critic_hidden: usize,
+    /// MADDPG: polyak rate of the target networks (openai maddpg: 0.01).
+    pub tau: f64,
     /// QMIX: mixing embedding width (pymarl: 32).
     pub qmix_embed: usize,
     /// QMIX: hypernetwork hidden width (pymarl: 64).
@@ -121,6 +143,8 @@ impl Default for TrainConfig {
             ncc_cognition_dim: 32,
             ncc_alpha_kl: 0.1,
             ncc_alpha_rec: 0.1,
+            critic_hidden: 128,
+            tau: 0.01,
             qmix_embed: 32,
             qmix_hyper: 64,
             eval_every: 50,
@@ -193,6 +217,10 @@ impl TrainConfig {
         pos("target_update_episodes", self.target_update_episodes)?;
         pos("qmix_embed", self.qmix_embed)?;
         pos("commnet_rounds", self.commnet_rounds)?;
+        pos("critic_hidden", self.critic_hidden)?;
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return Err(bad("tau", self.tau, "a number in (0, 1]"));
+        }
         pos("ncc_cognition_dim", self.ncc_cognition_dim)?;
         for (f, v) in [
             ("ncc_alpha_kl", self.ncc_alpha_kl),

@@ -6,12 +6,17 @@
 //! * [`nn`]: building blocks (MLP, seeded init, polyak updates, global-norm clipping,
 //!   Gumbel-softmax ST, Gaussian KL).
 //! * [`replay`]: the replay buffer.
-//! * [`q_learning`]: IDQN / VDN / QMIX as one learner with a pluggable mixer.
+//! * [`q_learning`]: IDQN / VDN / QMIX / CommNet / NCC-VDN: one learner, pluggable agent
+//!   network and mixer.
+//! * [`maddpg`]: MADDPG with Gumbel straight-through actors.
+//! * [`learner`]: the interface the training loop drives.
 //! * [`trainer`]: the training loop, evaluation and the run directory.
 #![warn(missing_docs)]
 
 pub mod config;
 pub mod error;
+pub mod learner;
+pub mod maddpg;
 pub mod metrics;
 pub mod nn;
 pub mod q_learning;

@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
 
 use crate::config::{Algo, TrainConfig};
+use crate::learner::{load_module, save_module, Learner};
 use crate::metrics::Metrics;
 use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, xavier_init, Mlp};
 use crate::replay::Batch;
@@ -411,6 +412,7 @@ impl QLearner {
                     r_team + q_next.sum_dim(1).mul(not_done).mul_scalar(gamma),
                 )
             }
+            Algo::Maddpg => unreachable!("MADDPG has its own learner (maddpg.rs)"),
             Algo::Qmix => {
                 let s = tensor2(&batch.state, b, batch.state.len() / b, d);
                 let s_next = tensor2(&batch.next_state, b, batch.next_state.len() / b, d);
@@ -469,5 +471,30 @@ impl QLearner {
         self.target = soft_update(self.target.clone(), &nets, 1.0);
         self.acting = nets.valid();
         self.nets = nets;
+    }
+}
+
+impl Learner for QLearner {
+    fn act(&self, obs: &[f32], comm: &[u8], epsilon: f64, rng: &mut ChaCha8Rng, out: &mut [u8]) {
+        QLearner::act(self, obs, comm, epsilon, rng, out)
+    }
+    fn update(&mut self, batch: &Batch) -> Metrics {
+        QLearner::update(self, batch)
+    }
+    fn end_episode(&mut self, episode: usize) {
+        if episode % self.cfg.target_update_episodes == 0 {
+            self.update_target();
+        }
+    }
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+    fn save(&self, path: &std::path::Path) -> crate::error::Result<()> {
+        save_module(&self.nets, path)
+    }
+    fn load(&mut self, path: &std::path::Path) -> crate::error::Result<()> {
+        let nets = load_module(&self.nets, path)?;
+        self.set_nets(nets);
+        Ok(())
     }
 }

@@ -11,15 +11,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
 use roundup_env::rng::{mix_seed, stream, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
-use crate::error::{LearnError, Result};
+use crate::error::Result;
+use crate::learner::{build, Learner};
 use crate::metrics::Metrics;
-use crate::q_learning::QLearner;
 use crate::replay::{Batch, ReplayBuffer, TransitionRef};
 use crate::run::RunDir;
 
@@ -81,7 +80,7 @@ pub struct Progress {
 
 /// Greedy evaluation of `learner` on `episodes` fixed-seed episodes.
 pub fn evaluate(
-    learner: &QLearner,
+    learner: &dyn Learner,
     scenario: &ScenarioConfig,
     episodes: usize,
 ) -> Result<EvalResult> {
@@ -114,30 +113,6 @@ pub fn evaluate(
     })
 }
 
-/// Saves the learner's weights atomically to `path` (safetensors).
-pub fn save_weights(learner: &QLearner, path: &Path) -> Result<()> {
-    let mut store = SafetensorsStore::from_file(path).overwrite(true);
-    learner
-        .nets()
-        .save_into(&mut store)
-        .map_err(|e| LearnError::BadRun {
-            path: path.display().to_string(),
-            detail: format!("cannot save weights: {e:?}"),
-        })
-}
-
-/// Loads weights saved by [`save_weights`] into `learner`.
-pub fn load_weights(learner: &mut QLearner, path: &Path) -> Result<()> {
-    let mut store = SafetensorsStore::from_file(path);
-    let mut nets = learner.nets().clone();
-    nets.load_from(&mut store).map_err(|e| LearnError::BadRun {
-        path: path.display().to_string(),
-        detail: format!("cannot load weights: {e:?}"),
-    })?;
-    learner.set_nets(nets);
-    Ok(())
-}
-
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
 pub fn train(
     cfg: &TrainConfig,
@@ -152,11 +127,9 @@ pub fn train(
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let mut env = RoundupEnv::new(scenario.clone())?;
     let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
-    let mut learner = QLearner::new(
+    let mut learner = build(
         cfg,
-        n,
-        od,
-        sd,
+        &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
     );
@@ -205,9 +178,7 @@ pub fn train(
                 break out.terminal;
             }
         };
-        if (episode + 1) % cfg.target_update_episodes == 0 {
-            learner.update_target();
-        }
+        learner.end_episode(episode + 1);
         if recent.len() == 100 {
             recent.pop_front();
         }
@@ -226,11 +197,11 @@ pub fn train(
         }
         run.log(env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
-            let ev = evaluate(&learner, scenario, cfg.eval_episodes)?;
+            let ev = evaluate(learner.as_ref(), scenario, cfg.eval_episodes)?;
             run.log_eval(env_steps, episode + 1, &ev)?;
         }
         if cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0 {
-            save_weights(&learner, &run.path().join("model.safetensors"))?;
+            learner.save(&run.path().join("model.safetensors"))?;
         }
         progress(Progress {
             episode: episode + 1,
@@ -239,8 +210,8 @@ pub fn train(
             sps,
         });
     }
-    save_weights(&learner, &run.path().join("model.safetensors"))?;
-    let final_eval = evaluate(&learner, scenario, cfg.final_eval_episodes)?;
+    learner.save(&run.path().join("model.safetensors"))?;
+    let final_eval = evaluate(learner.as_ref(), scenario, cfg.final_eval_episodes)?;
     run.log_eval(env_steps, cfg.episodes, &final_eval)?;
     let summary = RunSummary {
         algo: cfg.algo.name().into(),
@@ -251,7 +222,7 @@ pub fn train(
         train_success_last100: recent.iter().filter(|&&s| s).count() as f64
             / recent.len().max(1) as f64,
         env_steps,
-        updates: learner.updates,
+        updates: learner.updates(),
         wall_s: t0.elapsed().as_secs_f64(),
         run_dir: run.path().to_path_buf(),
     };

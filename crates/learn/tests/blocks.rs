@@ -211,3 +211,33 @@ fn ncc_neighbour_kl_is_zero_for_identical_cognitions_and_ignores_non_neighbours(
     let isolated: f32 = neighbour_kl(differ, pair).into_scalar();
     assert!(isolated.abs() < 1e-6);
 }
+
+#[test]
+fn maddpg_updates_are_finite_and_fit_the_critic() {
+    use roundup_learn::learner::Learner;
+    use roundup_learn::maddpg::Maddpg;
+    let cfg = TrainConfig {
+        algo: Algo::Maddpg,
+        ..Default::default()
+    };
+    let mut l = Maddpg::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0));
+    let batch = toy_batch(32, 6, 47, 41);
+    let first = l.update(&batch);
+    let mut last = first.clone();
+    for _ in 0..30 {
+        last = l.update(&batch);
+        for k in ["losses/td", "losses/actor"] {
+            assert!(last.get(k).unwrap().is_finite(), "{k}");
+        }
+    }
+    assert!(last.get("losses/td").unwrap() < first.get("losses/td").unwrap());
+    let mut acts = [0u8; 6];
+    l.act(
+        &batch.obs[..6 * 47],
+        &[1; 36],
+        1.0,
+        &mut ChaCha8Rng::seed_from_u64(2),
+        &mut acts,
+    );
+    assert!(acts.iter().all(|&a| a < 5));
+}

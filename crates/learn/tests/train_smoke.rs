@@ -2,9 +2,9 @@
 //! metrics use the stable names, and reloaded weights reproduce the final evaluation.
 
 use roundup_env::registry::roundup_scenario;
-use roundup_learn::q_learning::QLearner;
+use roundup_learn::learner::build;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate, load_weights, train};
+use roundup_learn::trainer::{evaluate, train};
 use roundup_learn::{cpu_device, Algo, TrainConfig};
 
 #[test]
@@ -70,16 +70,15 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
         // Reload the weights into a fresh learner: the final evaluation is reproduced exactly.
         let (cfg2, scen2) = read_run(&s.run_dir).unwrap();
         assert_eq!(cfg2, cfg);
-        let mut fresh = QLearner::new(
+        let probe = roundup_env::RoundupEnv::new(scen2.clone()).unwrap();
+        let mut fresh = build(
             &cfg2,
-            6,
-            47,
-            41,
+            &probe,
             &cpu_device(),
             roundup_env::rng::stream(99, roundup_env::rng::Stream::Policy),
         );
-        load_weights(&mut fresh, &s.run_dir.join("model.safetensors")).unwrap();
-        let ev = evaluate(&fresh, &scen2, 3).unwrap();
+        fresh.load(&s.run_dir.join("model.safetensors")).unwrap();
+        let ev = evaluate(fresh.as_ref(), &scen2, 3).unwrap();
         assert_eq!(ev, s.final_eval, "{algo:?}");
     }
     let _ = std::fs::remove_dir_all(root);
@@ -87,7 +86,7 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
 
 #[test]
 fn shipped_algo_configs_parse() {
-    for a in ["idqn", "vdn", "qmix", "commnet", "ncc_vdn"] {
+    for a in ["idqn", "vdn", "qmix", "commnet", "ncc_vdn", "maddpg"] {
         let p = format!("{}/../../configs/algo/{a}.toml", env!("CARGO_MANIFEST_DIR"));
         let c = TrainConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
         assert_eq!(c.algo.name(), a);

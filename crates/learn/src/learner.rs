@@ -1,0 +1,74 @@
+//! What the training loop needs from an algorithm, so one loop serves them all.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use rand_chacha::ChaCha8Rng;
+use roundup_env::RoundupEnv;
+
+use crate::config::{Algo, TrainConfig};
+use crate::error::{LearnError, Result};
+use crate::maddpg::Maddpg;
+use crate::metrics::Metrics;
+use crate::q_learning::QLearner;
+use crate::replay::Batch;
+use crate::Device;
+
+/// A learning algorithm as seen by the training loop.
+pub trait Learner {
+    /// Actions for one joint observation `[N, obs_dim]` with comm adjacency `[N, N]`.
+    /// `epsilon` is the training episode's exploration rate (ε-greedy methods use it,
+    /// stochastic policies explore whenever it is > 0); 0 means greedy evaluation.
+    fn act(&self, obs: &[f32], comm: &[u8], epsilon: f64, rng: &mut ChaCha8Rng, out: &mut [u8]);
+    /// One gradient update on `batch`; returns its metrics.
+    fn update(&mut self, batch: &Batch) -> Metrics;
+    /// Called after every training episode (1-based count), e.g. for hard target copies.
+    fn end_episode(&mut self, episode: usize);
+    /// Gradient updates taken so far.
+    fn updates(&self) -> u64;
+    /// Saves the weights atomically (safetensors).
+    fn save(&self, path: &Path) -> Result<()>;
+    /// Loads weights written by [`Learner::save`].
+    fn load(&mut self, path: &Path) -> Result<()>;
+}
+
+/// Saves a module atomically with burn's safetensors store.
+pub fn save_module<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
+    let mut store = SafetensorsStore::from_file(path).overwrite(true);
+    m.save_into(&mut store).map_err(|e| LearnError::BadRun {
+        path: path.display().to_string(),
+        detail: format!("cannot save weights: {e:?}"),
+    })
+}
+
+/// Loads a module saved by [`save_module`] into a copy of `m`.
+pub fn load_module<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Result<M> {
+    if !path.exists() {
+        return Err(LearnError::BadRun {
+            path: path.display().to_string(),
+            detail: "no weights file".into(),
+        });
+    }
+    let mut store = SafetensorsStore::from_file(path);
+    let mut out = m.clone();
+    out.load_from(&mut store).map_err(|e| LearnError::BadRun {
+        path: path.display().to_string(),
+        detail: format!("cannot load weights: {e:?}"),
+    })?;
+    Ok(out)
+}
+
+/// Builds the learner of `cfg.algo` for the environment's sizes.
+pub fn build(
+    cfg: &TrainConfig,
+    env: &RoundupEnv,
+    device: &Device,
+    init_rng: ChaCha8Rng,
+) -> Box<dyn Learner> {
+    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    match cfg.algo {
+        Algo::Maddpg => Box::new(Maddpg::new(cfg, n, od, sd, device, init_rng)),
+        _ => Box::new(QLearner::new(cfg, n, od, sd, device, init_rng)),
+    }
+}

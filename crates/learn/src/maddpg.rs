@@ -1,0 +1,253 @@
+//! MADDPG (Lowe et al. 2017) with discrete actions via straight-through Gumbel-softmax
+//! (epymarl's PyTorch version), parameters shared across UAVs with a one-hot id.
+//! Spec §2.3 and §4.7: actor MLP 64-64 on `x_i = [o_i; id_i]`; centralised critic MLP
+//! 128-128 on `[s; A; id_i]` with the one-hot joint action A; individual rewards.
+//!
+//! * Critic: `y_i = r_i + γ(1 − terminal)·Q'_i(s', a')` with `a'_j` hard Gumbel samples of
+//!   the target actor at `o'_j`; loss `mean (Q_i(s, a_buf) − y_i)²`.
+//! * Actor: `−mean Q_i(s, [a_1^buf … â_i … a_N^buf]) + 1e-3·mean(ℓ²)`, â_i the
+//!   straight-through Gumbel sample of the current actor (other agents' actions from the
+//!   buffer).
+//! * Polyak targets, τ = `tau`. Rollout samples from the policy; evaluation takes argmax.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::TrainConfig;
+use crate::error::Result;
+use crate::learner::{load_module, save_module, Learner};
+use crate::metrics::Metrics;
+use crate::nn::{
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, xavier_init, Mlp,
+};
+use crate::replay::Batch;
+
+const A: usize = roundup_env::N_ACTIONS;
+
+/// Actor and critic.
+#[derive(Module, Debug)]
+pub struct MaddpgNets {
+    /// Shared actor: logits over the 5 actions.
+    pub actor: Mlp,
+    /// Shared centralised critic: `Q_i(s, A, id_i)`.
+    pub critic: Mlp,
+}
+
+/// The MADDPG learner (see the module doc).
+pub struct Maddpg {
+    cfg: TrainConfig,
+    n: usize,
+    od: usize,
+    sd: usize,
+    device: Device,
+    nets: MaddpgNets,
+    target: MaddpgNets,
+    acting: Mlp,
+    actor_optim: ModuleOptimizer,
+    critic_optim: ModuleOptimizer,
+    noise: ChaCha8Rng,
+    updates: u64,
+}
+
+fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
+    let mut x = Vec::with_capacity(rows * (od + n));
+    for r in 0..rows {
+        x.extend_from_slice(&obs[r * od..(r + 1) * od]);
+        x.extend((0..n).map(|j| if j == r % n { 1.0 } else { 0.0 }));
+    }
+    x
+}
+
+impl Maddpg {
+    /// A learner for `n` agents.
+    pub fn new(
+        cfg: &TrainConfig,
+        n: usize,
+        od: usize,
+        sd: usize,
+        device: &Device,
+        init_rng: ChaCha8Rng,
+    ) -> Self {
+        let (h, hc) = (cfg.hidden, cfg.critic_hidden);
+        let nets = MaddpgNets {
+            actor: Mlp::new(&[od + n, h, h, A], device),
+            critic: Mlp::new(&[sd + A * n + n, hc, hc, 1], device),
+        };
+        let mut noise = init_rng.clone();
+        noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
+        let nets = xavier_init(nets, init_rng);
+        let target = soft_update(nets.clone(), &nets, 1.0);
+        Self {
+            cfg: cfg.clone(),
+            n,
+            od,
+            sd,
+            device: device.clone(),
+            acting: nets.actor.valid(),
+            target,
+            nets,
+            actor_optim: AdamConfig::new().init(),
+            critic_optim: AdamConfig::new().init(),
+            noise,
+            updates: 0,
+        }
+    }
+
+    /// Critic input rows `[B·N, sd + 5N + N]`: state, joint one-hot action, agent id.
+    fn critic_input(&self, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
+        let (b, n) = (state.dims()[0], self.n);
+        let d = &self.device;
+        let s = state
+            .reshape([b, 1, self.sd])
+            .repeat_dim(1, n)
+            .reshape([b * n, self.sd]);
+        let j = joint
+            .reshape([b, 1, A * n])
+            .repeat_dim(1, n)
+            .reshape([b * n, A * n]);
+        let ids: Vec<f32> = (0..b * n)
+            .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
+            .collect();
+        Tensor::cat(vec![s, j, tensor2(&ids, b * n, n, d)], 1)
+    }
+
+    fn one_hot(&self, actions: &[u8]) -> Vec<f32> {
+        let mut v = vec![0.0; actions.len() * A];
+        for (r, &a) in actions.iter().enumerate() {
+            v[r * A + a as usize] = 1.0;
+        }
+        v
+    }
+}
+
+impl Learner for Maddpg {
+    fn act(&self, obs: &[f32], _comm: &[u8], epsilon: f64, rng: &mut ChaCha8Rng, out: &mut [u8]) {
+        let (n, od) = (self.n, self.od);
+        let x = tensor2(&with_ids(obs, n, n, od), n, od + n, &self.device);
+        let logits = to_vec(self.acting.forward(x));
+        for (i, a) in out.iter_mut().enumerate() {
+            let row = &logits[i * A..(i + 1) * A];
+            let u: f64 = rng.random::<f64>();
+            *a = if epsilon > 0.0 {
+                // Sample from softmax(ℓ) (the Gumbel sample of the rollout).
+                let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+                let p: Vec<f64> = row.iter().map(|&l| ((l - m) as f64).exp()).collect();
+                let total: f64 = p.iter().sum();
+                let mut acc = 0.0;
+                let mut pick = A - 1;
+                for (k, pk) in p.iter().enumerate() {
+                    acc += pk / total;
+                    if u < acc {
+                        pick = k;
+                        break;
+                    }
+                }
+                pick as u8
+            } else {
+                (0..A)
+                    .max_by(|&x, &y| row[x].total_cmp(&row[y]))
+                    .unwrap_or(0) as u8
+            };
+        }
+    }
+
+    fn update(&mut self, batch: &Batch) -> Metrics {
+        let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
+        let rows = b * n;
+        let d = self.device.clone();
+        let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
+        let s = tensor2(&batch.state, b, sd, &d);
+        let s_next = tensor2(&batch.next_state, b, sd, &d);
+        let a_buf = tensor2(&self.one_hot(&batch.actions), b, A * n, &d);
+        // Critic.
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_next = gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0)
+            .detach()
+            .reshape([b, A * n]);
+        let q_next: Tensor<2> = self
+            .target
+            .critic
+            .forward(self.critic_input(s_next, a_next))
+            .detach()
+            .reshape([b, n]);
+        let not_done = tensor2(
+            &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
+            b,
+            1,
+            &d,
+        );
+        let y = tensor2(&batch.rewards, b, n, &d) + q_next.mul(not_done).mul_scalar(self.cfg.gamma);
+        let q: Tensor<2> = self
+            .nets
+            .critic
+            .forward(self.critic_input(s.clone(), a_buf.clone()))
+            .reshape([b, n]);
+        let critic_loss = (q.clone() - y.detach()).powf_scalar(2.0).mean();
+        let td: f32 = critic_loss.clone().into_scalar();
+        let mut grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
+        let critic_norm = clip_grad_norm(&self.nets.critic, &mut grads, self.cfg.grad_clip);
+        self.nets.critic = self
+            .critic_optim
+            .step(self.cfg.lr, self.nets.critic.clone(), grads);
+        // Actor: replace agent i's buffer action by its ST Gumbel sample, per agent row.
+        let logits = self.nets.actor.forward(x); // [B·N, 5]
+        let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_pi: Tensor<3> = gumbel_softmax_st(logits.clone(), g, 1.0).reshape([b, n, A]);
+        // joint_i = buffer joint with block i replaced: [B, N(i), N(j), 5].
+        let eye: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
+        let buf: Tensor<4> = a_buf.reshape([b, 1, n, A]);
+        let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
+        let joint: Tensor<2> =
+            (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * A]);
+        let s_rows = s.reshape([b, 1, sd]).repeat_dim(1, n).reshape([b * n, sd]);
+        let ids: Vec<f32> = (0..rows)
+            .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
+            .collect();
+        let critic_in = Tensor::cat(vec![s_rows, joint, tensor2(&ids, rows, n, &d)], 1);
+        let q_pi = self.nets.critic.forward(critic_in);
+        let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
+        let actor_loss = q_pi.mean().neg() + reg;
+        let pg: f32 = actor_loss.clone().into_scalar();
+        let mut grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
+        let actor_norm = clip_grad_norm(&self.nets.actor, &mut grads, self.cfg.grad_clip);
+        self.nets.actor = self
+            .actor_optim
+            .step(self.cfg.lr, self.nets.actor.clone(), grads);
+        self.target = soft_update(self.target.clone(), &self.nets, self.cfg.tau);
+        self.acting = self.nets.actor.valid();
+        self.updates += 1;
+        let mut m = Metrics::default();
+        m.set("losses/td", td as f64);
+        m.set("losses/actor", pg as f64);
+        m.set(
+            "diag/q_taken",
+            q.detach().mean().into_scalar::<f32>() as f64,
+        );
+        m.set("diag/grad_norm", critic_norm);
+        m.set("diag/actor_grad_norm", actor_norm);
+        m
+    }
+
+    fn end_episode(&mut self, _episode: usize) {}
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        save_module(&self.nets, path)
+    }
+
+    fn load(&mut self, path: &Path) -> Result<()> {
+        self.nets = load_module(&self.nets, path)?;
+        self.target = soft_update(self.target.clone(), &self.nets, 1.0);
+        self.acting = self.nets.actor.valid();
+        Ok(())
+    }
+}
