@@ -4,6 +4,7 @@
 mod bench;
 mod calibrate;
 mod render;
+mod report;
 mod simulate;
 mod train;
 
@@ -32,6 +33,10 @@ enum Command {
     Train(train::TrainArgs),
     /// Greedy evaluation of a trained run.
     Eval(train::EvalArgs),
+    /// Success-rate curves of runs (mean and 95% CI across seeds of one algorithm).
+    Plot(report::PlotArgs),
+    /// Tables (Markdown, JSON) and curves of finished runs.
+    Report(report::ReportArgs),
     /// Print the calibration tables of docs/env.md (scripted teams, before/after calibration).
     Calibrate(calibrate::CalibrateArgs),
     /// Benchmarks with side-by-side figures.
@@ -46,6 +51,8 @@ fn main() {
         Command::Simulate(args) => simulate::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Train(args) => train::run_train(&args),
+        Command::Plot(args) => report::run_plot(&args),
+        Command::Report(args) => report::run_report(&args),
         Command::Eval(args) => train::run_eval(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };

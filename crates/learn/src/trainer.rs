@@ -189,6 +189,10 @@ pub fn train(
         m.set("charts/episode_return", ret);
         m.set("charts/episode_steps", env.t() as f64);
         m.set("charts/success", success as u8 as f64);
+        m.set(
+            "charts/targets_captured",
+            env.active().iter().filter(|a| !**a).count() as f64,
+        );
         m.set("charts/success_rate", rate);
         m.set("charts/epsilon", eps);
         m.set("charts/sps", sps);

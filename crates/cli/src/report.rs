@@ -1,0 +1,297 @@
+//! `roundup plot` and `roundup report`: figures and tables rebuilt from run directories only.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::render::ensure_font;
+
+/// Arguments of `roundup plot`.
+#[derive(Args, Debug)]
+pub struct PlotArgs {
+    /// Run directories, or directories that contain run directories.
+    #[arg(long, num_args = 1.., required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Metric to plot from metrics.csv.
+    #[arg(long, default_value = "charts/success_rate")]
+    pub metric: String,
+}
+
+/// Arguments of `roundup report`.
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// Run directories, or directories that contain run directories.
+    #[arg(long, num_args = 1.., required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Output prefix: writes PREFIX.md, PREFIX.json and PREFIX.png.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// One finished or running run.
+struct Run {
+    dir: PathBuf,
+    algo: String,
+    scenario: String,
+    seed: u64,
+    /// (episode, value) of the plotted metric.
+    curve: Vec<(f64, f64)>,
+    summary: Option<serde_json::Value>,
+}
+
+fn find_runs(roots: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = vec![];
+    for r in roots {
+        if r.join("config.resolved.toml").exists() {
+            out.push(r.clone());
+            continue;
+        }
+        let entries = std::fs::read_dir(r).with_context(|| format!("reading {}", r.display()))?;
+        let mut dirs: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("config.resolved.toml").exists())
+            .collect();
+        dirs.sort();
+        out.extend(dirs);
+    }
+    if out.is_empty() {
+        bail!(
+            "no run directories (with config.resolved.toml) under {:?}",
+            roots
+        );
+    }
+    Ok(out)
+}
+
+fn load(dir: &Path, metric: &str) -> Result<Run> {
+    let (cfg, scenario) = roundup_learn::run::read_run(dir)?;
+    let csv = std::fs::read_to_string(dir.join("metrics.csv"))
+        .with_context(|| format!("{}/metrics.csv", dir.display()))?;
+    let curve = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut f = l.split(',');
+            let (_, ep, name, v) = (f.next()?, f.next()?, f.next()?, f.next()?);
+            (name == metric).then(|| Some((ep.parse().ok()?, v.parse().ok()?)))?
+        })
+        .collect();
+    let summary = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        algo: cfg.algo.name().into(),
+        scenario: scenario.id,
+        seed: cfg.seed,
+        curve,
+        summary,
+    })
+}
+
+/// Mean and 95 % confidence half-width (normal approximation) of `xs`.
+fn mean_ci(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let m = xs.iter().sum::<f64>() / n;
+    if xs.len() < 2 {
+        return (m, 0.0);
+    }
+    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+    (m, 1.96 * (var / n).sqrt())
+}
+
+const PALETTE: [RGBColor; 7] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
+    ensure_font();
+    let mut groups: BTreeMap<&str, Vec<&Run>> = BTreeMap::new();
+    for r in runs {
+        groups.entry(r.algo.as_str()).or_default().push(r);
+    }
+    let max_ep = runs
+        .iter()
+        .flat_map(|r| r.curve.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent).ok();
+    }
+    let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let scenario = runs.first().map(|r| r.scenario.clone()).unwrap_or_default();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{metric} on {scenario} (mean and 95% CI over seeds)"),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(48)
+        .build_cartesian_2d(0.0..max_ep, 0.0..1.0)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc(metric)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    for (k, (algo, rs)) in groups.iter().enumerate() {
+        let color = PALETTE[k % PALETTE.len()];
+        let len = rs.iter().map(|r| r.curve.len()).min().unwrap_or(0);
+        let pts: Vec<(f64, f64, f64)> = (0..len)
+            .map(|i| {
+                let vals: Vec<f64> = rs.iter().map(|r| r.curve[i].1).collect();
+                let (m, ci) = mean_ci(&vals);
+                (rs[0].curve[i].0, m, ci)
+            })
+            .collect();
+        if rs.len() > 1 {
+            let band: Vec<(f64, f64)> = pts
+                .iter()
+                .map(|p| (p.0, (p.1 + p.2).min(1.0)))
+                .chain(pts.iter().rev().map(|p| (p.0, (p.1 - p.2).max(0.0))))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18))))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .label(format!(
+                "{algo} ({} seed{})",
+                rs.len(),
+                if rs.len() > 1 { "s" } else { "" }
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(())
+}
+
+/// `roundup plot`.
+pub fn run_plot(a: &PlotArgs) -> Result<()> {
+    let runs: Vec<Run> = find_runs(&a.runs)?
+        .iter()
+        .map(|d| load(d, &a.metric))
+        .collect::<Result<_>>()?;
+    plot(&runs, &a.out, &a.metric)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+/// `roundup report`.
+pub fn run_report(a: &ReportArgs) -> Result<()> {
+    let runs: Vec<Run> = find_runs(&a.runs)?
+        .iter()
+        .map(|d| load(d, "charts/success_rate"))
+        .collect::<Result<_>>()?;
+    let done: Vec<&Run> = runs.iter().filter(|r| r.summary.is_some()).collect();
+    let mut rows = vec![];
+    for r in &done {
+        let s = r.summary.as_ref().expect("filtered");
+        let ev = &s["final_eval"];
+        rows.push(serde_json::json!({
+            "algo": r.algo, "scenario": r.scenario, "seed": r.seed, "episodes": s["episodes"],
+            "success_rate": ev["success_rate"], "mean_steps": ev["mean_steps"], "wall_s": s["wall_s"],
+            "train_success_last100": s["train_success_last100"], "updates": s["updates"],
+            "run_dir": r.dir.display().to_string(),
+        }));
+    }
+    let png = a.out.with_extension("png");
+    plot(&runs, &png, "charts/success_rate")?;
+    let json_path = a.out.with_extension("json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let mut md = String::new();
+    md.push_str(&format!(
+        "Generated by `{command}` from the run directories listed below.\n\n"
+    ));
+    md.push_str("Final evaluation: 200 greedy episodes on fixed evaluation seeds after training; mean steps over successful episodes; wall-clock time of the whole run.\n\n");
+    md.push_str("| algo | seed | episodes | success | mean steps | train success (last 100) | updates | wall s |\n|---|---|---|---|---|---|---|---|\n");
+    for r in &rows {
+        let steps = r["mean_steps"]
+            .as_f64()
+            .map(|s| format!("{s:.1}"))
+            .unwrap_or("–".into());
+        md.push_str(&format!(
+            "| {} | {} | {} | {:.1} % | {} | {:.1} % | {} | {:.0} |\n",
+            r["algo"].as_str().unwrap_or(""),
+            r["seed"],
+            r["episodes"],
+            100.0 * r["success_rate"].as_f64().unwrap_or(0.0),
+            steps,
+            100.0 * r["train_success_last100"].as_f64().unwrap_or(0.0),
+            r["updates"],
+            r["wall_s"].as_f64().unwrap_or(0.0)
+        ));
+    }
+    let mut by_algo: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for r in &rows {
+        by_algo
+            .entry(r["algo"].as_str().unwrap_or("").to_string())
+            .or_default()
+            .push(r["success_rate"].as_f64().unwrap_or(0.0));
+    }
+    md.push_str("\n| algo | seeds | final success, mean ± 95% CI |\n|---|---|---|\n");
+    for (algo, xs) in &by_algo {
+        let (m, ci) = mean_ci(xs);
+        md.push_str(&format!(
+            "| {algo} | {} | {:.1} % ± {:.1} |\n",
+            xs.len(),
+            100.0 * m,
+            100.0 * ci
+        ));
+    }
+    let unfinished: Vec<String> = runs
+        .iter()
+        .filter(|r| r.summary.is_none())
+        .map(|r| r.dir.display().to_string())
+        .collect();
+    if !unfinished.is_empty() {
+        md.push_str(&format!(
+            "\nUnfinished runs (no summary.json, left out of the tables): {}\n",
+            unfinished.join(", ")
+        ));
+    }
+    md.push_str(&format!(
+        "\nCurves: `{}` (training success, 100-episode moving average).\n",
+        png.display()
+    ));
+    let md_path = a.out.with_extension("md");
+    std::fs::write(&md_path, md)?;
+    println!(
+        "wrote {}, {}, {}",
+        md_path.display(),
+        json_path.display(),
+        png.display()
+    );
+    Ok(())
+}
