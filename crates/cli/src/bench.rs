@@ -22,6 +22,22 @@ pub enum BenchCommand {
     Env(EnvBench),
     /// Env-steps per second of `mpe-tag-v0` (for the side-by-side with mpe2 and JaxMARL).
     MpeTag(MpeBench),
+    /// µs per gradient update of each algorithm, the JAX anchor MLP cases, and the matmul rate.
+    Update(UpdateBench),
+}
+
+/// Arguments of `roundup bench update`.
+#[derive(Args, Debug)]
+pub struct UpdateBench {
+    /// Algorithm to time (`all` for every one).
+    #[arg(long, default_value = "all")]
+    pub algo: String,
+    /// Timed iterations per case (the median is reported).
+    #[arg(long, default_value_t = 200)]
+    pub iters: usize,
+    /// Finish with one JSON line.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `roundup bench env`.
@@ -72,6 +88,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Env(a) => bench_env(a),
         BenchCommand::MpeTag(a) => bench_mpe(a),
+        BenchCommand::Update(a) => bench_update(a),
     }
 }
 
@@ -192,6 +209,52 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
             "{}",
             serde_json::json!({"bench": "mpe-tag", "adversaries": a.adversaries, "good": a.good, "obstacles": a.obstacles,
                 "envs": a.envs, "steps_per_s_1_thread": rates[0], "steps_per_s_all": rates[1], "threads": threads})
+        );
+    }
+    Ok(())
+}
+
+fn bench_update(a: &UpdateBench) -> Result<()> {
+    use roundup_learn::bench::*;
+    use roundup_learn::Algo;
+    if a.iters == 0 {
+        bail!("--iters must be >= 1");
+    }
+    let algos: Vec<Algo> = if a.algo == "all" {
+        Algo::ALL.to_vec()
+    } else {
+        vec![Algo::from_name(&a.algo)
+            .ok_or_else(|| anyhow::anyhow!("unknown algorithm `{}`", a.algo))?]
+    };
+    let d = roundup_learn::cpu_device();
+    let gflops = matmul_gflops(a.iters.max(50));
+    println!("matmul 256x256x256 (burn flex, f32): {gflops:.1} GFLOP/s");
+    println!("\n| case | µs (median) | GFLOP/s | fraction of matmul rate |\n|---|---|---|---|");
+    let mut cases = serde_json::Map::new();
+    for (name, batch) in [
+        ("a: mlp step, batch 256", 256usize),
+        ("b: mlp step, batch 32", 32),
+        ("c: mlp step, batch 1024", 1024),
+    ] {
+        let us = mlp_step_us(batch, a.iters, &d);
+        let rate = mlp_step_flops(batch) / (us * 1e-6) / 1e9;
+        println!("| {name} | {us:.0} | {rate:.1} | {:.2} |", rate / gflops);
+        cases.insert(name.into(), us.into());
+    }
+    let fwd = mlp_forward_us(a.iters, &d);
+    println!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
+    cases.insert("d: mlp forward, batch 12".into(), fwd.into());
+    println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
+    let mut algos_us = serde_json::Map::new();
+    for algo in algos {
+        let us = update_us(algo, a.iters, &d);
+        println!("| {} | {us:.0} |", algo.name());
+        algos_us.insert(algo.name().into(), us.into());
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"bench": "update", "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us})
         );
     }
     Ok(())

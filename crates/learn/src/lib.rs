@@ -13,6 +13,7 @@
 //! * [`trainer`]: the training loop, evaluation and the run directory.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod config;
 pub mod error;
 pub mod learner;

@@ -288,6 +288,13 @@ impl QLearner {
             Algo::CommNet => {
                 AgentNet::CommNet(CommNet::new(obs_dim + n, h, cfg.commnet_rounds, device))
             }
+            Algo::NccVdn => AgentNet::Ncc(NccNet::new(
+                obs_dim + n,
+                obs_dim,
+                h,
+                cfg.ncc_cognition_dim,
+                device,
+            )),
             _ => AgentNet::Mlp(Mlp::new(
                 &[obs_dim + n, h, h, roundup_env::N_ACTIONS],
                 device,

@@ -241,3 +241,26 @@ fn maddpg_updates_are_finite_and_fit_the_critic() {
     );
     assert!(acts.iter().all(|&a| a < 5));
 }
+
+/// Regression: a config edit once left `ncc_vdn` building a plain MLP agent, so it trained
+/// as VDN. Each learner must report the losses of its own architecture.
+#[test]
+fn ncc_vdn_really_uses_the_ncc_agent() {
+    let batch = toy_batch(16, 6, 47, 41);
+    let run = |algo| {
+        let cfg = TrainConfig {
+            algo,
+            ..Default::default()
+        };
+        QLearner::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0)).update(&batch)
+    };
+    let ncc = run(Algo::NccVdn);
+    assert!(ncc.get("losses/ncc_kl").is_some() && ncc.get("losses/recon").is_some());
+    let vdn = run(Algo::Vdn);
+    assert!(vdn.get("losses/ncc_kl").is_none());
+    assert_ne!(
+        ncc.get("losses/td"),
+        vdn.get("losses/td"),
+        "different networks, different losses"
+    );
+}
