@@ -23,7 +23,8 @@ use crate::error::Result;
 use crate::learner::{load_module, save_module, Learner};
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, xavier_init, Mlp,
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, with_ids,
+    xavier_init, Mlp,
 };
 use crate::replay::Batch;
 
@@ -52,15 +53,6 @@ pub struct Maddpg {
     critic_optim: ModuleOptimizer,
     noise: ChaCha8Rng,
     updates: u64,
-}
-
-fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
-    let mut x = Vec::with_capacity(rows * (od + n));
-    for r in 0..rows {
-        x.extend_from_slice(&obs[r * od..(r + 1) * od]);
-        x.extend((0..n).map(|j| if j == r % n { 1.0 } else { 0.0 }));
-    }
-    x
 }
 
 impl Maddpg {

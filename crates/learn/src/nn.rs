@@ -220,3 +220,14 @@ pub fn tensor2(values: &[f32], rows: usize, cols: usize, device: &Device) -> Ten
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().expect("float tensor")
 }
+
+/// Network inputs `x_i = [o_i; onehot_N(i)]` for `rows` observations of size `od`, stored
+/// agent-major within each joint observation (row r is agent r mod n).
+pub fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
+    let mut x = Vec::with_capacity(rows * (od + n));
+    for r in 0..rows {
+        x.extend_from_slice(&obs[r * od..(r + 1) * od]);
+        x.extend((0..n).map(|j| if j == r % n { 1.0 } else { 0.0 }));
+    }
+    x
+}

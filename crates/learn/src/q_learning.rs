@@ -23,7 +23,7 @@ use roundup_env::rng::NormalStream;
 use crate::config::{Algo, TrainConfig};
 use crate::learner::{load_module, save_module, Learner};
 use crate::metrics::Metrics;
-use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, xavier_init, Mlp};
+use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, with_ids, xavier_init, Mlp};
 use crate::replay::Batch;
 
 /// QMIX mixer (pymarl `QMixer`, `hypernet_layers = 2`): state-conditioned non-negative
@@ -260,15 +260,6 @@ fn gaussian(noise: &mut NormalStream, len: usize) -> Vec<f32> {
 
 fn comm_tensor(comm: &[f32], b: usize, n: usize, device: &Device) -> Tensor<3> {
     Tensor::<3>::from_data(TensorData::new(comm.to_vec(), [b, n, n]), device)
-}
-
-fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
-    let mut x = Vec::with_capacity(rows * (od + n));
-    for r in 0..rows {
-        x.extend_from_slice(&obs[r * od..(r + 1) * od]);
-        x.extend((0..n).map(|j| if j == r % n { 1.0 } else { 0.0 }));
-    }
-    x
 }
 
 impl QLearner {
