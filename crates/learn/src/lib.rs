@@ -23,6 +23,7 @@ pub mod nn;
 pub mod q_learning;
 pub mod replay;
 pub mod run;
+pub mod tensorboard;
 pub mod trainer;
 
 pub use config::{Algo, TrainConfig};

@@ -9,6 +9,7 @@
 //! | `eval.jsonl` | one JSON object per greedy evaluation |
 //! | `model.safetensors` | weights (written atomically) |
 //! | `summary.json` | the final figures |
+//! | `events.out.tfevents.*` | the same metrics for TensorBoard (`tensorboard --logdir runs/`) |
 //!
 //! Small files are written atomically (temporary file, fsync, rename).
 
@@ -21,6 +22,7 @@ use roundup_env::ScenarioConfig;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::Metrics;
+use crate::tensorboard::EventWriter;
 use crate::trainer::{EvalResult, RunSummary};
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
@@ -46,6 +48,7 @@ pub struct RunDir {
     path: PathBuf,
     metrics: BufWriter<File>,
     eval: BufWriter<File>,
+    events: EventWriter,
 }
 
 impl RunDir {
@@ -118,10 +121,12 @@ impl RunDir {
         };
         let metrics = open("metrics.csv", Some("env_step,episode,name,value"))?;
         let eval = open("eval.jsonl", None)?;
+        let events = EventWriter::create(&path).map_err(io(&path))?;
         Ok(Self {
             path,
             metrics,
             eval,
+            events,
         })
     }
 
@@ -135,7 +140,11 @@ impl RunDir {
         let p = self.path.join("metrics.csv");
         for (name, value) in &m.0 {
             writeln!(self.metrics, "{env_step},{episode},{name},{value}").map_err(io(&p))?;
+            self.events
+                .scalar(name, env_step as i64, *value as f32)
+                .map_err(io(&self.path))?;
         }
+        self.events.flush().map_err(io(&self.path))?;
         self.metrics.flush().map_err(io(&p))
     }
 

@@ -50,6 +50,13 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
         ] {
             assert!(s.run_dir.join(f).exists(), "{algo:?}: {f} missing");
         }
+        let has_events = std::fs::read_dir(&s.run_dir).unwrap().any(|e| {
+            e.unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents.")
+        });
+        assert!(has_events, "{algo:?}: TensorBoard event file missing");
         let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
         assert!(csv.starts_with("env_step,episode,name,value"));
         for name in [
