@@ -12,13 +12,7 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
     let root = std::env::temp_dir().join(format!("roundup-smoke-{}", std::process::id()));
     let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
     scenario.max_steps = 30;
-    for algo in [
-        Algo::Idqn,
-        Algo::Vdn,
-        Algo::Qmix,
-        Algo::CommNet,
-        Algo::NccVdn,
-    ] {
+    for algo in Algo::ALL {
         let cfg = TrainConfig {
             algo,
             episodes: 4,
@@ -93,7 +87,7 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
 
 #[test]
 fn shipped_algo_configs_parse() {
-    for a in ["idqn", "vdn", "qmix", "commnet", "ncc_vdn", "maddpg"] {
+    for a in Algo::ALL.map(|a| a.name()) {
         let p = format!("{}/../../configs/algo/{a}.toml", env!("CARGO_MANIFEST_DIR"));
         let c = TrainConfig::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
         assert_eq!(c.algo.name(), a);
