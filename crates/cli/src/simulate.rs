@@ -1,8 +1,9 @@
 //! `roundup scenarios` and `roundup simulate`.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use rayon::prelude::*;
+use roundup_env::config::apply_toml_overrides;
 use roundup_env::record::EpisodeRecord;
 use roundup_env::registry::{self, Scenario, SCENARIOS};
 use roundup_env::rng::mix_seed;
@@ -40,32 +41,8 @@ pub fn apply_overrides(cfg: ScenarioConfig, overrides: &[String]) -> Result<Scen
     if overrides.is_empty() {
         return Ok(cfg);
     }
-    let mut doc: toml::Table = toml::from_str(&cfg.to_toml_string())?;
-    for o in overrides {
-        let (key, raw) = o
-            .split_once('=')
-            .with_context(|| format!("--set `{o}`: expected KEY=VALUE"))?;
-        let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
-            Ok(t) => t["v"].clone(),
-            Err(_) => toml::Value::String(raw.to_string()),
-        };
-        let parts: Vec<&str> = key.split('.').collect();
-        let mut table = &mut doc;
-        for p in &parts[..parts.len() - 1] {
-            table = table
-                .get_mut(*p)
-                .and_then(|v| v.as_table_mut())
-                .with_context(|| {
-                    format!("--set `{key}`: `{p}` is not a section of the scenario")
-                })?;
-        }
-        let last = parts[parts.len() - 1];
-        if !table.contains_key(last) {
-            bail!("--set `{key}`: unknown key `{last}`");
-        }
-        table.insert(last.to_string(), value);
-    }
-    Ok(ScenarioConfig::from_toml_str(&toml::to_string(&doc)?)?)
+    let text = apply_toml_overrides(&cfg.to_toml_string(), overrides)?;
+    Ok(ScenarioConfig::from_toml_str(&text)?)
 }
 
 /// Summary statistics of a set of episodes.

@@ -483,3 +483,43 @@ impl ScenarioConfig {
         Ok(())
     }
 }
+
+/// Applies `--set key=value` overrides to a TOML document (dotted keys reach nested
+/// sections, e.g. `target.perception_range=0.6`) and returns the new text. Only existing
+/// keys can be set; values parse as TOML, falling back to a plain string.
+pub fn apply_toml_overrides(text: &str, overrides: &[String]) -> Result<String> {
+    let mut doc: toml::Table = toml::from_str(text).map_err(|e| EnvError::Parse(e.to_string()))?;
+    for o in overrides {
+        let (key, raw) = o
+            .split_once('=')
+            .ok_or_else(|| invalid("--set", o, "KEY=VALUE"))?;
+        let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+            Ok(t) => t["v"].clone(),
+            Err(_) => toml::Value::String(raw.to_string()),
+        };
+        let parts: Vec<&str> = key.split('.').collect();
+        let mut table = &mut doc;
+        for p in &parts[..parts.len() - 1] {
+            table = table
+                .get_mut(*p)
+                .and_then(|v| v.as_table_mut())
+                .ok_or_else(|| {
+                    invalid(
+                        key,
+                        raw,
+                        &format!("a key of an existing section (`{p}` is not a section)"),
+                    )
+                })?;
+        }
+        let last = parts[parts.len() - 1];
+        if !table.contains_key(last) {
+            return Err(invalid(
+                key,
+                raw,
+                &format!("an existing key (unknown key `{last}`)"),
+            ));
+        }
+        table.insert(last.to_string(), value);
+    }
+    toml::to_string(&doc).map_err(|e| EnvError::Parse(e.to_string()))
+}

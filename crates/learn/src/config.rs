@@ -178,26 +178,8 @@ impl TrainConfig {
 
     /// Applies `key=value` overrides, then validates.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self> {
-        let mut doc: toml::Table =
-            toml::from_str(&self.to_toml_string()).map_err(|e| LearnError::Parse(e.to_string()))?;
-        for o in overrides {
-            let (key, raw) = o
-                .split_once('=')
-                .ok_or_else(|| bad("--set", o, "KEY=VALUE"))?;
-            if !doc.contains_key(key) {
-                return Err(bad(
-                    key,
-                    raw,
-                    "a key of the training config (see configs/algo/*.toml)",
-                ));
-            }
-            let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
-                Ok(t) => t["v"].clone(),
-                Err(_) => toml::Value::String(raw.to_string()),
-            };
-            doc.insert(key.to_string(), value);
-        }
-        Self::from_toml_str(&toml::to_string(&doc).map_err(|e| LearnError::Parse(e.to_string()))?)
+        let text = roundup_env::config::apply_toml_overrides(&self.to_toml_string(), overrides)?;
+        Self::from_toml_str(&text)
     }
 
     /// Checks every value; the error names the field and the allowed range.
