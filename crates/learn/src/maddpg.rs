@@ -91,21 +91,31 @@ impl Maddpg {
     }
 
     /// Critic input rows `[B·N, sd + 5N + N]`: state, joint one-hot action, agent id.
-    fn critic_input(&self, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
+    /// Critic input rows `[B·N, sd + 5N + N]` for the joint action seen by each agent row:
+    /// `joint_rows` is `[B·N, 5N]` (row `b·N + i` is the joint action agent i is judged on).
+    fn critic_rows(&self, state: Tensor<2>, joint_rows: Tensor<2>) -> Tensor<2> {
         let (b, n) = (state.dims()[0], self.n);
-        let d = &self.device;
         let s = state
             .reshape([b, 1, self.sd])
             .repeat_dim(1, n)
             .reshape([b * n, self.sd]);
-        let j = joint
-            .reshape([b, 1, A * n])
-            .repeat_dim(1, n)
-            .reshape([b * n, A * n]);
         let ids: Vec<f32> = (0..b * n)
             .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
             .collect();
-        Tensor::cat(vec![s, j, tensor2(&ids, b * n, n, d)], 1)
+        Tensor::cat(
+            vec![s, joint_rows, tensor2(&ids, b * n, n, &self.device)],
+            1,
+        )
+    }
+
+    /// Critic input when every agent is judged on the same joint action `[B, 5N]`.
+    fn critic_input(&self, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
+        let (b, n) = (state.dims()[0], self.n);
+        let rows = joint
+            .reshape([b, 1, A * n])
+            .repeat_dim(1, n)
+            .reshape([b * n, A * n]);
+        self.critic_rows(state, rows)
     }
 
     fn one_hot(&self, actions: &[u8]) -> Vec<f32> {
@@ -197,11 +207,7 @@ impl Learner for Maddpg {
         let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
         let joint: Tensor<2> =
             (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * A]);
-        let s_rows = s.reshape([b, 1, sd]).repeat_dim(1, n).reshape([b * n, sd]);
-        let ids: Vec<f32> = (0..rows)
-            .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
-            .collect();
-        let critic_in = Tensor::cat(vec![s_rows, joint, tensor2(&ids, rows, n, &d)], 1);
+        let critic_in = self.critic_rows(s, joint);
         let q_pi = self.nets.critic.forward(critic_in);
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
