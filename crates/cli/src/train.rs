@@ -6,8 +6,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
 use roundup_learn::learner::build;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate, train};
+use roundup_learn::trainer::{evaluate, resume, train, Progress, RunSummary};
 use roundup_learn::{Algo, TrainConfig};
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 
 /// Arguments of `roundup train`.
@@ -37,6 +38,10 @@ pub struct TrainArgs {
     /// Finish with one JSON line (the run summary).
     #[arg(long)]
     pub json: bool,
+    /// Continue the interrupted (or, with a larger --episodes, finished) run in this directory
+    /// from its last checkpoint; its own config is used, so only --episodes may be given.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides"])]
+    pub resume: Option<PathBuf>,
 }
 
 /// Arguments of `roundup eval`.
@@ -67,8 +72,35 @@ fn device() -> roundup_learn::Device {
     roundup_learn::cpu_device()
 }
 
+fn progress_bar(episodes: usize) -> ProgressBar {
+    let bar = ProgressBar::new(episodes as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}  [{elapsed} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+fn on_progress(bar: &ProgressBar) -> impl FnMut(Progress) -> ControlFlow<()> + '_ {
+    move |p| {
+        bar.set_position(p.episode as u64);
+        bar.set_message(format!(
+            "success {:.2}  {:.0} steps/s",
+            p.success_rate, p.sps
+        ));
+        ControlFlow::Continue(())
+    }
+}
+
 /// `roundup train`.
 pub fn run_train(a: &TrainArgs) -> Result<()> {
+    if let Some(dir) = &a.resume {
+        let (cfg, _) = read_run(dir)?;
+        let bar = progress_bar(a.episodes.unwrap_or(cfg.episodes));
+        let summary = resume(dir, a.episodes, &device(), &mut on_progress(&bar))?;
+        bar.finish_and_clear();
+        return report(&summary, a.json);
+    }
     let algo = algo_of(&a.algo)?;
     let default_file = PathBuf::from(format!("configs/algo/{}.toml", algo.name()));
     let mut cfg = match (&a.config, default_file.exists()) {
@@ -89,26 +121,20 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     let cfg = cfg.with_overrides(&a.overrides)?;
     let scenario = registry::roundup_scenario(&cfg.scenario)?;
     let command_line = std::env::args().collect::<Vec<_>>().join(" ");
-    let bar = ProgressBar::new(cfg.episodes as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}  [{elapsed} < {eta}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = progress_bar(cfg.episodes);
     let summary = train(
         &cfg,
         &scenario,
         &a.out,
         &command_line,
         &device(),
-        &mut |p| {
-            bar.set_position(p.episode as u64);
-            bar.set_message(format!(
-                "success {:.2}  {:.0} steps/s",
-                p.success_rate, p.sps
-            ));
-        },
+        &mut on_progress(&bar),
     )?;
     bar.finish_and_clear();
+    report(&summary, a.json)
+}
+
+fn report(summary: &RunSummary, json: bool) -> Result<()> {
     let ev = &summary.final_eval;
     println!("run           {}", summary.run_dir.display());
     println!("algo          {}", summary.algo);
@@ -130,7 +156,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         "wall_s        {:.1}  ({} env steps, {} updates)",
         summary.wall_s, summary.env_steps, summary.updates
     );
-    if a.json {
+    if json {
         println!("{}", serde_json::to_string(&summary)?);
     }
     Ok(())

@@ -131,3 +131,63 @@ fn scenarios_lists_every_registered_id() {
         assert!(text.contains(id), "{id} missing");
     }
 }
+
+#[test]
+fn train_then_resume_extends_the_run() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-resume-{}", std::process::id()));
+    let out_s = out.to_string_lossy().to_string();
+    let small = [
+        "--set",
+        "warmup=50",
+        "--set",
+        "batch_size=8",
+        "--set",
+        "eval_every=1",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "final_eval_episodes=1",
+    ];
+    let mut args = vec![
+        "train",
+        "--algo",
+        "idqn",
+        "--episodes",
+        "1",
+        "--out",
+        &out_s,
+        "--json",
+    ];
+    args.extend(small);
+    let first = roundup(&args);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let text = String::from_utf8_lossy(&first.stdout);
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let dir = summary["run_dir"].as_str().unwrap().to_string();
+    let again = roundup(&["train", "--resume", &dir, "--json"]);
+    assert!(
+        !again.status.success(),
+        "a finished run is not resumed silently"
+    );
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("already trained for 1 episodes"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let ext = roundup(&["train", "--resume", &dir, "--episodes", "2", "--json"]);
+    assert!(
+        ext.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ext.stderr)
+    );
+    let text = String::from_utf8_lossy(&ext.stdout);
+    let s2: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(s2["episodes"], 2);
+    assert_eq!(s2["run_dir"].as_str().unwrap(), dir);
+    assert!(s2["env_steps"].as_u64().unwrap() > summary["env_steps"].as_u64().unwrap());
+    let _ = std::fs::remove_dir_all(out);
+}

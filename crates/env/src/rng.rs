@@ -79,3 +79,101 @@ impl NormalStream {
 pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
+
+/// The exact position of a ChaCha8 generator (seed, stream, word position), so a checkpoint
+/// can restore a stream bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RngState {
+    /// The 32-byte key.
+    pub seed: [u8; 32],
+    /// The stream id.
+    pub stream: u64,
+    /// Words consumed (ChaCha's 128-bit word position, as a decimal string in JSON).
+    #[serde(with = "u128_string")]
+    pub word_pos: u128,
+}
+
+mod u128_string {
+    use serde::{Deserialize, Deserializer, Serializer};
+    pub fn serialize<S: Serializer>(v: &u128, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&v.to_string())
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u128, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
+impl RngState {
+    /// Where `rng` stands.
+    pub fn capture(rng: &ChaCha8Rng) -> Self {
+        Self {
+            seed: rng.get_seed(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos(),
+        }
+    }
+
+    /// A generator at exactly this position.
+    pub fn restore(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(self.word_pos);
+        rng
+    }
+}
+
+/// The state of a [`NormalStream`]: its generator and the cached second value of a pair.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NormalStreamState {
+    /// The generator.
+    pub rng: RngState,
+    /// The unused half of the last Box–Muller pair.
+    pub spare: Option<f64>,
+}
+
+impl NormalStream {
+    /// Where the stream stands.
+    pub fn capture(&self) -> NormalStreamState {
+        NormalStreamState {
+            rng: RngState::capture(&self.rng),
+            spare: self.spare,
+        }
+    }
+
+    /// A stream at exactly `state`.
+    pub fn restore(state: &NormalStreamState) -> Self {
+        Self {
+            rng: state.rng.restore(),
+            spare: state.spare,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn captured_streams_continue_bit_for_bit() {
+        let mut a = stream(7, Stream::Policy);
+        for _ in 0..13 {
+            a.random::<u32>();
+        }
+        let mut b = RngState::capture(&a).restore();
+        let json = serde_json::to_string(&RngState::capture(&a)).unwrap();
+        let mut c = serde_json::from_str::<RngState>(&json).unwrap().restore();
+        for _ in 0..100 {
+            let x = a.random::<u64>();
+            assert_eq!(x, b.random::<u64>());
+            assert_eq!(x, c.random::<u64>());
+        }
+        let mut n = NormalStream::new(stream(3, Stream::Target));
+        n.sample();
+        let mut m = NormalStream::restore(&n.capture());
+        for _ in 0..9 {
+            assert_eq!(n.sample().to_bits(), m.sample().to_bits());
+        }
+    }
+}

@@ -115,7 +115,8 @@ pub struct TrainConfig {
     pub eval_episodes: usize,
     /// Episodes of the final greedy evaluation (A40: 200).
     pub final_eval_episodes: usize,
-    /// Checkpoint every this many episodes (0 = only at the end).
+    /// Full checkpoint for `--resume` (weights, optimiser, replay, random streams) every this
+    /// many episodes (0 = only at the end).
     pub checkpoint_every: usize,
 }
 

@@ -37,6 +37,14 @@ pub enum LearnError {
         /// What is wrong.
         detail: String,
     },
+    /// Training was stopped before its last episode.
+    #[error("training stopped after episode {episode}; continue it with `roundup train --resume {run_dir}`")]
+    Interrupted {
+        /// The run directory.
+        run_dir: String,
+        /// Episodes finished.
+        episode: usize,
+    },
 }
 
 /// Shorthand.

@@ -3,7 +3,8 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::optim::{ModuleOptimizer, OptimizerRecord};
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use rand_chacha::ChaCha8Rng;
 use roundup_env::RoundupEnv;
 
@@ -31,6 +32,67 @@ pub trait Learner {
     fn save(&self, path: &Path) -> Result<()>;
     /// Loads weights written by [`Learner::save`].
     fn load(&mut self, path: &Path) -> Result<()>;
+    /// Writes everything needed to continue training bit for bit into the directory `dir`:
+    /// online and target weights (with their parameter ids), optimiser state, internal random
+    /// streams and counters.
+    fn save_checkpoint(&self, dir: &Path) -> Result<()>;
+    /// Restores what [`Learner::save_checkpoint`] wrote.
+    fn load_checkpoint(&mut self, dir: &Path) -> Result<()>;
+}
+
+fn bad(path: &Path, detail: String) -> LearnError {
+    LearnError::BadRun {
+        path: path.display().to_string(),
+        detail,
+    }
+}
+
+/// Saves a module with burn's burnpack store, which, unlike safetensors, keeps the parameter
+/// ids that the optimiser state is keyed by.
+pub fn save_pack<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
+    let mut store = BurnpackStore::from_file(path)
+        .auto_extension(false)
+        .overwrite(true);
+    m.save_into(&mut store)
+        .map_err(|e| bad(path, format!("cannot save module: {e:?}")))
+}
+
+/// Loads a module saved by [`save_pack`] into a copy of `m` (parameter ids included).
+pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Result<M> {
+    if !path.exists() {
+        return Err(bad(path, "missing from the checkpoint".into()));
+    }
+    let mut store = BurnpackStore::from_file(path).auto_extension(false);
+    let mut out = m.clone();
+    out.load_from(&mut store)
+        .map_err(|e| bad(path, format!("cannot load module: {e:?}")))?;
+    Ok(out)
+}
+
+/// Saves an optimiser's state (Adam moments and step counts).
+pub fn save_optim(o: &ModuleOptimizer, path: &Path) -> Result<()> {
+    o.to_record()
+        .save(path)
+        .map_err(|e| bad(path, format!("cannot save optimiser state: {e:?}")))
+}
+
+/// Restores an optimiser's state saved by [`save_optim`].
+pub fn load_optim(o: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer> {
+    let record = OptimizerRecord::load(path)
+        .map_err(|e| bad(path, format!("cannot load optimiser state: {e:?}")))?;
+    Ok(o.load_record(record))
+}
+
+/// Writes a small JSON state file.
+pub fn save_json<T: serde::Serialize>(v: &T, path: &Path) -> Result<()> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| bad(path, e.to_string()))?;
+    crate::run::write_atomic(path, text.as_bytes())
+}
+
+/// Reads a JSON state file written by [`save_json`].
+pub fn load_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| bad(path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| bad(path, e.to_string()))
 }
 
 /// Saves a module atomically with burn's safetensors store.

@@ -17,10 +17,14 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::RngState;
 
 use crate::config::TrainConfig;
 use crate::error::Result;
-use crate::learner::{load_module, save_module, Learner};
+use crate::learner::{
+    load_json, load_module, load_optim, load_pack, save_json, save_module, save_optim, save_pack,
+    Learner,
+};
 use crate::metrics::Metrics;
 use crate::nn::{
     clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, with_ids,
@@ -248,4 +252,35 @@ impl Learner for Maddpg {
         self.acting = self.nets.actor.valid();
         Ok(())
     }
+    fn save_checkpoint(&self, dir: &Path) -> Result<()> {
+        save_pack(&self.nets, &dir.join("nets.bpk"))?;
+        save_pack(&self.target, &dir.join("target.bpk"))?;
+        save_optim(&self.actor_optim, &dir.join("actor_optim.bpk"))?;
+        save_optim(&self.critic_optim, &dir.join("critic_optim.bpk"))?;
+        save_json(
+            &MaddpgState {
+                updates: self.updates,
+                noise: RngState::capture(&self.noise),
+            },
+            &dir.join("learner.json"),
+        )
+    }
+    fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let state: MaddpgState = load_json(&dir.join("learner.json"))?;
+        self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
+        self.target = load_pack(&self.target, &dir.join("target.bpk"))?;
+        self.actor_optim = load_optim(AdamConfig::new().init(), &dir.join("actor_optim.bpk"))?;
+        self.critic_optim = load_optim(AdamConfig::new().init(), &dir.join("critic_optim.bpk"))?;
+        self.acting = self.nets.actor.valid();
+        self.updates = state.updates;
+        self.noise = state.noise.restore();
+        Ok(())
+    }
+}
+
+/// The learner's non-tensor state in a checkpoint.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct MaddpgState {
+    updates: u64,
+    noise: RngState,
 }

@@ -21,7 +21,10 @@ use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
 
 use crate::config::{Algo, TrainConfig};
-use crate::learner::{load_module, save_module, Learner};
+use crate::learner::{
+    load_json, load_module, load_optim, load_pack, save_json, save_module, save_optim, save_pack,
+    Learner,
+};
 use crate::metrics::Metrics;
 use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, with_ids, xavier_init, Mlp};
 use crate::replay::Batch;
@@ -495,4 +498,33 @@ impl Learner for QLearner {
         self.set_nets(nets);
         Ok(())
     }
+    fn save_checkpoint(&self, dir: &std::path::Path) -> crate::error::Result<()> {
+        save_pack(&self.nets, &dir.join("nets.bpk"))?;
+        save_pack(&self.target, &dir.join("target.bpk"))?;
+        save_optim(&self.optim, &dir.join("optim.bpk"))?;
+        save_json(
+            &QLearnerState {
+                updates: self.updates,
+                noise: self.noise.capture(),
+            },
+            &dir.join("learner.json"),
+        )
+    }
+    fn load_checkpoint(&mut self, dir: &std::path::Path) -> crate::error::Result<()> {
+        let state: QLearnerState = load_json(&dir.join("learner.json"))?;
+        self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
+        self.target = load_pack(&self.target, &dir.join("target.bpk"))?;
+        self.optim = load_optim(AdamConfig::new().init(), &dir.join("optim.bpk"))?;
+        self.acting = self.nets.valid();
+        self.updates = state.updates;
+        self.noise = NormalStream::restore(&state.noise);
+        Ok(())
+    }
+}
+
+/// The learner's non-tensor state in a checkpoint.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct QLearnerState {
+    updates: u64,
+    noise: roundup_env::rng::NormalStreamState,
 }

@@ -165,6 +165,82 @@ impl ReplayBuffer {
     }
 }
 
+const MAGIC: &[u8; 8] = b"RUREPLY1";
+
+impl ReplayBuffer {
+    /// The buffer as bytes (header, then the filled rows of every column, little-endian), for
+    /// checkpoints: [`ReplayBuffer::from_bytes`] restores it exactly, sampling included.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let rows = self.len;
+        let (n, od, sd) = (self.n, self.od, self.sd);
+        let mut out = Vec::with_capacity(64 + rows * (2 * n * od + 2 * sd + 2 * n) * 4);
+        out.extend_from_slice(MAGIC);
+        for v in [self.capacity, self.len, self.head, n, od, sd] {
+            out.extend_from_slice(&(v as u64).to_le_bytes());
+        }
+        let f32s = |out: &mut Vec<u8>, v: &[f32], w: usize| {
+            for x in &v[..rows * w] {
+                out.extend_from_slice(&x.to_le_bytes());
+            }
+        };
+        f32s(&mut out, &self.obs, n * od);
+        f32s(&mut out, &self.state, sd);
+        f32s(&mut out, &self.rewards, n);
+        f32s(&mut out, &self.next_obs, n * od);
+        f32s(&mut out, &self.next_state, sd);
+        out.extend_from_slice(&self.comm[..rows * n * n]);
+        out.extend_from_slice(&self.actions[..rows * n]);
+        out.extend_from_slice(&self.next_comm[..rows * n * n]);
+        out.extend_from_slice(&self.terminal[..rows]);
+        out
+    }
+
+    /// Restores a buffer written by [`ReplayBuffer::to_bytes`]; `None` if the bytes are not one.
+    pub fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        let mut at = 0usize;
+        let mut take = |k: usize| -> Option<&[u8]> {
+            let s = bytes.get(at..at.checked_add(k)?)?;
+            at += k;
+            Some(s)
+        };
+        if take(8)? != MAGIC {
+            return None;
+        }
+        let mut header = [0usize; 6];
+        for h in &mut header {
+            *h = usize::try_from(u64::from_le_bytes(take(8)?.try_into().ok()?)).ok()?;
+        }
+        let [capacity, len, head, n, od, sd] = header;
+        if len > capacity || head >= capacity.max(1) {
+            return None;
+        }
+        let mut rb = ReplayBuffer::new(capacity, n, od, sd);
+        rb.len = len;
+        rb.head = head;
+        let mut f32s = |dst: &mut Vec<f32>, w: usize| -> Option<()> {
+            let src = take(len * w * 4)?;
+            for (d, c) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                *d = f32::from_le_bytes(c.try_into().ok()?);
+            }
+            Some(())
+        };
+        f32s(&mut rb.obs, n * od)?;
+        f32s(&mut rb.state, sd)?;
+        f32s(&mut rb.rewards, n)?;
+        f32s(&mut rb.next_obs, n * od)?;
+        f32s(&mut rb.next_state, sd)?;
+        let mut u8s = |dst: &mut Vec<u8>, w: usize| -> Option<()> {
+            dst[..len * w].copy_from_slice(take(len * w)?);
+            Some(())
+        };
+        u8s(&mut rb.comm, n * n)?;
+        u8s(&mut rb.actions, n)?;
+        u8s(&mut rb.next_comm, n * n)?;
+        u8s(&mut rb.terminal, 1)?;
+        (at == bytes.len()).then_some(rb)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,5 +277,41 @@ mod tests {
         assert_eq!(b.actions, b2.actions);
         assert_eq!(b.obs.len(), 50 * 2);
         assert_eq!(b.comm.len(), 50 * 4);
+    }
+
+    #[test]
+    fn bytes_round_trip_keeps_sampling_identical() {
+        let mut rb = ReplayBuffer::new(4, 2, 3, 2);
+        for k in 0..6u8 {
+            let obs = [k as f32 + 0.5; 6];
+            rb.push(&TransitionRef {
+                obs: &obs,
+                state: &[k as f32, -1.0],
+                comm: &[0, 1, 1, 0],
+                actions: &[k % 5, 1],
+                rewards: &[0.25, k as f32],
+                next_obs: &obs,
+                next_state: &[1.0, k as f32],
+                next_comm: &[0, 0, 1, 0],
+                terminal: k == 3,
+            });
+        }
+        let back = ReplayBuffer::from_bytes(&rb.to_bytes()).expect("valid bytes");
+        let (mut a, mut b) = (Batch::default(), Batch::default());
+        rb.sample_into(&mut ChaCha8Rng::seed_from_u64(9), 20, &mut a);
+        back.sample_into(&mut ChaCha8Rng::seed_from_u64(9), 20, &mut b);
+        assert_eq!(a.obs, b.obs);
+        assert_eq!(a.next_state, b.next_state);
+        assert_eq!(a.actions, b.actions);
+        assert_eq!(a.terminal, b.terminal);
+        assert_eq!(a.next_comm, b.next_comm);
+        // The ring position survives: the next push overwrites the same row in both.
+        assert_eq!(rb.head, back.head);
+        let mut bytes = rb.to_bytes();
+        bytes.pop();
+        assert!(
+            ReplayBuffer::from_bytes(&bytes).is_none(),
+            "truncated bytes are refused"
+        );
     }
 }

@@ -8,6 +8,7 @@
 //! | `metrics.csv` | long format `env_step,episode,name,value` (one row per metric per episode) |
 //! | `eval.jsonl` | one JSON object per greedy evaluation |
 //! | `model.safetensors` | weights (written atomically) |
+//! | `checkpoint/` | everything `--resume` needs: weights with parameter ids, target networks, optimiser state, replay buffer, random streams, loop counters, log lengths |
 //! | `summary.json` | the final figures |
 //! | `events.out.tfevents.*` | the same metrics for TensorBoard (`tensorboard --logdir runs/`) |
 //!
@@ -41,6 +42,41 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         f.sync_all().map_err(io(&tmp))?;
     }
     std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// How long each log file was when a checkpoint was taken: a resumed run cuts them back to
+/// these lengths, so what an interrupted run logged after its last checkpoint is replaced,
+/// not duplicated.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LogLengths {
+    /// Bytes of `metrics.csv`.
+    pub metrics: u64,
+    /// Bytes of `eval.jsonl`.
+    pub eval: u64,
+    /// File name of the TensorBoard event file.
+    pub events_file: String,
+    /// Bytes of the event file.
+    pub events: u64,
+}
+
+/// The checkpoint directory of a run: `checkpoint/`, or `checkpoint.old/` when a kill came
+/// between the two renames of [`RunDir::write_checkpoint`]. `None` if there is none.
+pub fn checkpoint_dir(run: &Path) -> Option<PathBuf> {
+    ["checkpoint", "checkpoint.old"]
+        .into_iter()
+        .map(|d| run.join(d))
+        .find(|d| d.join(CHECKPOINT_COMPLETE).exists())
+}
+
+/// The file written last into a checkpoint: its presence marks the checkpoint complete.
+pub const CHECKPOINT_COMPLETE: &str = "trainer.json";
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let p = entry.map_err(io(dir))?.path();
+        File::open(&p).and_then(|f| f.sync_all()).map_err(io(&p))?;
+    }
+    File::open(dir).and_then(|f| f.sync_all()).map_err(io(dir))
 }
 
 /// An open run directory.
@@ -128,6 +164,87 @@ impl RunDir {
             eval,
             events,
         })
+    }
+
+    /// Reopens an existing run directory to continue it, cutting its logs back to `lengths`.
+    pub fn reopen(path: &Path, lengths: &LogLengths) -> Result<Self> {
+        let cut = |name: &str, len: u64| -> Result<BufWriter<File>> {
+            let p = path.join(name);
+            let f = OpenOptions::new().write(true).open(&p).map_err(io(&p))?;
+            f.set_len(len).map_err(io(&p))?;
+            drop(f);
+            let f = OpenOptions::new().append(true).open(&p).map_err(io(&p))?;
+            Ok(BufWriter::new(f))
+        };
+        let metrics = cut("metrics.csv", lengths.metrics)?;
+        let eval = cut("eval.jsonl", lengths.eval)?;
+        let ev_path = path.join(&lengths.events_file);
+        let events = EventWriter::reopen(&ev_path, lengths.events).map_err(io(&ev_path))?;
+        // A finished run that is extended is no longer finished.
+        let summary = path.join("summary.json");
+        if summary.exists() {
+            std::fs::remove_file(&summary).map_err(io(&summary))?;
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            metrics,
+            eval,
+            events,
+        })
+    }
+
+    /// Flushes the logs and returns their lengths (for a checkpoint).
+    pub fn lengths(&mut self) -> Result<LogLengths> {
+        self.metrics.flush().map_err(io(&self.path))?;
+        self.eval.flush().map_err(io(&self.path))?;
+        self.events.flush().map_err(io(&self.path))?;
+        let len = |p: &Path| -> Result<u64> { Ok(std::fs::metadata(p).map_err(io(p))?.len()) };
+        Ok(LogLengths {
+            metrics: len(&self.path.join("metrics.csv"))?,
+            eval: len(&self.path.join("eval.jsonl"))?,
+            events_file: self
+                .events
+                .path()
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            events: len(self.events.path())?,
+        })
+    }
+
+    /// Writes a checkpoint so that a kill at any moment leaves a complete one: `fill` writes
+    /// into a fresh `checkpoint.partial/` (its last file must be [`CHECKPOINT_COMPLETE`]),
+    /// everything is fsynced, then `checkpoint/` is swapped for it by renames.
+    pub fn write_checkpoint(&self, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+        let partial = self.path.join("checkpoint.partial");
+        let current = self.path.join("checkpoint");
+        let old = self.path.join("checkpoint.old");
+        if partial.exists() {
+            std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
+        }
+        std::fs::create_dir_all(&partial).map_err(io(&partial))?;
+        fill(&partial)?;
+        if !partial.join(CHECKPOINT_COMPLETE).exists() {
+            return Err(LearnError::BadRun {
+                path: partial.display().to_string(),
+                detail: format!("checkpoint written without {CHECKPOINT_COMPLETE}"),
+            });
+        }
+        sync_dir(&partial)?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        if current.exists() {
+            std::fs::rename(&current, &old).map_err(io(&current))?;
+        }
+        std::fs::rename(&partial, &current).map_err(io(&partial))?;
+        File::open(&self.path)
+            .and_then(|f| f.sync_all())
+            .map_err(io(&self.path))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        Ok(())
     }
 
     /// The directory.

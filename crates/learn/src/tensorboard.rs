@@ -86,6 +86,19 @@ impl EventWriter {
         Ok(w)
     }
 
+    /// Reopens an event file written by [`EventWriter::create`], cut back to its first `len`
+    /// bytes (where a checkpoint left it), to append to it.
+    pub fn reopen(path: &Path, len: u64) -> std::io::Result<Self> {
+        let f = std::fs::OpenOptions::new().write(true).open(path)?;
+        f.set_len(len)?;
+        drop(f);
+        let f = std::fs::OpenOptions::new().append(true).open(path)?;
+        Ok(Self {
+            out: BufWriter::new(f),
+            path: path.to_path_buf(),
+        })
+    }
+
     /// The file written.
     pub fn path(&self) -> &Path {
         &self.path

@@ -5,22 +5,29 @@
 //! hard target copy every `target_update_episodes` → greedy evaluation every `eval_every`
 //! episodes on fixed evaluation seeds → a final greedy evaluation. Metrics go to the run
 //! directory (`metrics.csv`, `eval.jsonl`, `summary.json`); weights to `model.safetensors`.
+//!
+//! Every `checkpoint_every` episodes (and at the end) a full checkpoint is written
+//! atomically: learner (weights with parameter ids, target nets, Adam state, noise streams),
+//! replay buffer, exploration and sampling streams, counters and log lengths. [`resume`]
+//! continues from it exactly: the same next updates, the same logs.
 
 use std::collections::VecDeque;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::prelude::*;
-use roundup_env::rng::{mix_seed, stream, Stream};
+use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
-use crate::error::Result;
-use crate::learner::{build, Learner};
+use crate::error::{LearnError, Result};
+use crate::learner::{build, load_json, save_json, Learner};
 use crate::metrics::Metrics;
 use crate::replay::{Batch, ReplayBuffer, TransitionRef};
-use crate::run::RunDir;
+use crate::run::{checkpoint_dir, read_run, write_atomic, LogLengths, RunDir, CHECKPOINT_COMPLETE};
 
 /// Evaluation episodes use seeds `mix(EVAL_SEED, e)`, the same for every run and algorithm,
 /// and disjoint in practice from training seeds.
@@ -113,46 +120,174 @@ pub fn evaluate(
     })
 }
 
+/// The training loop's own state; a checkpoint stores it as `trainer.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct LoopState {
+    /// Training episodes finished.
+    episodes_done: usize,
+    /// Environment steps taken.
+    env_steps: u64,
+    /// Successes of the last (up to) 100 episodes.
+    recent: VecDeque<bool>,
+    /// The exploration stream.
+    explore: RngState,
+    /// The replay-sampling stream.
+    sampler: RngState,
+    /// Metrics of the last update (logged with every episode).
+    last_update: Metrics,
+    /// Log lengths at the checkpoint.
+    logs: LogLengths,
+    /// Wall-clock seconds spent before this process took over.
+    wall_s: f64,
+}
+
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
+///
+/// `progress` is called after every episode; returning `ControlFlow::Break` stops the run
+/// as a kill would (nothing more is saved) and gives [`LearnError::Interrupted`]; the run
+/// continues from its last checkpoint with [`resume`].
 pub fn train(
     cfg: &TrainConfig,
     scenario: &ScenarioConfig,
     out_root: &Path,
     command_line: &str,
     device: &Device,
-    progress: &mut dyn FnMut(Progress),
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<RunSummary> {
     cfg.validate()?;
-    let t0 = Instant::now();
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
-    let mut env = RoundupEnv::new(scenario.clone())?;
-    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
-    let mut learner = build(
+    let env = RoundupEnv::new(scenario.clone())?;
+    let learner = build(
         cfg,
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
     );
-    let mut buffer = ReplayBuffer::new(cfg.buffer_size, n, od, sd);
-    let mut explore = stream(mix_seed(cfg.seed, 2), Stream::Policy);
-    let mut sampler = stream(mix_seed(cfg.seed, 3), Stream::Policy);
+    let buffer = ReplayBuffer::new(
+        cfg.buffer_size,
+        env.n_uavs(),
+        env.obs_dim(),
+        env.state_dim(),
+    );
+    let state = LoopState {
+        episodes_done: 0,
+        env_steps: 0,
+        recent: VecDeque::with_capacity(100),
+        explore: RngState::capture(&stream(mix_seed(cfg.seed, 2), Stream::Policy)),
+        sampler: RngState::capture(&stream(mix_seed(cfg.seed, 3), Stream::Policy)),
+        last_update: Metrics::default(),
+        logs: run.lengths()?,
+        wall_s: 0.0,
+    };
+    run_loop(cfg, scenario, run, env, learner, buffer, state, progress)
+}
+
+/// Continues the run in `run_dir` from its last checkpoint, bit for bit as if it had not
+/// been interrupted; `episodes` (if given) extends a run to that many episodes in total.
+pub fn resume(
+    run_dir: &Path,
+    episodes: Option<usize>,
+    device: &Device,
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<RunSummary> {
+    let (mut cfg, scenario) = read_run(run_dir)?;
+    let bad = |detail: String| LearnError::BadRun {
+        path: run_dir.display().to_string(),
+        detail,
+    };
+    let ck = checkpoint_dir(run_dir).ok_or_else(|| {
+        bad(format!(
+            "no checkpoint to resume from (one is written every checkpoint_every = {} episodes); \
+             start the run again",
+            cfg.checkpoint_every
+        ))
+    })?;
+    let state: LoopState = load_json(&ck.join(CHECKPOINT_COMPLETE))?;
+    if let Some(e) = episodes {
+        cfg.episodes = e;
+    }
+    cfg.validate()?;
+    if state.episodes_done >= cfg.episodes {
+        return Err(bad(format!(
+            "already trained for {} episodes; pass --episodes with more than that to extend it",
+            state.episodes_done
+        )));
+    }
+    if episodes.is_some() {
+        write_atomic(
+            &run_dir.join("config.resolved.toml"),
+            cfg.to_toml_string().as_bytes(),
+        )?;
+    }
+    let env = RoundupEnv::new(scenario.clone())?;
+    let mut learner = build(
+        &cfg,
+        &env,
+        device,
+        stream(mix_seed(cfg.seed, 1), Stream::Policy),
+    );
+    learner.load_checkpoint(&ck)?;
+    let replay_path = ck.join("replay.bin");
+    let bytes = std::fs::read(&replay_path).map_err(|source| LearnError::Io {
+        path: replay_path.display().to_string(),
+        source,
+    })?;
+    let buffer = ReplayBuffer::from_bytes(&bytes)
+        .ok_or_else(|| bad(format!("{} is not a replay buffer", replay_path.display())))?;
+    let run = RunDir::reopen(run_dir, &state.logs)?;
+    run_loop(&cfg, &scenario, run, env, learner, buffer, state, progress)
+}
+
+/// Writes a full checkpoint (learner, replay, loop state) and the portable weights.
+fn checkpoint(
+    run: &mut RunDir,
+    learner: &dyn Learner,
+    buffer: &ReplayBuffer,
+    state: &mut LoopState,
+    explore: &ChaCha8Rng,
+    sampler: &ChaCha8Rng,
+) -> Result<()> {
+    state.logs = run.lengths()?;
+    state.explore = RngState::capture(explore);
+    state.sampler = RngState::capture(sampler);
+    learner.save(&run.path().join("model.safetensors"))?;
+    run.write_checkpoint(|dir| {
+        learner.save_checkpoint(dir)?;
+        write_atomic(&dir.join("replay.bin"), &buffer.to_bytes())?;
+        save_json(&*state, &dir.join(CHECKPOINT_COMPLETE))
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_loop(
+    cfg: &TrainConfig,
+    scenario: &ScenarioConfig,
+    mut run: RunDir,
+    mut env: RoundupEnv,
+    mut learner: Box<dyn Learner>,
+    mut buffer: ReplayBuffer,
+    mut state: LoopState,
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<RunSummary> {
+    let t0 = Instant::now();
+    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    let mut explore = state.explore.restore();
+    let mut sampler = state.sampler.restore();
     let mut batch = Batch::default();
     let mut actions = vec![0u8; n];
-    let (mut obs, mut state, mut comm) = (vec![0f32; n * od], vec![0f32; sd], vec![0u8; n * n]);
-    let mut recent: VecDeque<bool> = VecDeque::with_capacity(100);
-    let mut env_steps: u64 = 0;
-    let mut last_update = Metrics::default();
-    for episode in 0..cfg.episodes {
+    let (mut obs, mut st, mut comm) = (vec![0f32; n * od], vec![0f32; sd], vec![0u8; n * n]);
+    let steps_before = state.env_steps;
+    for episode in state.episodes_done..cfg.episodes {
         env.reset(mix_seed(cfg.seed, episode as u64))?;
         let eps = cfg.epsilon(episode);
         let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
         let success = loop {
             obs.copy_from_slice(env.obs());
-            state.copy_from_slice(env.state());
+            st.copy_from_slice(env.state());
             comm.copy_from_slice(env.comm());
             learner.act(&obs, &comm, eps, &mut explore, &mut actions);
             let out = env.step(&actions)?;
-            env_steps += 1;
+            state.env_steps += 1;
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             for c in env.components() {
                 for (s, v) in comps.iter_mut().zip(c.to_array()) {
@@ -161,7 +296,7 @@ pub fn train(
             }
             buffer.push(&TransitionRef {
                 obs: &obs,
-                state: &state,
+                state: &st,
                 comm: &comm,
                 actions: &actions,
                 rewards: env.rewards(),
@@ -170,22 +305,23 @@ pub fn train(
                 next_comm: env.comm(),
                 terminal: out.terminal,
             });
-            if buffer.len() >= cfg.warmup && env_steps % cfg.train_every as u64 == 0 {
+            if buffer.len() >= cfg.warmup && state.env_steps % cfg.train_every as u64 == 0 {
                 buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
-                last_update = learner.update(&batch);
+                state.last_update = learner.update(&batch);
             }
             if out.done() {
                 break out.terminal;
             }
         };
         learner.end_episode(episode + 1);
-        if recent.len() == 100 {
-            recent.pop_front();
+        state.episodes_done = episode + 1;
+        if state.recent.len() == 100 {
+            state.recent.pop_front();
         }
-        recent.push_back(success);
-        let rate = recent.iter().filter(|&&s| s).count() as f64 / recent.len() as f64;
-        let sps = env_steps as f64 / t0.elapsed().as_secs_f64();
-        let mut m = last_update.clone();
+        state.recent.push_back(success);
+        let rate = success_rate(&state.recent);
+        let sps = (state.env_steps - steps_before) as f64 / t0.elapsed().as_secs_f64();
+        let mut m = state.last_update.clone();
         m.set("charts/episode_return", ret);
         m.set("charts/episode_steps", env.t() as f64);
         m.set("charts/success", success as u8 as f64);
@@ -199,39 +335,58 @@ pub fn train(
         for (name, v) in roundup_env::reward::COMPONENT_NAMES.iter().zip(comps) {
             m.set(component_metric(name), v);
         }
-        run.log(env_steps, episode + 1, &m)?;
+        run.log(state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
             let ev = evaluate(learner.as_ref(), scenario, cfg.eval_episodes)?;
-            run.log_eval(env_steps, episode + 1, &ev)?;
+            run.log_eval(state.env_steps, episode + 1, &ev)?;
         }
-        if cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0 {
-            learner.save(&run.path().join("model.safetensors"))?;
+        let last = episode + 1 == cfg.episodes;
+        if last || (cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0) {
+            let wall = state.wall_s;
+            state.wall_s = wall + t0.elapsed().as_secs_f64();
+            checkpoint(
+                &mut run,
+                learner.as_ref(),
+                &buffer,
+                &mut state,
+                &explore,
+                &sampler,
+            )?;
+            state.wall_s = wall;
         }
-        progress(Progress {
+        let flow = progress(Progress {
             episode: episode + 1,
             episodes: cfg.episodes,
             success_rate: rate,
             sps,
         });
+        if flow.is_break() && !last {
+            return Err(LearnError::Interrupted {
+                run_dir: run.path().display().to_string(),
+                episode: episode + 1,
+            });
+        }
     }
-    learner.save(&run.path().join("model.safetensors"))?;
     let final_eval = evaluate(learner.as_ref(), scenario, cfg.final_eval_episodes)?;
-    run.log_eval(env_steps, cfg.episodes, &final_eval)?;
+    run.log_eval(state.env_steps, cfg.episodes, &final_eval)?;
     let summary = RunSummary {
         algo: cfg.algo.name().into(),
         scenario: scenario.id.clone(),
         seed: cfg.seed,
         episodes: cfg.episodes,
         final_eval,
-        train_success_last100: recent.iter().filter(|&&s| s).count() as f64
-            / recent.len().max(1) as f64,
-        env_steps,
+        train_success_last100: success_rate(&state.recent),
+        env_steps: state.env_steps,
         updates: learner.updates(),
-        wall_s: t0.elapsed().as_secs_f64(),
+        wall_s: state.wall_s + t0.elapsed().as_secs_f64(),
         run_dir: run.path().to_path_buf(),
     };
     run.finish(&summary)?;
     Ok(summary)
+}
+
+fn success_rate(recent: &VecDeque<bool>) -> f64 {
+    recent.iter().filter(|&&s| s).count() as f64 / recent.len().max(1) as f64
 }
 
 fn component_metric(name: &str) -> &'static str {

@@ -26,7 +26,10 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
             target_update_episodes: 2,
             ..Default::default()
         };
-        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {}).unwrap();
+        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .unwrap();
         assert_eq!(
             s.env_steps,
             4 * 30,

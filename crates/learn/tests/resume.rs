@@ -1,0 +1,157 @@
+//! `--resume`: a run stopped between checkpoints and resumed takes exactly the updates, logs
+//! and weights of a run that was never stopped (issue 3: "resume gives the same next updates").
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use roundup_env::registry::roundup_scenario;
+use roundup_env::ScenarioConfig;
+use roundup_learn::error::LearnError;
+use roundup_learn::trainer::{resume, train, RunSummary};
+use roundup_learn::{cpu_device, Algo, TrainConfig};
+
+fn tiny(algo: Algo, episodes: usize) -> (TrainConfig, ScenarioConfig) {
+    let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
+    scenario.max_steps = 25;
+    let cfg = TrainConfig {
+        algo,
+        episodes,
+        warmup: 30,
+        batch_size: 8,
+        buffer_size: 60, // smaller than the run, so the ring wraps before the checkpoint
+        eval_every: 2,
+        eval_episodes: 1,
+        final_eval_episodes: 2,
+        checkpoint_every: 2,
+        target_update_episodes: 2,
+        ..Default::default()
+    };
+    (cfg, scenario)
+}
+
+fn go(_: roundup_learn::trainer::Progress) -> ControlFlow<()> {
+    ControlFlow::Continue(())
+}
+
+/// The metrics log without the wall-clock column (`charts/sps`), which no run repeats.
+fn metrics_without_time(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.contains(",charts/sps,"))
+        .map(String::from)
+        .collect()
+}
+
+/// The tensors of a safetensors file by name (the header's metadata map has no fixed key
+/// order, so the files are compared tensor by tensor, not byte by byte).
+fn tensors(path: &Path) -> BTreeMap<String, (serde_json::Value, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    header
+        .into_iter()
+        .filter(|(k, _)| k != "__metadata__")
+        .map(|(k, v)| {
+            let o = &v["data_offsets"];
+            let (lo, hi) = (
+                o[0].as_u64().unwrap() as usize,
+                o[1].as_u64().unwrap() as usize,
+            );
+            (k, (v["shape"].clone(), data[lo..hi].to_vec()))
+        })
+        .collect()
+}
+
+fn assert_same_run(a: &RunSummary, b: &RunSummary, what: &str) {
+    assert_eq!(a.final_eval, b.final_eval, "{what}: final evaluation");
+    assert_eq!(a.updates, b.updates, "{what}: updates");
+    assert_eq!(a.env_steps, b.env_steps, "{what}: env steps");
+    let (ma, mb) = (
+        metrics_without_time(&a.run_dir),
+        metrics_without_time(&b.run_dir),
+    );
+    if let Some((x, y)) = ma.iter().zip(&mb).find(|(x, y)| x != y) {
+        panic!("{what}: metrics.csv first differs at\n  {x}\n  {y}");
+    }
+    assert_eq!(ma.len(), mb.len(), "{what}: metrics.csv rows");
+    assert_eq!(
+        tensors(&a.run_dir.join("model.safetensors")),
+        tensors(&b.run_dir.join("model.safetensors")),
+        "{what}: final weights bit for bit"
+    );
+    assert_eq!(
+        std::fs::read_to_string(a.run_dir.join("eval.jsonl")).unwrap(),
+        std::fs::read_to_string(b.run_dir.join("eval.jsonl")).unwrap(),
+        "{what}: eval.jsonl"
+    );
+}
+
+fn root(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("roundup-resume-{name}-{}", std::process::id()))
+}
+
+#[test]
+fn interrupted_then_resumed_equals_uninterrupted_for_every_algorithm() {
+    let root = root("all");
+    let d = cpu_device();
+    for algo in Algo::ALL {
+        let (cfg, scenario) = tiny(algo, 6);
+        let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
+        // Stop after episode 3: the last checkpoint is episode 2, so episode 3 is redone.
+        let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
+            if p.episode == 3 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
+        .unwrap_err();
+        let LearnError::Interrupted { run_dir, episode } = err else {
+            panic!("{algo:?}: expected Interrupted, got {err}")
+        };
+        assert_eq!(episode, 3);
+        let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+        assert_same_run(&straight, &resumed, algo.name());
+    }
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn extending_a_finished_run_equals_training_longer_from_the_start() {
+    let root = root("extend");
+    let d = cpu_device();
+    let (cfg6, scenario) = tiny(Algo::Vdn, 6);
+    let straight = train(&cfg6, &scenario, &root, "test", &d, &mut go).unwrap();
+    let (cfg4, _) = tiny(Algo::Vdn, 4);
+    let short = train(&cfg4, &scenario, &root, "test", &d, &mut go).unwrap();
+    let again = resume(&short.run_dir, None, &d, &mut go).unwrap_err();
+    assert!(
+        again.to_string().contains("already trained for 4 episodes"),
+        "{again}"
+    );
+    let extended = resume(&short.run_dir, Some(6), &d, &mut go).unwrap();
+    assert_same_run(&straight, &extended, "extended");
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn resuming_without_a_checkpoint_says_so() {
+    let root = root("none");
+    let (cfg, scenario) = tiny(Algo::Idqn, 6);
+    let err = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        ControlFlow::Break(())
+    })
+    .unwrap_err();
+    let LearnError::Interrupted { run_dir, .. } = err else {
+        panic!("expected Interrupted, got {err}")
+    };
+    let msg = resume(Path::new(&run_dir), None, &cpu_device(), &mut go)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("no checkpoint to resume from"), "{msg}");
+    let _ = std::fs::remove_dir_all(root);
+}
