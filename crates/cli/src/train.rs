@@ -61,10 +61,7 @@ pub struct EvalArgs {
 fn algo_of(name: &str) -> Result<Algo> {
     Algo::from_name(name).with_context(|| {
         let all: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
-        format!(
-            "unknown algorithm `{name}` (allowed: {}; hccl is not implemented yet)",
-            all.join(", ")
-        )
+        format!("unknown algorithm `{name}` (allowed: {})", all.join(", "))
     })
 }
 

@@ -24,6 +24,21 @@ pub enum Algo {
     NccVdn,
     /// MADDPG: centralised critic, Gumbel straight-through actors, individual rewards.
     Maddpg,
+    /// HCCL (the paper's method): MADDPG with dynamic communication (Bi-LSTM hard attention,
+    /// soft attention), hierarchical cognitive consistency (SCD/TCD/GCD) and opponent graph
+    /// reasoning with its intrinsic reward.
+    Hccl,
+}
+
+/// How HCCL forms the subtask groups of its global cognition and TCD.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Assignment {
+    /// Balanced partition by local-cognition similarity (spec A28).
+    Cognition,
+    /// Each UAV joins its nearest active target's group, unbalanced (the paper's "with
+    /// neighborhoods" ablation, A30).
+    Nearest,
 }
 
 impl Algo {
@@ -36,17 +51,19 @@ impl Algo {
             Algo::CommNet => "commnet",
             Algo::NccVdn => "ncc_vdn",
             Algo::Maddpg => "maddpg",
+            Algo::Hccl => "hccl",
         }
     }
 
     /// Every algorithm, in the order of the paper's tables.
-    pub const ALL: [Algo; 6] = [
+    pub const ALL: [Algo; 7] = [
         Algo::Idqn,
         Algo::Vdn,
         Algo::Qmix,
         Algo::CommNet,
         Algo::NccVdn,
         Algo::Maddpg,
+        Algo::Hccl,
     ];
 
     /// The algorithm called `name`.
@@ -59,7 +76,7 @@ impl Algo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet`, `ncc_vdn` or `maddpg`.
+    /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet`, `ncc_vdn`, `maddpg` or `hccl`.
     pub algo: Algo,
     /// Scenario id or TOML path (default the paper's main scenario).
     pub scenario: String,
@@ -118,6 +135,35 @@ pub struct TrainConfig {
     /// Full checkpoint for `--resume` (weights, optimiser, replay, random streams) every this
     /// many episodes (0 = only at the end).
     pub checkpoint_every: usize,
+    /// HCCL: soft-attention (query/key/value) width (spec A31: 32).
+    pub hccl_attention_dim: usize,
+    /// HCCL: Bi-LSTM hidden width per direction of the hard attention (A31: 32).
+    pub hccl_lstm_hidden: usize,
+    /// HCCL: cognition latent dimension d_c, local and global (A31: 16).
+    pub hccl_cognition_dim: usize,
+    /// HCCL: width of the opponent graph-attention predictor (A31: 32).
+    pub hccl_gat_dim: usize,
+    /// HCCL: weight of SCD, local ‖ sg(global) cognition, in the actor loss (eq. 27, A26: 1).
+    pub lambda_scd: f64,
+    /// HCCL: weight of TCD, local ‖ same-group comm neighbours, in the actor loss (eq. 27: 1).
+    pub lambda_tcd: f64,
+    /// HCCL: weight of GCD, global ‖ same-group agents, in the critic loss (eq. 20, A16: 0.2).
+    pub lambda_gcd: f64,
+    /// HCCL: weight of each cognition reconstruction term (A27: 0.1).
+    pub lambda_rec: f64,
+    /// HCCL: weight λ_in of the opponent-prediction error in the reward (eq. 34, A16: 0.2).
+    pub lambda_in: f64,
+    /// HCCL: sign of that term: -1 = penalty as eq. 34 (A17), +1 = curiosity bonus.
+    pub intrinsic_sign: f64,
+    /// HCCL: opponent graph reasoning on (false = the "w/o opponent reasoning" ablation:
+    /// no predictor, no prediction inputs, no intrinsic reward).
+    pub opponent_reasoning: bool,
+    /// HCCL: groups by `cognition` (balanced partition, A28) or `nearest` target (A30).
+    pub assignment: Assignment,
+    /// HCCL: Bi-LSTM hard attention on (false: every comm link is kept, W_h = c_ij).
+    pub hard_attention: bool,
+    /// HCCL: soft attention on (false: uniform weights over the kept links).
+    pub soft_attention: bool,
 }
 
 impl Default for TrainConfig {
@@ -152,6 +198,20 @@ impl Default for TrainConfig {
             eval_episodes: 20,
             final_eval_episodes: 200,
             checkpoint_every: 100,
+            hccl_attention_dim: 32,
+            hccl_lstm_hidden: 32,
+            hccl_cognition_dim: 16,
+            hccl_gat_dim: 32,
+            lambda_scd: 1.0,
+            lambda_tcd: 1.0,
+            lambda_gcd: 0.2,
+            lambda_rec: 0.1,
+            lambda_in: 0.2,
+            intrinsic_sign: -1.0,
+            opponent_reasoning: true,
+            assignment: Assignment::Cognition,
+            hard_attention: true,
+            soft_attention: true,
         }
     }
 }
@@ -214,6 +274,24 @@ impl TrainConfig {
             }
         }
         pos("qmix_hyper", self.qmix_hyper)?;
+        pos("hccl_attention_dim", self.hccl_attention_dim)?;
+        pos("hccl_lstm_hidden", self.hccl_lstm_hidden)?;
+        pos("hccl_cognition_dim", self.hccl_cognition_dim)?;
+        pos("hccl_gat_dim", self.hccl_gat_dim)?;
+        for (f, v) in [
+            ("lambda_scd", self.lambda_scd),
+            ("lambda_tcd", self.lambda_tcd),
+            ("lambda_gcd", self.lambda_gcd),
+            ("lambda_rec", self.lambda_rec),
+            ("lambda_in", self.lambda_in),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(f, v, "a finite number >= 0"));
+            }
+        }
+        if self.intrinsic_sign != -1.0 && self.intrinsic_sign != 1.0 {
+            return Err(bad("intrinsic_sign", self.intrinsic_sign, "-1 or 1"));
+        }
         pos("eval_every", self.eval_every)?;
         pos("final_eval_episodes", self.final_eval_episodes)?;
         if !(self.lr > 0.0 && self.lr < 1.0) {

@@ -131,6 +131,7 @@ pub fn build(
     let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
     match cfg.algo {
         Algo::Maddpg => Box::new(Maddpg::new(cfg, n, od, sd, device, init_rng)),
+        Algo::Hccl => Box::new(crate::hccl::Hccl::new(cfg, env, device, init_rng)),
         _ => Box::new(QLearner::new(cfg, n, od, sd, device, init_rng)),
     }
 }

@@ -9,6 +9,9 @@
 //! * [`q_learning`]: IDQN / VDN / QMIX / CommNet / NCC-VDN: one learner, pluggable agent
 //!   network and mixer.
 //! * [`maddpg`]: MADDPG with Gumbel straight-through actors.
+//! * [`hccl`]: HCCL, the paper's method (dynamic communication, hierarchical cognitive
+//!   consistency, opponent graph reasoning).
+//! * [`partition`]: balanced partitions of the UAVs into subtask groups.
 //! * [`learner`]: the interface the training loop drives.
 //! * [`trainer`]: the training loop, evaluation and the run directory.
 #![warn(missing_docs)]
@@ -16,17 +19,19 @@
 pub mod bench;
 pub mod config;
 pub mod error;
+pub mod hccl;
 pub mod learner;
 pub mod maddpg;
 pub mod metrics;
 pub mod nn;
+pub mod partition;
 pub mod q_learning;
 pub mod replay;
 pub mod run;
 pub mod tensorboard;
 pub mod trainer;
 
-pub use config::{Algo, TrainConfig};
+pub use config::{Algo, Assignment, TrainConfig};
 pub use error::{LearnError, Result};
 
 pub use burn::prelude::Device;

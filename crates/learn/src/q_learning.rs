@@ -413,7 +413,9 @@ impl QLearner {
                     r_team + q_next.sum_dim(1).mul(not_done).mul_scalar(gamma),
                 )
             }
-            Algo::Maddpg => unreachable!("MADDPG has its own learner (maddpg.rs)"),
+            Algo::Maddpg | Algo::Hccl => {
+                unreachable!("MADDPG and HCCL have their own learners (maddpg.rs, hccl.rs)")
+            }
             Algo::Qmix => {
                 let s = tensor2(&batch.state, b, batch.state.len() / b, d);
                 let s_next = tensor2(&batch.next_state, b, batch.next_state.len() / b, d);

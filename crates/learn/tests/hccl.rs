@@ -1,0 +1,404 @@
+//! HCCL's components: the per-agent Bi-LSTM equals burn's on the explicit pairs, masks and
+//! shapes, decentralised execution, and the gradient routing of every loss (spec §4.4).
+
+use burn::module::Module;
+use burn::nn::BiLstmConfig;
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use burn::tensor::{Int, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roundup_env::registry::roundup_scenario;
+use roundup_env::rng::{stream, Stream};
+use roundup_env::RoundupEnv;
+use roundup_learn::hccl::{pair_bilstm, pred_inputs, CommFlags, Hccl, HcclActor};
+use roundup_learn::replay::{ReplayBuffer, TransitionRef};
+use roundup_learn::{cpu_device, Algo, TrainConfig};
+
+fn values(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+    (0..len)
+        .map(|_| roundup_env::rng::normal(rng) as f32)
+        .collect()
+}
+
+#[test]
+fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
+    let d = cpu_device();
+    let (b, n, h, l) = (3, 5, 8, 6);
+    let lstm = BiLstmConfig::new(2 * h, l, true).init(&d);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let hv = values(&mut rng, b * n * h);
+    let links: Vec<f32> = (0..b * n * (n - 1))
+        .map(|k| (k % 3 != 0) as u8 as f32)
+        .collect();
+    // The explicit pair sequences [h_i; c_ij h_j], j ≠ i.
+    let mut pairs = vec![];
+    for bi in 0..b {
+        for i in 0..n {
+            for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
+                let c = links[(bi * n + i) * (n - 1) + s];
+                pairs.extend_from_slice(&hv[(bi * n + i) * h..(bi * n + i + 1) * h]);
+                pairs.extend(
+                    hv[(bi * n + j) * h..(bi * n + j + 1) * h]
+                        .iter()
+                        .map(|x| x * c),
+                );
+            }
+        }
+    }
+    let explicit = Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), &d);
+    let (want, _) = lstm.forward(explicit, None);
+    let js: Vec<i64> = (0..n)
+        .flat_map(|i| (0..n).filter(move |&j| j != i).map(|j| j as i64))
+        .collect();
+    let js = Tensor::<1, Int>::from_data(TensorData::new(js, [n * (n - 1)]), &d);
+    let got = pair_bilstm(
+        &lstm,
+        Tensor::<3>::from_data(TensorData::new(hv, [b, n, h]), &d),
+        Tensor::<3>::from_data(TensorData::new(links, [b, n, n - 1]), &d),
+        &js,
+    );
+    assert_eq!(got.dims(), [b * n, n - 1, 2 * l]);
+    let (g, w): (Vec<f32>, Vec<f32>) = (
+        roundup_learn::nn::to_vec(got),
+        roundup_learn::nn::to_vec(want),
+    );
+    let max = g
+        .iter()
+        .zip(&w)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(max < 1e-5, "max |Δ| = {max}");
+}
+
+fn env_and_learner(cfg: &TrainConfig) -> (RoundupEnv, Hccl) {
+    let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
+    scenario.max_steps = 40;
+    let mut env = RoundupEnv::new(scenario).unwrap();
+    env.reset(3).unwrap();
+    let learner = Hccl::new(cfg, &env, &cpu_device(), stream(5, Stream::Policy));
+    (env, learner)
+}
+
+fn hccl_cfg() -> TrainConfig {
+    TrainConfig {
+        algo: Algo::Hccl,
+        ..Default::default()
+    }
+}
+
+/// A state where some UAV has a comm neighbour and some UAV out of its range.
+fn find_mixed_state(env: &mut RoundupEnv) -> (usize, usize, usize) {
+    let n = env.n_uavs();
+    let mut rng = stream(11, Stream::Policy);
+    let mut actions = vec![0u8; n];
+    for seed in 0..50 {
+        env.reset(seed).unwrap();
+        for _ in 0..30 {
+            let c = env.comm();
+            for i in 0..n {
+                let near = (0..n).find(|&j| j != i && c[i * n + j] == 1);
+                let far = (0..n).find(|&j| j != i && c[i * n + j] == 0);
+                if let (Some(nb), Some(f)) = (near, far) {
+                    return (i, nb, f);
+                }
+            }
+            env.random_actions(&mut rng, &mut actions);
+            env.step(&actions).unwrap();
+        }
+    }
+    panic!("no state with both a neighbour and a non-neighbour");
+}
+
+#[test]
+fn a_uavs_action_depends_only_on_itself_and_its_comm_neighbours() {
+    let (mut env, learner) = env_and_learner(&hccl_cfg());
+    let (i, neighbour, far) = find_mixed_state(&mut env);
+    let (n, od) = (env.n_uavs(), env.obs_dim());
+    let obs = env.obs().to_vec();
+    let comm = env.comm().to_vec();
+    let row = |l: &[f32]| l[i * 5..(i + 1) * 5].to_vec();
+    let base_det = row(&learner.policy_logits(&obs, &comm, None));
+    let base_sto =
+        row(&learner.policy_logits(&obs, &comm, Some(&mut ChaCha8Rng::seed_from_u64(7))));
+    // Scramble the observation of a UAV out of i's range: i's logits do not move.
+    let mut scrambled = obs.clone();
+    for (x, v) in scrambled[far * od..(far + 1) * od]
+        .iter_mut()
+        .zip(values(&mut ChaCha8Rng::seed_from_u64(9), od))
+    {
+        *x = v;
+    }
+    assert_eq!(
+        row(&learner.policy_logits(&scrambled, &comm, None)),
+        base_det
+    );
+    assert_eq!(
+        row(&learner.policy_logits(&scrambled, &comm, Some(&mut ChaCha8Rng::seed_from_u64(7)))),
+        base_sto,
+        "the same noise, a far UAV scrambled"
+    );
+    // Scrambling a neighbour does move them (so the check above can fail).
+    let mut near = obs.clone();
+    for x in &mut near[neighbour * od..(neighbour + 1) * od] {
+        *x += 0.5;
+    }
+    assert_ne!(row(&learner.policy_logits(&near, &comm, None)), base_det);
+    assert_eq!(obs.len(), n * od);
+}
+
+#[test]
+fn links_and_soft_weights_respect_the_comm_mask() {
+    let d = cpu_device();
+    let cfg = hccl_cfg();
+    let (n, od, k, b) = (6, 47, 2, 4);
+    let actor = HcclActor::new(&cfg, n, od, k, &d);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let x = Tensor::<2>::from_data(
+        TensorData::new(values(&mut rng, b * n * (od + n)), [b * n, od + n]),
+        &d,
+    );
+    let mut comm = vec![0f32; b * n * n];
+    for bi in 0..b {
+        for i in 0..n {
+            for j in 0..n {
+                if i != j && (i + j + bi) % 3 == 0 {
+                    comm[(bi * n + i) * n + j] = 1.0;
+                }
+            }
+        }
+    }
+    let comm_t = Tensor::<3>::from_data(TensorData::new(comm.clone(), [b, n, n]), &d);
+    let preds = Tensor::<2>::zeros([b * n, 5 * k], &d);
+    for flags in [
+        CommFlags {
+            hard: true,
+            soft: true,
+        },
+        CommFlags {
+            hard: false,
+            soft: true,
+        },
+        CommFlags {
+            hard: true,
+            soft: false,
+        },
+    ] {
+        let out = actor.forward(x.clone(), comm_t.clone(), preds.clone(), None, flags);
+        assert_eq!(out.logits.dims(), [b * n, 5]);
+        assert_eq!(out.mu.dims(), [b * n, cfg.hccl_cognition_dim]);
+        assert_eq!(out.recon.dims(), [b * n, od]);
+        let links = roundup_learn::nn::to_vec(out.links);
+        let soft = roundup_learn::nn::to_vec(out.soft);
+        for bi in 0..b {
+            for i in 0..n {
+                let mut total = 0.0;
+                let mut any = false;
+                for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
+                    let r = (bi * n + i) * (n - 1) + s;
+                    let c = comm[(bi * n + i) * n + j];
+                    assert!(links[r] == 0.0 || links[r] == 1.0, "hard links are 0/1");
+                    if c == 0.0 {
+                        assert_eq!(links[r], 0.0, "no link without comm");
+                        assert_eq!(soft[r], 0.0, "no weight without comm");
+                    }
+                    any |= c == 1.0;
+                    total += soft[r];
+                }
+                if any && flags.soft {
+                    assert!((total - 1.0).abs() < 1e-5, "soft weights sum to 1: {total}");
+                }
+                if !flags.hard {
+                    for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
+                        assert_eq!(
+                            links[(bi * n + i) * (n - 1) + s],
+                            comm[(bi * n + i) * n + j]
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn predictor_inputs_follow_the_observation_layout() {
+    let (mut env, _) = env_and_learner(&hccl_cfg());
+    let (i, _, _) = find_mixed_state(&mut env);
+    let (n, k, od) = (env.n_uavs(), env.n_targets(), env.obs_dim());
+    let p = pred_inputs(env.obs(), od, n, k);
+    let cfg = env.config().clone();
+    let vis = env.visible();
+    for j in 0..k {
+        assert_eq!(p.target_mask[i * k + j], vis[i * k + j] as f32);
+        if vis[i * k + j] == 1 {
+            let rel = (env.target_pos()[j][0] - env.uav_pos()[i][0]) / cfg.uav.detection_range;
+            assert!((p.target_nodes[(i * k + j) * 4] as f64 - rel).abs() < 1e-5);
+        }
+    }
+    // Other UAVs' nodes carry their absolute velocity / vmax.
+    let c = env.comm();
+    for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
+        let node = &p.uav_nodes[(i * n + s + 1) * 4..(i * n + s + 2) * 4];
+        if c[i * n + j] == 1 {
+            let v = env.uav_vel()[j][0] / cfg.uav.max_speed;
+            assert!((node[2] as f64 - v).abs() < 1e-5, "{} vs {v}", node[2]);
+        } else {
+            assert_eq!(node, &[0.0; 4]);
+        }
+    }
+}
+
+fn small_batch(env: &mut RoundupEnv, size: usize) -> roundup_learn::replay::Batch {
+    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    let mut rb = ReplayBuffer::new(200, n, od, sd);
+    let mut rng = stream(4, Stream::Policy);
+    let mut actions = vec![0u8; n];
+    env.reset(1).unwrap();
+    for _ in 0..40 {
+        let (o, s, c) = (
+            env.obs().to_vec(),
+            env.state().to_vec(),
+            env.comm().to_vec(),
+        );
+        env.random_actions(&mut rng, &mut actions);
+        let out = env.step(&actions).unwrap();
+        rb.push(&TransitionRef {
+            obs: &o,
+            state: &s,
+            comm: &c,
+            actions: &actions,
+            rewards: env.rewards(),
+            next_obs: env.obs(),
+            next_state: env.state(),
+            next_comm: env.comm(),
+            terminal: out.terminal,
+        });
+        if out.done() {
+            env.reset(2).unwrap();
+        }
+    }
+    let mut batch = roundup_learn::replay::Batch::default();
+    rb.sample_into(&mut rng, size, &mut batch);
+    batch
+}
+
+#[test]
+fn each_loss_moves_only_the_parameters_the_spec_names() {
+    let (mut env, mut learner) = env_and_learner(&hccl_cfg());
+    let batch = small_batch(&mut env, 16);
+    // burn frees the graph on backward, so each term gets a fresh forward pass.
+    let mut grads_of = |pick: fn(roundup_learn::hccl::LossTerms) -> Tensor<1>| {
+        let mut g = pick(learner.loss_terms(&batch)).backward();
+        let nets = learner.nets();
+        (
+            GradientsParams::from_module(&mut g, &nets.actor).len(),
+            GradientsParams::from_module(&mut g, &nets.critic).len(),
+            GradientsParams::from_module(&mut g, &nets.predictor).len(),
+        )
+    };
+    let (a, c, p) = grads_of(|t| t.scd);
+    assert!(
+        a > 0 && c == 0 && p == 0,
+        "SCD moves the actor only: {a} {c} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.tcd);
+    assert!(
+        a > 0 && c == 0 && p == 0,
+        "TCD moves the actor only: {a} {c} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.recon_local);
+    assert!(
+        a > 0 && c == 0 && p == 0,
+        "local reconstruction: {a} {c} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.gcd);
+    assert!(
+        a == 0 && c > 0 && p == 0,
+        "GCD moves the critic only: {a} {c} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.td);
+    assert!(
+        a == 0 && c > 0 && p == 0,
+        "TD moves the critic only: {a} {c} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.recon_global);
+    assert!(
+        a == 0 && c > 0 && p == 0,
+        "global reconstruction: {a} {c} {p}"
+    );
+    let (a, _, p) = grads_of(|t| t.pg);
+    assert!(
+        a > 0 && p == 0,
+        "the policy gradient reaches the actor, not φ: {a} {p}"
+    );
+    let (a, c, p) = grads_of(|t| t.pred.expect("opponent reasoning is on"));
+    assert!(
+        a == 0 && c == 0 && p > 0,
+        "the predictor's loss moves φ only: {a} {c} {p}"
+    );
+}
+
+#[test]
+fn without_opponent_reasoning_there_is_no_predictor_loss() {
+    let cfg = TrainConfig {
+        opponent_reasoning: false,
+        ..hccl_cfg()
+    };
+    let (mut env, mut learner) = env_and_learner(&cfg);
+    let batch = small_batch(&mut env, 8);
+    assert!(learner.loss_terms(&batch).pred.is_none());
+    let m = learner.update(&batch);
+    assert!(m.get("losses/pred").is_none());
+    for name in [
+        "losses/td",
+        "losses/actor",
+        "losses/scd",
+        "losses/tcd",
+        "losses/gcd",
+    ] {
+        let v = m.get(name).unwrap_or_else(|| panic!("{name} missing"));
+        assert!(v.is_finite(), "{name} = {v}");
+    }
+}
+
+#[test]
+fn an_update_logs_every_diagnostic_and_stays_finite() {
+    for assignment in [
+        roundup_learn::Assignment::Cognition,
+        roundup_learn::Assignment::Nearest,
+    ] {
+        let cfg = TrainConfig {
+            assignment,
+            ..hccl_cfg()
+        };
+        let (mut env, mut learner) = env_and_learner(&cfg);
+        let batch = small_batch(&mut env, 16);
+        let m = learner.update(&batch);
+        for name in [
+            "losses/td",
+            "losses/actor",
+            "losses/scd",
+            "losses/tcd",
+            "losses/gcd",
+            "losses/recon_local",
+            "losses/recon_global",
+            "losses/pred",
+            "diag/intrinsic",
+            "diag/cognition_spread",
+            "diag/sigma_local",
+            "diag/sigma_global",
+            "diag/group_size_min",
+            "diag/group_size_max",
+        ] {
+            let v = m.get(name).unwrap_or_else(|| panic!("{name} missing"));
+            assert!(v.is_finite(), "{name} = {v}");
+        }
+        if assignment == roundup_learn::Assignment::Cognition {
+            // Two active targets, six UAVs: balanced groups of three.
+            assert_eq!(m.get("diag/group_size_min"), Some(3.0));
+            assert_eq!(m.get("diag/group_size_max"), Some(3.0));
+        }
+        let _ = learner.nets().actor.clone().num_params();
+    }
+}
