@@ -10,6 +10,7 @@ episodes=${EPISODES:-1000}
 mkdir -p runs/diag/scen
 base=runs/diag/scen/base.toml
 $bin scenarios --show s2-simple-v0 > "$base"
+[ -s "$base" ] || { echo "empty $base" >&2; exit 1; }
 variant() { # name, sed expression on the scenario, extra train args...
   local name=$1 expr=$2; shift 2
   local scen=runs/diag/scen/$name.toml

@@ -244,9 +244,34 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
     let fwd = mlp_forward_us(a.iters, &d);
     println!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
     cases.insert("d: mlp forward, batch 12".into(), fwd.into());
+    for (name, per_agent) in [
+        ("e1: bilstm step T=5 I=128 H=32 B=384 (burn BiLstm)", false),
+        ("e1': the same, projection per agent (HCCL)", true),
+    ] {
+        let us = bilstm_step_us(per_agent, a.iters.clamp(1, 200), &d);
+        println!("| {name} | {us:.0} | – | – |");
+        cases.insert(name.into(), us.into());
+    }
     println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
     let mut algos_us = serde_json::Map::new();
     for algo in algos {
+        if algo == Algo::Hccl {
+            let (us, phases) = hccl_breakdown(a.iters.clamp(1, 100), &d);
+            let parts: Vec<String> = roundup_learn::hccl::PHASES
+                .iter()
+                .zip(phases)
+                .map(|(p, v)| format!("{p} {v:.0}"))
+                .collect();
+            println!("| hccl | {us:.0} (mean per phase: {}) |", parts.join(", "));
+            algos_us.insert("hccl".into(), us.into());
+            let ph: serde_json::Map<String, serde_json::Value> = roundup_learn::hccl::PHASES
+                .iter()
+                .zip(phases)
+                .map(|(p, v)| (p.to_string(), v.into()))
+                .collect();
+            algos_us.insert("hccl_phases".into(), ph.into());
+            continue;
+        }
         let us = update_us(algo, a.iters, &d);
         println!("| {} | {us:.0} |", algo.name());
         algos_us.insert(algo.name().into(), us.into());

@@ -62,6 +62,19 @@ pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
     if id_or_path.ends_with(".toml") {
         let text = std::fs::read_to_string(id_or_path)
             .map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
+        // Every other key defaults to s2-simple-v0, but the id must be given: without it an
+        // empty or truncated file would silently run (and be labelled) as s2-simple-v0.
+        let has_id = text
+            .parse::<toml::Table>()
+            .map(|t| matches!(t.get("id"), Some(toml::Value::String(s)) if !s.is_empty()))
+            .unwrap_or(true); // a syntax error is reported by the parser below
+        if !has_id {
+            return Err(EnvError::InvalidConfig {
+                field: "id".into(),
+                value: format!("missing in {id_or_path}"),
+                allowed: "a non-empty scenario id string at the top of the file, e.g. id = \"my-arena-v0\" (it names run directories; unset keys take the s2-simple-v0 values)".into(),
+            });
+        }
         return ScenarioConfig::from_toml_str(&text).map_err(|e| match e {
             EnvError::Parse(m) => EnvError::Parse(format!("{id_or_path}: {m}")),
             other => other,

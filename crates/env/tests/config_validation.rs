@@ -96,3 +96,22 @@ fn shipped_scenario_files_parse() {
     }
     assert!(n >= 3);
 }
+
+#[test]
+fn empty_scenario_file_is_rejected_not_silently_the_default() {
+    // Regression: an empty TOML (from a failed `scenarios --show > file`) ran as s2-simple-v0.
+    let dir = std::env::temp_dir().join(format!("roundup-empty-scen-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let empty = dir.join("empty.toml");
+    std::fs::write(&empty, "").unwrap();
+    let err = roundup_env::registry::roundup_scenario(empty.to_str().unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`id`") && err.contains("missing"), "{err}");
+    let partial = dir.join("partial.toml");
+    std::fs::write(&partial, "id = \"wide-v0\"\n[world]\nhalf_width = 3.0\n").unwrap();
+    let c = roundup_env::registry::roundup_scenario(partial.to_str().unwrap()).unwrap();
+    assert_eq!(c.id, "wide-v0");
+    assert_eq!(c.world.half_width, 3.0);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
+use burn::tensor::Int;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
@@ -132,4 +133,104 @@ pub fn matmul_gflops(iters: usize) -> f64 {
 /// FLOPs of one training step of the 40→128→128→5 MLP at `batch` (forward + backward ≈ 3×).
 pub fn mlp_step_flops(batch: usize) -> f64 {
     3.0 * 2.0 * batch as f64 * (40.0 * 128.0 + 128.0 * 128.0 + 128.0 * 5.0)
+}
+
+/// Median µs of one Bi-LSTM training step of JAX anchor case e1 (T = 5, input 128, hidden 32
+/// per direction, B = 384 sequences, a 2-output head, MSE, Adam). `per_agent` runs HCCL's
+/// form of the same computation: 64 × 6 agents whose 5-pair sequences `[h_i; h_j]` are
+/// projected once per agent ([`crate::hccl::pair_bilstm`]) instead of once per pair.
+pub fn bilstm_step_us(per_agent: bool, iters: usize, device: &Device) -> f64 {
+    use burn::nn::{BiLstmConfig, LinearConfig};
+    #[derive(burn::module::Module, Debug)]
+    struct Net {
+        lstm: burn::nn::BiLstm,
+        head: burn::nn::Linear,
+    }
+    let (b, n, h, l) = (64usize, 6usize, 64usize, 32usize);
+    let mut net = xavier_init(
+        Net {
+            lstm: BiLstmConfig::new(2 * h, l, true).init(device),
+            head: LinearConfig::new(2 * l, 2).init(device),
+        },
+        ChaCha8Rng::seed_from_u64(5),
+    );
+    let mut optim = AdamConfig::new().init();
+    let mut noise = NormalStream::new(ChaCha8Rng::seed_from_u64(6));
+    let js: Vec<i64> = (0..n)
+        .flat_map(|i| (0..n).filter(move |&j| j != i).map(|j| j as i64))
+        .collect();
+    let js = Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(js, [n * (n - 1)]), device);
+    let links = Tensor::<3>::ones([b, n, n - 1], device);
+    let pool: Vec<(Tensor<3>, Tensor<3>)> = (0..16)
+        .map(|_| {
+            let x = if per_agent {
+                Tensor::<3>::from_data(
+                    burn::tensor::TensorData::new(randn(&mut noise, b * n * h), [b, n, h]),
+                    device,
+                )
+            } else {
+                Tensor::<3>::from_data(
+                    burn::tensor::TensorData::new(
+                        randn(&mut noise, b * n * (n - 1) * 2 * h),
+                        [b * n, n - 1, 2 * h],
+                    ),
+                    device,
+                )
+            };
+            let y = Tensor::<3>::from_data(
+                burn::tensor::TensorData::new(
+                    randn(&mut noise, b * n * (n - 1) * 2),
+                    [b * n, n - 1, 2],
+                ),
+                device,
+            );
+            (x, y)
+        })
+        .collect();
+    let mut step = |i: usize| {
+        let (x, y) = pool[i % pool.len()].clone();
+        let seq = if per_agent {
+            crate::hccl::pair_bilstm(&net.lstm, x, links.clone(), &js)
+        } else {
+            net.lstm.forward(x, None).0
+        };
+        let out = net
+            .head
+            .forward(seq.reshape([b * n * (n - 1), 2 * l]))
+            .reshape([b * n, n - 1, 2]);
+        let loss = (out - y).powf_scalar(2.0).mean();
+        let g = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(1e-3, net.clone(), g);
+    };
+    for i in 0..5 {
+        step(i);
+    }
+    median_us(iters, step)
+}
+
+/// HCCL's update at the default S2 sizes: median µs per update and the mean µs of each
+/// phase ([`crate::hccl::PHASES`]).
+pub fn hccl_breakdown(iters: usize, device: &Device) -> (f64, [f64; 5]) {
+    let cfg = TrainConfig {
+        algo: Algo::Hccl,
+        ..Default::default()
+    };
+    let scenario = roundup_env::registry::roundup_scenario("s2-simple-v0").expect("registered");
+    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let mut l = crate::hccl::Hccl::new(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
+    // Random batches (as for the other algorithms); visibility flags are then random too.
+    let pool = batches(cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
+    for b in pool.iter().take(3) {
+        l.update(b);
+    }
+    let before = l.phase_seconds();
+    let us = median_us(iters, |i| {
+        l.update(&pool[i % pool.len()]);
+    });
+    let after = l.phase_seconds();
+    let mut phases = [0.0; 5];
+    for (p, (a, b)) in phases.iter_mut().zip(after.iter().zip(before)) {
+        *p = (a - b) / iters as f64 * 1e6;
+    }
+    (us, phases)
 }

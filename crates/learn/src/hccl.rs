@@ -36,7 +36,7 @@ use burn::module::{Module, Param};
 use burn::nn::{BiLstm, BiLstmConfig, Linear, LinearConfig, Lstm, LstmConfig, LstmState};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax, tanh};
+use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax};
 use burn::tensor::{s, Int, TensorData};
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::RngState;
@@ -138,12 +138,32 @@ fn lstm_weights(l: &Lstm) -> (Tensor<2>, Tensor<2>, Tensor<1>) {
     (wx, wh, b)
 }
 
+/// `tanh(x) = 2σ(2x) − 1`: burn-flex evaluates `tanh` with libm's scalar `tanhf` (via
+/// `expm1f`), which profiling showed to be a third of the Bi-LSTM step; `σ` costs one `expf`.
+fn tanh_via_sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
+}
+
 /// Runs one LSTM direction over pre-projected inputs `[R, T, 4L]` (input projection and
-/// biases already added); returns the hidden states `[R, T, L]`.
+/// biases already added); returns the hidden states `[R, T, L]`. The four gates share one
+/// `σ`: the cell block is pre-scaled by 2 so that its `tanh` is `2σ(2z) − 1`.
 fn lstm_scan(pre: Tensor<3>, wh: Tensor<2>, reverse: bool) -> Tensor<3> {
     let [r, t, four_l] = pre.dims();
     let l = four_l / 4;
     let device = pre.device();
+    let scale: Tensor<2> = Tensor::<1>::from_data(
+        TensorData::new(
+            (0..four_l)
+                .map(|c| if c >= 3 * l { 2.0f32 } else { 1.0 })
+                .collect(),
+            [four_l],
+        ),
+        &device,
+    )
+    .reshape([1, four_l]);
+    // Scaling the cell-gate columns of the inputs and of W_h is the same as scaling z.
+    let pre = pre * scale.clone().reshape([1, 1, four_l]);
+    let wh = wh * scale;
     let mut h: Tensor<2> = Tensor::zeros([r, l], &device);
     let mut c: Tensor<2> = Tensor::zeros([r, l], &device);
     let mut outs: Vec<Option<Tensor<2>>> = vec![None; t];
@@ -155,12 +175,16 @@ fn lstm_scan(pre: Tensor<3>, wh: Tensor<2>, reverse: bool) -> Tensor<3> {
     for step in order {
         let z: Tensor<2> =
             pre.clone().slice(s![.., step, ..]).reshape([r, four_l]) + h.matmul(wh.clone());
-        let i = sigmoid(z.clone().slice(s![.., 0..l]));
-        let f = sigmoid(z.clone().slice(s![.., l..2 * l]));
-        let o = sigmoid(z.clone().slice(s![.., 2 * l..3 * l]));
-        let g = tanh(z.slice(s![.., 3 * l..4 * l]));
+        let gates = sigmoid(z);
+        let i = gates.clone().slice(s![.., 0..l]);
+        let f = gates.clone().slice(s![.., l..2 * l]);
+        let o = gates.clone().slice(s![.., 2 * l..3 * l]);
+        let g = gates
+            .slice(s![.., 3 * l..4 * l])
+            .mul_scalar(2.0)
+            .sub_scalar(1.0);
         c = f * c + i * g;
-        h = o * tanh(c.clone());
+        h = o * tanh_via_sigmoid(c.clone());
         outs[step] = Some(h.clone());
     }
     Tensor::stack(
@@ -654,19 +678,15 @@ fn masked_mean_kl(kl: Tensor<3>, weights: Tensor<3>) -> Tensor<1> {
 /// Tensors shared by one update's critic and actor losses.
 struct Ctx {
     b: usize,
-    x: Tensor<2>,
-    x_next: Tensor<2>,
     obs: Tensor<3>,
     obs_next: Tensor<3>,
     comm: Tensor<3>,
-    comm_next: Tensor<3>,
     state: Tensor<2>,
     state_next: Tensor<2>,
     actions: Tensor<2>,
+    actions_next: Tensor<2>,
     groups: Tensor<3>,
     groups_next: Tensor<3>,
-    preds: Tensor<2>,
-    preds_next: Tensor<2>,
     rewards: Tensor<2>,
     not_done: Tensor<2>,
 }
@@ -747,12 +767,18 @@ pub struct Hccl {
     noise: ChaCha8Rng,
     partitioner: Partitioner,
     updates: u64,
-    /// Cumulative seconds per update phase: groups, predictor, critic, actor, targets.
+    /// Cumulative seconds per update phase ([`PHASES`]).
     phase_s: [f64; 5],
 }
 
 /// Names of the phases timed by [`Hccl::phase_seconds`].
-pub const PHASES: [&str; 5] = ["groups", "predictor", "critic", "actor", "targets"];
+pub const PHASES: [&str; 5] = [
+    "actor+target passes, groups",
+    "predictor",
+    "critic",
+    "actor loss",
+    "targets",
+];
 
 fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
     (0..len)
@@ -882,24 +908,13 @@ impl Hccl {
         to_vec(self.policy_pass(obs, comm, None).1.mu)
     }
 
-    /// Groups `[B, N, N]` (1 = same group) for observation rows at one side of the batch.
-    fn groups(
-        &self,
-        actor: &HcclActor,
-        predictor: &Predictor,
-        obs: &[f32],
-        comm: &[f32],
-        state: &[f32],
-        b: usize,
-    ) -> (Tensor<3>, Vec<u8>) {
-        let (n, k, od, sd) = (self.n, self.k, self.od, self.sd);
+    /// Groups `[B, N, N]` (1 = same group) and the labels, from cognition means `[B·N, d_c]`
+    /// (or, for the nearest-target ablation, from the positions in the states).
+    fn groups(&self, mu: Tensor<2>, state: &[f32], b: usize) -> (Tensor<3>, Vec<u8>) {
+        let (n, k, sd) = (self.n, self.k, self.sd);
         let labels: Vec<u8> = match self.cfg.assignment {
             Assignment::Cognition => {
-                let x = tensor2(&with_ids(obs, b * n, n, od), b * n, od + n, &self.device);
-                let c =
-                    Tensor::<3>::from_data(TensorData::new(comm.to_vec(), [b, n, n]), &self.device);
-                let (preds, _) = self.policy_preds(predictor, obs);
-                let mu = to_vec(actor.forward(x, c, preds, None, self.flags()).mu);
+                let mu = to_vec(mu);
                 let dc = self.cfg.hccl_cognition_dim;
                 (0..b)
                     .flat_map(|bi| {
@@ -1029,34 +1044,43 @@ impl Hccl {
         Some((loss, r_in))
     }
 
-    /// Tensors shared by the critic and actor losses; groups from the current actor at t
-    /// and the target actor at t+1 (detached cognition means), predictions from `predictor`.
-    fn context(&mut self, batch: &Batch, r_in: &[f32], m: &mut Metrics) -> Ctx {
+    /// Tensors shared by the critic and actor losses, and the actor's stochastic pass at t
+    /// (its graph is kept for the actor loss after the critic step). Groups at t come from
+    /// that pass's cognition means and groups at t+1 from the target actor's deterministic
+    /// pass at t+1, which also gives the bootstrap actions `a'`: one actor pass per side.
+    fn context(&mut self, batch: &Batch, r_in: &[f32], m: &mut Metrics) -> (Ctx, ActorOut) {
         let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
         let rows = b * n;
         let d = self.device.clone();
-        let acting_actor = self.nets.actor.valid();
         let acting_pred = self.nets.predictor.valid();
-        let target_actor = self.target.actor.valid();
-        let (groups, labels) = self.groups(
-            &acting_actor,
-            &acting_pred,
-            &batch.obs,
-            &batch.comm,
-            &batch.state,
-            b,
-        );
-        let (groups_next, _) = self.groups(
-            &target_actor,
-            &acting_pred,
-            &batch.next_obs,
-            &batch.next_comm,
-            &batch.next_state,
-            b,
-        );
-        self.group_sizes(&labels, b, m);
         let (preds, _) = self.policy_preds(&acting_pred, &batch.obs);
         let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs);
+        let t3 = |v: &[f32], c: usize| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
+        };
+        let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
+        let comm = t3(&batch.comm, n);
+        let comm_next = t3(&batch.next_comm, n);
+        let noise = self.actor_noise(b);
+        let ao = self.nets.actor.forward(
+            x,
+            comm.clone(),
+            preds.clone().detach(),
+            Some(&noise),
+            self.flags(),
+        );
+        let next =
+            self.target
+                .actor
+                .forward(x_next, comm_next, preds_next.detach(), None, self.flags());
+        let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
+        let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
+        self.group_sizes(&labels, b, m);
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_next = gumbel_softmax_st(next.logits, g_next, 1.0)
+            .detach()
+            .reshape([b, A * n]);
         let sign = (self.cfg.intrinsic_sign * self.cfg.lambda_in) as f32;
         let r: Vec<f32> = if r_in.is_empty() {
             batch.rewards.clone()
@@ -1068,24 +1092,17 @@ impl Hccl {
                 .map(|(&re, &ri)| re + sign * ri)
                 .collect()
         };
-        let t3 = |v: &[f32], c: usize| {
-            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
-        };
-        Ctx {
+        let ctx = Ctx {
             b,
-            x: tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d),
-            x_next: tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d),
             obs: t3(&batch.obs, od),
             obs_next: t3(&batch.next_obs, od),
-            comm: t3(&batch.comm, n),
-            comm_next: t3(&batch.next_comm, n),
+            comm,
             state: tensor2(&batch.state, b, sd, &d),
             state_next: tensor2(&batch.next_state, b, sd, &d),
             actions: tensor2(&self.one_hot(&batch.actions), b, A * n, &d),
+            actions_next: a_next,
             groups,
             groups_next,
-            preds: preds.detach(),
-            preds_next: preds_next.detach(),
             rewards: tensor2(&r, b, n, &d),
             not_done: tensor2(
                 &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
@@ -1093,7 +1110,8 @@ impl Hccl {
                 1,
                 &d,
             ),
-        }
+        };
+        (ctx, ao)
     }
 
     /// L_TD (eq. 21–22), GCD (eq. 19/23) and the global reconstruction, on the current critic.
@@ -1102,27 +1120,12 @@ impl Hccl {
         let rows = b * n;
         let d = self.device.clone();
         let dc = self.cfg.hccl_cognition_dim;
-        let next_logits = self
-            .target
-            .actor
-            .forward(
-                c.x_next.clone(),
-                c.comm_next.clone(),
-                c.preds_next.clone(),
-                None,
-                self.flags(),
-            )
-            .logits;
-        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
-        let a_next = gumbel_softmax_st(next_logits, g_next, 1.0)
-            .detach()
-            .reshape([b, A * n]);
         let q_next: Tensor<2> = self
             .target
             .critic
             .forward(
                 c.state_next.clone(),
-                self.same_joint(a_next),
+                self.same_joint(c.actions_next.clone()),
                 c.obs_next.clone(),
                 c.groups_next.clone(),
                 None,
@@ -1165,20 +1168,13 @@ impl Hccl {
     fn actor_terms(
         &mut self,
         c: &Ctx,
+        out: ActorOut,
         global_mu: Tensor<2>,
         global_logstd: Tensor<2>,
     ) -> ActorTerms {
         let (b, n, od) = (c.b, self.n, self.od);
         let rows = b * n;
         let d = self.device.clone();
-        let noise = self.actor_noise(b);
-        let out = self.nets.actor.forward(
-            c.x.clone(),
-            c.comm.clone(),
-            c.preds.clone(),
-            Some(&noise),
-            self.flags(),
-        );
         let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
         let a_pi: Tensor<3> = gumbel_softmax_st(out.logits.clone(), g, 1.0).reshape([b, n, A]);
         // Agent i's row: the buffer joint action with block i replaced by its own sample.
@@ -1233,9 +1229,9 @@ impl Hccl {
         let mut m = Metrics::default();
         let pred = self.predictor_loss(batch);
         let r_in = pred.as_ref().map(|p| p.1.clone()).unwrap_or_default();
-        let ctx = self.context(batch, &r_in, &mut m);
+        let (ctx, ao) = self.context(batch, &r_in, &mut m);
         let ct = self.critic_terms(&ctx);
-        let at = self.actor_terms(&ctx, ct.mu.clone(), ct.logstd.clone());
+        let at = self.actor_terms(&ctx, ao, ct.mu.clone(), ct.logstd.clone());
         LossTerms {
             pred: pred.map(|p| p.0),
             td: ct.td,
@@ -1272,7 +1268,7 @@ impl Hccl {
         self.phase_s[1] += t.elapsed().as_secs_f64();
         // 0. Groups and the shared tensors.
         let t = Instant::now();
-        let ctx = self.context(batch, &r_in, &mut m);
+        let (ctx, ao) = self.context(batch, &r_in, &mut m);
         self.phase_s[0] += t.elapsed().as_secs_f64();
         // 2.–3. Critic: TD on r = R_ex ± λ_in R_in, GCD, global reconstruction.
         let t = Instant::now();
@@ -1304,7 +1300,7 @@ impl Hccl {
         self.phase_s[2] += t.elapsed().as_secs_f64();
         // 4. Actor, through the updated critic.
         let t = Instant::now();
-        let at = self.actor_terms(&ctx, global_mu, global_logstd);
+        let at = self.actor_terms(&ctx, ao, global_mu, global_logstd);
         let actor_loss = at.pg.clone()
             + at.scd.clone().mul_scalar(self.cfg.lambda_scd)
             + at.tcd.clone().mul_scalar(self.cfg.lambda_tcd)
