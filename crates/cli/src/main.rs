@@ -4,6 +4,7 @@
 mod bench;
 mod calibrate;
 mod render;
+mod render_run;
 mod report;
 mod simulate;
 mod train;
@@ -29,10 +30,12 @@ enum Command {
     },
     /// Play episodes with a scripted team and report success rate, steps and return.
     Simulate(simulate::SimulateArgs),
-    /// Train a learner (idqn, vdn, qmix) and write a run directory.
+    /// Train a learner (idqn, vdn, qmix, commnet, ncc_vdn, maddpg, hccl) and write a run directory.
     Train(train::TrainArgs),
     /// Greedy evaluation of a trained run.
     Eval(train::EvalArgs),
+    /// One greedy episode of a trained run: trajectory PNG/SVG/GIF and cognition heat maps.
+    Render(render_run::RenderArgs),
     /// Success-rate curves of runs (mean and 95% CI across seeds of one algorithm).
     Plot(report::PlotArgs),
     /// Tables (Markdown, JSON) and curves of finished runs.
@@ -54,6 +57,7 @@ fn main() {
         Command::Plot(args) => report::run_plot(&args),
         Command::Report(args) => report::run_report(&args),
         Command::Eval(args) => train::run_eval(&args),
+        Command::Render(args) => render_run::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     if let Err(e) = result {

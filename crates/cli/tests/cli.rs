@@ -191,3 +191,67 @@ fn train_then_resume_extends_the_run() {
     assert!(s2["env_steps"].as_u64().unwrap() > summary["env_steps"].as_u64().unwrap());
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn render_draws_a_trained_hccl_run_with_cognition_heat_maps() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-render-{}", std::process::id()));
+    let out_s = out.to_string_lossy().to_string();
+    let t = roundup(&[
+        "train",
+        "--algo",
+        "hccl",
+        "--episodes",
+        "1",
+        "--out",
+        &out_s,
+        "--json",
+        "--set",
+        "warmup=190",
+        "--set",
+        "batch_size=8",
+        "--set",
+        "eval_every=1",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "final_eval_episodes=1",
+    ]);
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let text = String::from_utf8_lossy(&t.stdout);
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let run = summary["run_dir"].as_str().unwrap().to_string();
+    let pics = out.join("pics");
+    let r = roundup(&[
+        "render",
+        "--run",
+        &run,
+        "--seed",
+        "4",
+        "--out",
+        pics.to_str().unwrap(),
+        "--steps",
+        "1,50",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for f in [
+        "trajectory.png",
+        "trajectory.svg",
+        "episode.gif",
+        "cognition.png",
+        "cognition.json",
+    ] {
+        assert!(pics.join(f).exists(), "{f} missing");
+    }
+    let cog: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pics.join("cognition.json")).unwrap())
+            .unwrap();
+    let maps = cog["maps"].as_array().unwrap();
+    assert_eq!(maps.len(), 2);
+    let s = maps[0]["similarity"].as_array().unwrap();
+    assert_eq!(s.len(), 36);
+    assert!(
+        (s[0].as_f64().unwrap() - 1.0).abs() < 1e-9,
+        "self-similarity is 1"
+    );
+    let _ = std::fs::remove_dir_all(out);
+}

@@ -1430,6 +1430,10 @@ impl Learner for Hccl {
         )
     }
 
+    fn local_cognition(&self, obs: &[f32], comm: &[u8]) -> Option<Vec<f32>> {
+        Some(Hccl::local_cognition(self, obs, comm))
+    }
+
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
         let state: HcclState = load_json(&dir.join("learner.json"))?;
         self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;

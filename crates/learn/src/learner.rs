@@ -38,6 +38,11 @@ pub trait Learner {
     fn save_checkpoint(&self, dir: &Path) -> Result<()>;
     /// Restores what [`Learner::save_checkpoint`] wrote.
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()>;
+    /// The agents' local cognition means `[N, d_c]` for one joint observation, for learners
+    /// that have one (HCCL); `None` otherwise.
+    fn local_cognition(&self, _obs: &[f32], _comm: &[u8]) -> Option<Vec<f32>> {
+        None
+    }
 }
 
 fn bad(path: &Path, detail: String) -> LearnError {

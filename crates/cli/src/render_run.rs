@@ -1,0 +1,174 @@
+//! `roundup render --run DIR --seed S --out DIR`: one greedy episode of a trained run, drawn
+//! as the trajectory (PNG, SVG, GIF) and, for learners with a local cognition (HCCL), the
+//! cognition heat maps of the paper's Figs. 8, 11 and 14: the cosine similarity
+//! `S_ij = cos(μ^L_i, μ^L_j)` of the UAVs' local cognition means at chosen steps (spec A41).
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use plotters::prelude::*;
+use roundup_env::record::EpisodeRecord;
+use roundup_env::rng::{stream, Stream};
+use roundup_env::RoundupEnv;
+use roundup_learn::learner::build;
+use roundup_learn::run::read_run;
+use std::path::PathBuf;
+
+use crate::render::{ensure_font, render_episode};
+
+/// Arguments of `roundup render`.
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// A run directory written by `roundup train`.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Reset seed of the episode.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Steps of the cognition heat maps (1-based; steps past the episode's end are skipped).
+    #[arg(long, value_delimiter = ',', default_value = "1,50,100,200")]
+    pub steps: Vec<usize>,
+}
+
+/// Cosine similarity matrix `[N, N]` of the rows of `mu` `[N, d]`.
+pub fn cosine_matrix(mu: &[f32], n: usize) -> Vec<f64> {
+    let d = mu.len() / n.max(1);
+    let row = |i: usize| &mu[i * d..(i + 1) * d];
+    let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+    let mut s = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            let dot: f64 = row(i)
+                .iter()
+                .zip(row(j))
+                .map(|(&a, &b)| a as f64 * b as f64)
+                .sum();
+            s[i * n + j] = dot / (norm(row(i)) * norm(row(j))).max(1e-12);
+        }
+    }
+    s
+}
+
+/// Blue (−1) – white (0) – red (+1).
+fn diverging(v: f64) -> RGBColor {
+    let v = v.clamp(-1.0, 1.0);
+    let mix = |a: u8, b: u8, t: f64| (a as f64 + (b as f64 - a as f64) * t).round() as u8;
+    if v >= 0.0 {
+        RGBColor(255, mix(255, 40, v), mix(255, 40, v))
+    } else {
+        RGBColor(mix(255, 40, -v), mix(255, 90, -v), 255)
+    }
+}
+
+fn draw_heatmaps(path: &std::path::Path, maps: &[(usize, Vec<f64>)], n: usize) -> Result<()> {
+    ensure_font();
+    let w = 300 * maps.len() as u32;
+    let root = BitMapBackend::new(path, (w.max(300), 330)).into_drawing_area();
+    root.fill(&WHITE)
+        .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+    let panels = root.split_evenly((1, maps.len().max(1)));
+    for (area, (step, s)) in panels.iter().zip(maps) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("step {step}"), ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(24)
+            .y_label_area_size(24)
+            .build_cartesian_2d(0..n, 0..n)
+            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(n)
+            .y_labels(n)
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+        chart
+            .draw_series((0..n).flat_map(|i| {
+                (0..n).map(move |j| {
+                    Rectangle::new(
+                        [(j, n - 1 - i), (j + 1, n - i)],
+                        diverging(s[i * n + j]).filled(),
+                    )
+                })
+            }))
+            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+        chart
+            .draw_series((0..n).flat_map(|i| {
+                (0..n).map(move |j| {
+                    Text::new(
+                        format!("{:.2}", s[i * n + j]),
+                        (j, n - i),
+                        ("sans-serif", 10).into_font(),
+                    )
+                })
+            }))
+            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+    }
+    root.present()
+        .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+    Ok(())
+}
+
+/// `roundup render`.
+pub fn run(a: &RenderArgs) -> Result<()> {
+    if a.steps.iter().any(|&s| s == 0) {
+        bail!("--steps are 1-based step numbers (got 0)");
+    }
+    let (cfg, scenario) = read_run(&a.run)?;
+    let mut env = RoundupEnv::new(scenario)?;
+    let mut learner = build(
+        &cfg,
+        &env,
+        &roundup_learn::cpu_device(),
+        stream(0, Stream::Policy),
+    );
+    learner
+        .load(&a.run.join("model.safetensors"))
+        .with_context(|| format!("loading the weights of {}", a.run.display()))?;
+    env.reset(a.seed)?;
+    let n = env.n_uavs();
+    let mut rec = EpisodeRecord::start(&env);
+    let mut rng = stream(a.seed, Stream::Policy);
+    let mut actions = vec![0u8; n];
+    let mut maps: Vec<(usize, Vec<f64>)> = vec![];
+    loop {
+        // Cognition at the observation the UAVs act on at step t (1-based).
+        let step = env.t() + 1;
+        if a.steps.contains(&step) {
+            if let Some(mu) = learner.local_cognition(env.obs(), env.comm()) {
+                maps.push((step, cosine_matrix(&mu, n)));
+            }
+        }
+        learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+        let out = env.step(&actions)?;
+        rec.push(&env);
+        if out.done() {
+            break;
+        }
+    }
+    let title = format!("{} · {} · seed {}", cfg.algo.name(), rec.scenario, a.seed);
+    let mut written = render_episode(&rec, &a.out, &title)?;
+    if !maps.is_empty() {
+        let png = a.out.join("cognition.png");
+        draw_heatmaps(&png, &maps, n)?;
+        let json = a.out.join("cognition.json");
+        let v = serde_json::json!({
+            "run": a.run, "seed": a.seed, "measure": "cosine similarity of local cognition means",
+            "maps": maps.iter().map(|(s, m)| serde_json::json!({"step": s, "n": n, "similarity": m})).collect::<Vec<_>>(),
+        });
+        std::fs::write(&json, serde_json::to_string_pretty(&v)?)?;
+        written.extend([png, json]);
+    }
+    println!(
+        "episode: {} steps, {}",
+        rec.steps(),
+        if rec.success { "success" } else { "no success" }
+    );
+    for p in written {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
