@@ -114,7 +114,7 @@ fn draw_heatmaps(path: &std::path::Path, maps: &[(usize, Vec<f64>)], n: usize) -
 
 /// `roundup render`.
 pub fn run(a: &RenderArgs) -> Result<()> {
-    if a.steps.iter().any(|&s| s == 0) {
+    if a.steps.contains(&0) {
         bail!("--steps are 1-based step numbers (got 0)");
     }
     let (cfg, scenario) = read_run(&a.run)?;
