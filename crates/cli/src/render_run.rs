@@ -9,8 +9,7 @@ use plotters::prelude::*;
 use roundup_env::record::EpisodeRecord;
 use roundup_env::rng::{stream, Stream};
 use roundup_env::RoundupEnv;
-use roundup_learn::learner::build;
-use roundup_learn::run::read_run;
+use roundup_learn::trainer::load_trained;
 use std::path::PathBuf;
 
 use crate::render::{ensure_font, render_episode};
@@ -117,17 +116,9 @@ pub fn run(a: &RenderArgs) -> Result<()> {
     if a.steps.contains(&0) {
         bail!("--steps are 1-based step numbers (got 0)");
     }
-    let (cfg, scenario) = read_run(&a.run)?;
+    let (cfg, scenario, learner, targets) = load_trained(&a.run, &roundup_learn::cpu_device())
+        .with_context(|| format!("loading {}", a.run.display()))?;
     let mut env = RoundupEnv::new(scenario)?;
-    let mut learner = build(
-        &cfg,
-        &env,
-        &roundup_learn::cpu_device(),
-        stream(0, Stream::Policy),
-    );
-    learner
-        .load(&a.run.join("model.safetensors"))
-        .with_context(|| format!("loading the weights of {}", a.run.display()))?;
     env.reset(a.seed)?;
     let n = env.n_uavs();
     let mut rec = EpisodeRecord::start(&env);
@@ -143,7 +134,15 @@ pub fn run(a: &RenderArgs) -> Result<()> {
             }
         }
         learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
-        let out = env.step(&actions)?;
+        let out = match &targets {
+            Some(t) => {
+                let no_comm = vec![0u8; env.n_targets() * env.n_targets()];
+                let mut ta = vec![0u8; env.n_targets()];
+                t.act(env.target_obs(), &no_comm, 0.0, &mut rng, &mut ta);
+                env.step_with_targets(&actions, &ta)?
+            }
+            None => env.step(&actions)?,
+        };
         rec.push(&env);
         if out.done() {
             break;

@@ -4,9 +4,8 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
-use roundup_learn::learner::build;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate, resume, train, Progress, RunSummary};
+use roundup_learn::trainer::{evaluate_with, load_trained, resume, train, Progress, RunSummary};
 use roundup_learn::{Algo, TrainConfig};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -26,6 +25,10 @@ pub struct TrainArgs {
     /// Master seed (overrides the config).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Targets: `scripted` (the scenario's escape strategy) or `learned` (co-trained MADDPG
+    /// target actors, spec 4.1.4; overrides the config's `targets`).
+    #[arg(long, value_parser = ["scripted", "learned"])]
+    pub targets: Option<String>,
     /// Training config file (default: configs/algo/<algo>.toml when present, else built-in defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -40,7 +43,7 @@ pub struct TrainArgs {
     pub json: bool,
     /// Continue the interrupted (or, with a larger --episodes, finished) run in this directory
     /// from its last checkpoint; its own config is used, so only --episodes may be given.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides", "targets"])]
     pub resume: Option<PathBuf>,
 }
 
@@ -115,6 +118,13 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
+    if let Some(t) = &a.targets {
+        cfg.targets = if t == "learned" {
+            roundup_learn::TargetMode::Learned
+        } else {
+            roundup_learn::TargetMode::Scripted
+        };
+    }
     let cfg = cfg.with_overrides(&a.overrides)?;
     let scenario = registry::roundup_scenario(&cfg.scenario)?;
     let command_line = std::env::args().collect::<Vec<_>>().join(" ");
@@ -164,17 +174,8 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be >= 1");
     }
-    let (cfg, scenario) = read_run(&a.run)?;
-    let probe = roundup_env::RoundupEnv::new(scenario.clone())?;
-    let d = device();
-    let mut learner = build(
-        &cfg,
-        &probe,
-        &d,
-        roundup_env::rng::stream(0, roundup_env::rng::Stream::Policy),
-    );
-    learner.load(&a.run.join("model.safetensors"))?;
-    let ev = evaluate(learner.as_ref(), &scenario, a.episodes)?;
+    let (_, scenario, learner, targets) = load_trained(&a.run, &device())?;
+    let ev = evaluate_with(learner.as_ref(), targets.as_deref(), &scenario, a.episodes)?;
     println!("run           {}", a.run.display());
     println!("success_rate  {:.3}", ev.success_rate);
     println!(

@@ -715,6 +715,41 @@ impl RoundupEnv {
     pub fn target_obs(&self) -> &[f32] {
         &self.target_obs
     }
+    /// Rewards of learned targets for the last step (spec §4.1.4, MPE `simple_tag` style):
+    /// `−10·1[rounded up now] − #{UAVs within r_round} − Σ_a bMPE(|p_a|/2) + 0.1·min_u ‖p_u − p_j‖`,
+    /// where bMPE is MPE's `bound()` on the half-scale coordinate; 0 for targets rounded up
+    /// earlier. Written into `out[K]`.
+    pub fn target_rewards(&self, out: &mut [f32]) {
+        let (n, k) = (self.n, self.k);
+        let rr = self.cfg.roundup.radius;
+        let bound = |x: f64| {
+            if x < 0.9 {
+                0.0
+            } else if x < 1.0 {
+                (x - 0.9) * 10.0
+            } else {
+                (2.0 * x - 2.0).exp().min(10.0)
+            }
+        };
+        for (j, r) in out.iter_mut().enumerate().take(k) {
+            let now = self.captured_at[j] == Some(self.t);
+            if !self.active[j] && !now {
+                *r = 0.0;
+                continue;
+            }
+            let p = self.bodies.pos[n + j];
+            let mut near = 0usize;
+            let mut closest = f64::INFINITY;
+            for u in &self.bodies.pos[..n] {
+                let d = ((u[0] - p[0]).powi(2) + (u[1] - p[1]).powi(2)).sqrt();
+                near += (d <= rr) as usize;
+                closest = closest.min(d);
+            }
+            let walls = bound(p[0].abs() / 2.0) + bound(p[1].abs() / 2.0);
+            *r = (-10.0 * now as u8 as f64 - near as f64 - walls + 0.1 * closest) as f32;
+        }
+    }
+
     /// UAV positions.
     pub fn uav_pos(&self) -> &[[f64; 2]] {
         &self.bodies.pos[..self.n]

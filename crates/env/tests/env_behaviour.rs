@@ -284,3 +284,36 @@ fn heuristic_meets_the_calibration_bar_and_random_does_not() {
     assert!(h >= 100, "heuristic succeeded in {h}/200");
     assert!(r <= 4, "random succeeded in {r}/200");
 }
+
+#[test]
+fn learned_target_rewards_follow_the_spec_formula() {
+    let mut env = still_env();
+    let uavs = [
+        [0.0, 0.0],
+        [0.2, 0.0],
+        [-1.0, -1.0],
+        [-1.2, -1.0],
+        [-1.0, -1.2],
+        [-1.4, -1.4],
+    ];
+    let zero = [[0.0, 0.0]; 6];
+    // Target 0 at (0.3, 0): UAVs 0 (d 0.3) and 1 (d 0.1) within r_round = 0.5.
+    // Target 1 at (1.9, 0): no UAV near, bMPE(0.95) = 0.5 on x.
+    env.set_kinematics(
+        &uavs,
+        &zero,
+        &[[0.3, 0.0], [1.9, 0.0]],
+        &[[0.0, 0.0], [0.0, 0.0]],
+        &[[0.0, -1.5], [0.0, 1.5]],
+    )
+    .unwrap();
+    let mut r = [0f32; 2];
+    env.target_rewards(&mut r);
+    assert!((r[0] - (-2.0 + 0.1 * 0.1)).abs() < 1e-5, "{}", r[0]);
+    let closest = ((1.9f64 - 0.2).powi(2)).sqrt();
+    assert!(
+        (r[1] as f64 - (-0.5 + 0.1 * closest)).abs() < 1e-5,
+        "{}",
+        r[1]
+    );
+}

@@ -30,6 +30,17 @@ pub enum Algo {
     Hccl,
 }
 
+/// Who moves the targets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetMode {
+    /// The scenario's scripted escape strategy.
+    Scripted,
+    /// Targets co-trained by their own MADDPG actors while the UAVs train (spec §4.1.4; the
+    /// paper's "learned strategy", Fig. 16); the scenario's strategy becomes `external`.
+    Learned,
+}
+
 /// How HCCL forms the subtask groups of its global cognition and TCD.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -82,6 +93,9 @@ pub struct TrainConfig {
     pub scenario: String,
     /// Training episodes (paper Table 2: 2000).
     pub episodes: usize,
+    /// Targets: `scripted` (the scenario's strategy) or `learned` (co-trained MADDPG actors,
+    /// spec §4.1.4).
+    pub targets: TargetMode,
     /// Master seed: env resets, exploration, replay sampling and network init derive from it.
     pub seed: u64,
     /// Adam learning rate (Table 2: 1e-3).
@@ -172,6 +186,7 @@ impl Default for TrainConfig {
             algo: Algo::Vdn,
             scenario: "s2-simple-v0".into(),
             episodes: 2000,
+            targets: TargetMode::Scripted,
             seed: 0,
             lr: 1e-3,
             gamma: 0.9,

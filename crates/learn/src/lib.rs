@@ -31,7 +31,7 @@ pub mod run;
 pub mod tensorboard;
 pub mod trainer;
 
-pub use config::{Algo, Assignment, TrainConfig};
+pub use config::{Algo, Assignment, TargetMode, TrainConfig};
 pub use error::{LearnError, Result};
 
 pub use burn::prelude::Device;

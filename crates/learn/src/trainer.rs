@@ -22,7 +22,7 @@ use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
+use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::learner::{build, load_json, save_json, Learner};
 use crate::metrics::Metrics;
@@ -91,9 +91,21 @@ pub fn evaluate(
     scenario: &ScenarioConfig,
     episodes: usize,
 ) -> Result<EvalResult> {
+    evaluate_with(learner, None, scenario, episodes)
+}
+
+/// Greedy evaluation with learned targets (greedy too) when `targets` is given.
+pub fn evaluate_with(
+    learner: &dyn Learner,
+    targets: Option<&dyn Learner>,
+    scenario: &ScenarioConfig,
+    episodes: usize,
+) -> Result<EvalResult> {
     let mut env = RoundupEnv::new(scenario.clone())?;
-    let n = env.n_uavs();
+    let (n, k) = (env.n_uavs(), env.n_targets());
     let mut actions = vec![0u8; n];
+    let mut target_actions = vec![0u8; k];
+    let no_comm = vec![0u8; k * k];
     // ε = 0: the exploration stream is drawn but never used.
     let mut rng = stream(EVAL_SEED, Stream::Policy);
     let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
@@ -101,7 +113,19 @@ pub fn evaluate(
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
             learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
-            let out = env.step(&actions)?;
+            let out = match targets {
+                Some(t) => {
+                    t.act(
+                        env.target_obs(),
+                        &no_comm,
+                        0.0,
+                        &mut rng,
+                        &mut target_actions,
+                    );
+                    env.step_with_targets(&actions, &target_actions)?
+                }
+                None => env.step(&actions)?,
+            };
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             if out.done() {
                 if out.terminal {
@@ -139,6 +163,100 @@ struct LoopState {
     logs: LogLengths,
     /// Wall-clock seconds spent before this process took over.
     wall_s: f64,
+    /// Learned targets: their exploration and sampling streams.
+    #[serde(default)]
+    target_streams: Option<(RngState, RngState)>,
+}
+
+/// The learned targets' side of a run (`targets = "learned"`): a MADDPG learner over the K
+/// targets, its replay of target transitions, and its streams.
+struct TargetSide {
+    learner: Box<dyn Learner>,
+    buffer: ReplayBuffer,
+    explore: ChaCha8Rng,
+    sampler: ChaCha8Rng,
+    obs: Vec<f32>,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    no_comm: Vec<u8>,
+    state: Vec<f32>,
+    batch: Batch,
+}
+
+/// The training config of the target learner: MADDPG with the run's common settings.
+fn target_config(cfg: &TrainConfig) -> TrainConfig {
+    TrainConfig {
+        algo: crate::config::Algo::Maddpg,
+        ..cfg.clone()
+    }
+}
+
+/// The MADDPG learner of the K targets (observations `target_obs`, the global state).
+pub fn build_target_learner(
+    cfg: &TrainConfig,
+    env: &RoundupEnv,
+    device: &Device,
+) -> Box<dyn Learner> {
+    Box::new(crate::maddpg::Maddpg::new(
+        &target_config(cfg),
+        env.n_targets(),
+        env.target_obs_dim(),
+        env.state_dim(),
+        device,
+        stream(mix_seed(cfg.seed, 6), Stream::Policy),
+    ))
+}
+
+impl TargetSide {
+    fn new(cfg: &TrainConfig, env: &RoundupEnv, device: &Device) -> Self {
+        let (k, tod, sd) = (env.n_targets(), env.target_obs_dim(), env.state_dim());
+        Self {
+            learner: build_target_learner(cfg, env, device),
+            buffer: ReplayBuffer::new(cfg.buffer_size, k, tod, sd),
+            explore: stream(mix_seed(cfg.seed, 4), Stream::Policy),
+            sampler: stream(mix_seed(cfg.seed, 5), Stream::Policy),
+            obs: vec![0.0; k * tod],
+            actions: vec![0; k],
+            rewards: vec![0.0; k],
+            no_comm: vec![0; k * k],
+            state: vec![0.0; sd],
+            batch: Batch::default(),
+        }
+    }
+}
+
+/// The scenario as trained: with learned targets its strategy is `external`.
+fn scenario_for(cfg: &TrainConfig, scenario: &ScenarioConfig) -> ScenarioConfig {
+    let mut s = scenario.clone();
+    if cfg.targets == TargetMode::Learned {
+        s.target.strategy = roundup_env::config::TargetStrategy::External;
+    }
+    s
+}
+
+/// Loads a trained run: its configs, the UAV learner and, for learned targets, theirs.
+#[allow(clippy::type_complexity)]
+pub fn load_trained(
+    run_dir: &Path,
+    device: &Device,
+) -> Result<(
+    TrainConfig,
+    ScenarioConfig,
+    Box<dyn Learner>,
+    Option<Box<dyn Learner>>,
+)> {
+    let (cfg, scenario) = read_run(run_dir)?;
+    let env = RoundupEnv::new(scenario.clone())?;
+    let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
+    learner.load(&run_dir.join("model.safetensors"))?;
+    let targets = if cfg.targets == TargetMode::Learned {
+        let mut t = build_target_learner(&cfg, &env, device);
+        t.load(&run_dir.join("model_targets.safetensors"))?;
+        Some(t)
+    } else {
+        None
+    };
+    Ok((cfg, scenario, learner, targets))
 }
 
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
@@ -155,6 +273,7 @@ pub fn train(
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<RunSummary> {
     cfg.validate()?;
+    let scenario = &scenario_for(cfg, scenario);
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let learner = build(
@@ -178,8 +297,12 @@ pub fn train(
         last_update: Metrics::default(),
         logs: run.lengths()?,
         wall_s: 0.0,
+        target_streams: None,
     };
-    run_loop(cfg, scenario, run, env, learner, buffer, state, progress)
+    let targets = (cfg.targets == TargetMode::Learned).then(|| TargetSide::new(cfg, &env, device));
+    run_loop(
+        cfg, scenario, run, env, learner, buffer, targets, state, progress,
+    )
 }
 
 /// Continues the run in `run_dir` from its last checkpoint, bit for bit as if it had not
@@ -234,8 +357,29 @@ pub fn resume(
     })?;
     let buffer = ReplayBuffer::from_bytes(&bytes)
         .ok_or_else(|| bad(format!("{} is not a replay buffer", replay_path.display())))?;
+    let targets = if cfg.targets == TargetMode::Learned {
+        let mut t = TargetSide::new(&cfg, &env, device);
+        t.learner.load_checkpoint(&ck.join("targets"))?;
+        let p = ck.join("replay_targets.bin");
+        let bytes = std::fs::read(&p).map_err(|source| LearnError::Io {
+            path: p.display().to_string(),
+            source,
+        })?;
+        t.buffer = ReplayBuffer::from_bytes(&bytes)
+            .ok_or_else(|| bad(format!("{} is not a replay buffer", p.display())))?;
+        let (e, s) = state
+            .target_streams
+            .ok_or_else(|| bad("the checkpoint has no target streams".into()))?;
+        t.explore = e.restore();
+        t.sampler = s.restore();
+        Some(t)
+    } else {
+        None
+    };
     let run = RunDir::reopen(run_dir, &state.logs)?;
-    run_loop(&cfg, &scenario, run, env, learner, buffer, state, progress)
+    run_loop(
+        &cfg, &scenario, run, env, learner, buffer, targets, state, progress,
+    )
 }
 
 /// Writes a full checkpoint (learner, replay, loop state) and the portable weights.
@@ -243,6 +387,7 @@ fn checkpoint(
     run: &mut RunDir,
     learner: &dyn Learner,
     buffer: &ReplayBuffer,
+    targets: Option<&TargetSide>,
     state: &mut LoopState,
     explore: &ChaCha8Rng,
     sampler: &ChaCha8Rng,
@@ -250,10 +395,25 @@ fn checkpoint(
     state.logs = run.lengths()?;
     state.explore = RngState::capture(explore);
     state.sampler = RngState::capture(sampler);
+    state.target_streams =
+        targets.map(|t| (RngState::capture(&t.explore), RngState::capture(&t.sampler)));
     learner.save(&run.path().join("model.safetensors"))?;
+    if let Some(t) = targets {
+        t.learner
+            .save(&run.path().join("model_targets.safetensors"))?;
+    }
     run.write_checkpoint(|dir| {
         learner.save_checkpoint(dir)?;
         write_atomic(&dir.join("replay.bin"), &buffer.to_bytes())?;
+        if let Some(t) = targets {
+            let sub = dir.join("targets");
+            std::fs::create_dir_all(&sub).map_err(|source| LearnError::Io {
+                path: sub.display().to_string(),
+                source,
+            })?;
+            t.learner.save_checkpoint(&sub)?;
+            write_atomic(&dir.join("replay_targets.bin"), &t.buffer.to_bytes())?;
+        }
         save_json(&*state, &dir.join(CHECKPOINT_COMPLETE))
     })
 }
@@ -266,6 +426,7 @@ fn run_loop(
     mut env: RoundupEnv,
     mut learner: Box<dyn Learner>,
     mut buffer: ReplayBuffer,
+    mut targets: Option<TargetSide>,
     mut state: LoopState,
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<RunSummary> {
@@ -286,7 +447,29 @@ fn run_loop(
             st.copy_from_slice(env.state());
             comm.copy_from_slice(env.comm());
             learner.act(&obs, &comm, eps, &mut explore, &mut actions);
-            let out = env.step(&actions)?;
+            let out = match targets.as_mut() {
+                Some(t) => {
+                    t.obs.copy_from_slice(env.target_obs());
+                    t.state.copy_from_slice(env.state());
+                    t.learner
+                        .act(&t.obs, &t.no_comm, eps, &mut t.explore, &mut t.actions);
+                    let out = env.step_with_targets(&actions, &t.actions)?;
+                    env.target_rewards(&mut t.rewards);
+                    t.buffer.push(&TransitionRef {
+                        obs: &t.obs,
+                        state: &t.state,
+                        comm: &t.no_comm,
+                        actions: &t.actions,
+                        rewards: &t.rewards,
+                        next_obs: env.target_obs(),
+                        next_state: env.state(),
+                        next_comm: &t.no_comm,
+                        terminal: out.terminal,
+                    });
+                    out
+                }
+                None => env.step(&actions)?,
+            };
             state.env_steps += 1;
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             for c in env.components() {
@@ -308,6 +491,17 @@ fn run_loop(
             if buffer.len() >= cfg.warmup && state.env_steps % cfg.train_every as u64 == 0 {
                 buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
                 state.last_update = learner.update(&batch);
+                if let Some(t) = targets.as_mut() {
+                    t.buffer
+                        .sample_into(&mut t.sampler, cfg.batch_size, &mut t.batch);
+                    let tm = t.learner.update(&t.batch);
+                    if let Some(v) = tm.get("losses/td") {
+                        state.last_update.set("targets/losses_td", v);
+                    }
+                    if let Some(v) = tm.get("losses/actor") {
+                        state.last_update.set("targets/losses_actor", v);
+                    }
+                }
             }
             if out.done() {
                 break out.terminal;
@@ -337,7 +531,12 @@ fn run_loop(
         }
         run.log(state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
-            let ev = evaluate(learner.as_ref(), scenario, cfg.eval_episodes)?;
+            let ev = evaluate_with(
+                learner.as_ref(),
+                targets.as_ref().map(|t| t.learner.as_ref()),
+                scenario,
+                cfg.eval_episodes,
+            )?;
             run.log_eval(state.env_steps, episode + 1, &ev)?;
         }
         let last = episode + 1 == cfg.episodes;
@@ -348,6 +547,7 @@ fn run_loop(
                 &mut run,
                 learner.as_ref(),
                 &buffer,
+                targets.as_ref(),
                 &mut state,
                 &explore,
                 &sampler,
@@ -367,7 +567,12 @@ fn run_loop(
             });
         }
     }
-    let final_eval = evaluate(learner.as_ref(), scenario, cfg.final_eval_episodes)?;
+    let final_eval = evaluate_with(
+        learner.as_ref(),
+        targets.as_ref().map(|t| t.learner.as_ref()),
+        scenario,
+        cfg.final_eval_episodes,
+    )?;
     run.log_eval(state.env_steps, cfg.episodes, &final_eval)?;
     let summary = RunSummary {
         algo: cfg.algo.name().into(),

@@ -155,3 +155,53 @@ fn resuming_without_a_checkpoint_says_so() {
     assert!(msg.contains("no checkpoint to resume from"), "{msg}");
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn learned_targets_train_resume_and_reload() {
+    let root = root("learned");
+    let d = cpu_device();
+    let (mut cfg, scenario) = tiny(Algo::Vdn, 6);
+    cfg.targets = roundup_learn::TargetMode::Learned;
+    let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
+    let scen = std::fs::read_to_string(straight.run_dir.join("scenario.resolved.toml")).unwrap();
+    assert!(
+        scen.contains("strategy = \"external\""),
+        "learned targets are external"
+    );
+    let csv = std::fs::read_to_string(straight.run_dir.join("metrics.csv")).unwrap();
+    assert!(
+        csv.contains("targets/losses_td"),
+        "the target learner trains"
+    );
+    // Interrupted and resumed: the UAV and target sides both continue exactly.
+    let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
+        if p.episode == 3 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })
+    .unwrap_err();
+    let LearnError::Interrupted { run_dir, .. } = err else {
+        panic!("expected Interrupted, got {err}")
+    };
+    let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+    assert_same_run(&straight, &resumed, "learned targets");
+    assert_eq!(
+        tensors(&straight.run_dir.join("model_targets.safetensors")),
+        tensors(&resumed.run_dir.join("model_targets.safetensors")),
+        "target weights"
+    );
+    // Reloaded UAV and target learners reproduce the final evaluation.
+    let (_, scen2, learner, targets) =
+        roundup_learn::trainer::load_trained(&straight.run_dir, &d).unwrap();
+    let ev = roundup_learn::trainer::evaluate_with(
+        learner.as_ref(),
+        targets.as_deref(),
+        &scen2,
+        cfg.final_eval_episodes,
+    )
+    .unwrap();
+    assert_eq!(ev, straight.final_eval);
+    let _ = std::fs::remove_dir_all(root);
+}
