@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Trains HCCL on s2-simple-v0 for 2000 episodes, seeds 0 and 1 side by side (one thread
-# each), train_every = 4 (spec 4.5: ~100k updates; an HCCL update costs ~45 ms here, see
+# each), train_every = 8 by default (TRAIN_EVERY=4 for spec 4.5's ~100k updates: an HCCL update
+# costs ~45 ms here, so 4 takes ~1.8 h per run on this machine and two seeds did not fit; see
 # `roundup bench update --algo hccl`), into runs/hccl/. The VDN reference runs are those of
 # scripts/run_baselines.sh (same scenario, seeds, binary behaviour). Then:
 #   roundup report --runs runs/hccl runs/baselines/*vdn* --out results/hccl
@@ -17,6 +18,6 @@ seeds=${SEEDS:-"0 1"}
 mkdir -p "$out"
 for seed in $seeds; do
   RAYON_NUM_THREADS=1 "$bin" train --algo hccl --seed "$seed" --episodes "$episodes" --out "$out" \
-    --set train_every=4 "$@" --json > "$out/hccl_$seed.log" 2>&1 && echo "done hccl $seed" || echo "FAILED hccl $seed" &
+    --set train_every=${TRAIN_EVERY:-8} "$@" --json > "$out/hccl_$seed.log" 2>&1 && echo "done hccl $seed" || echo "FAILED hccl $seed" &
 done
 wait

@@ -165,6 +165,9 @@ pub struct TrainConfig {
     pub lambda_gcd: f64,
     /// HCCL: weight of each cognition reconstruction term (A27: 0.1).
     pub lambda_rec: f64,
+    /// HCCL: weight of each cognition's VAE prior KL(q ‖ N(0, I)) (not in the paper or spec:
+    /// without it σ collapsed and SCD exploded, see docs/hccl.md; 0 = the spec's losses).
+    pub lambda_prior: f64,
     /// HCCL: weight λ_in of the opponent-prediction error in the reward (eq. 34, A16: 0.2).
     pub lambda_in: f64,
     /// HCCL: sign of that term: -1 = penalty as eq. 34 (A17), +1 = curiosity bonus.
@@ -221,6 +224,7 @@ impl Default for TrainConfig {
             lambda_tcd: 1.0,
             lambda_gcd: 0.2,
             lambda_rec: 0.1,
+            lambda_prior: 0.1,
             lambda_in: 0.2,
             intrinsic_sign: -1.0,
             opponent_reasoning: true,
@@ -298,6 +302,7 @@ impl TrainConfig {
             ("lambda_tcd", self.lambda_tcd),
             ("lambda_gcd", self.lambda_gcd),
             ("lambda_rec", self.lambda_rec),
+            ("lambda_prior", self.lambda_prior),
             ("lambda_in", self.lambda_in),
         ] {
             if !(v.is_finite() && v >= 0.0) {

@@ -26,8 +26,10 @@
 //!   its own MSE; its error before the step is the intrinsic term `±λ_in·R_in` of eq. 34, and
 //!   its (detached) predictions feed the policy.
 //!
-//! Update order (spec §4.4): predictor → critic (TD + λ_GCD·GCD + λ_rec·rec) → actor (PG +
-//! λ_SCD·SCD + λ_TCD·TCD + λ_rec·rec + 1e−3·ℓ²) → polyak targets (τ).
+//! Update order (spec §4.4): predictor → critic (TD + λ_GCD·GCD + λ_rec·rec + λ_prior·KL(q^G‖N(0,I)))
+//! → actor (PG + λ_SCD·SCD + λ_TCD·TCD + λ_rec·rec + λ_prior·KL(q^L‖N(0,I)) + 1e−3·ℓ²) →
+//! polyak targets (τ). The prior terms are this implementation's addition (a VAE's ELBO has
+//! them; without them σ collapsed and the cognition KLs exploded, docs/hccl.md).
 
 use std::path::Path;
 use std::time::Instant;
@@ -668,6 +670,16 @@ fn pairwise_kl(mu: Tensor<2>, logstd: Tensor<2>, b: usize, n: usize) -> Tensor<3
     kl.sum_dim(3).reshape([b, n, n])
 }
 
+/// `KL(N(μ, σ²) ‖ N(0, I))` summed over the latent, averaged over rows: the VAE prior term
+/// that keeps σ from collapsing (without it σ^G fell to 0.02 and SCD, divided by σ^G², grew to
+/// 1e4 and drowned the policy gradient; see docs/hccl.md).
+fn prior_kl(mu: Tensor<2>, logstd: Tensor<2>) -> Tensor<1> {
+    let var = logstd.clone().mul_scalar(2.0).exp();
+    ((mu.powf_scalar(2.0) + var).mul_scalar(0.5) - logstd - 0.5)
+        .sum_dim(1)
+        .mean()
+}
+
 /// Mean over rows (b, i) of the masked average `Σ_j w_ij KL_ij / Σ_j w_ij` (0 where a row has
 /// no weight): GCD with `w` = same group, TCD with `w` = same group and linked.
 fn masked_mean_kl(kl: Tensor<3>, weights: Tensor<3>) -> Tensor<1> {
@@ -695,6 +707,7 @@ struct CriticTerms {
     td: Tensor<1>,
     gcd: Tensor<1>,
     rec: Tensor<1>,
+    prior: Tensor<1>,
     q: Tensor<2>,
     mu: Tensor<2>,
     logstd: Tensor<2>,
@@ -705,6 +718,7 @@ struct ActorTerms {
     scd: Tensor<1>,
     tcd: Tensor<1>,
     rec: Tensor<1>,
+    prior: Tensor<1>,
     reg: Tensor<1>,
     out: ActorOut,
 }
@@ -727,6 +741,10 @@ pub struct LossTerms {
     pub tcd: Tensor<1>,
     /// Local cognition reconstruction.
     pub recon_local: Tensor<1>,
+    /// VAE prior KL of the local cognition.
+    pub prior_local: Tensor<1>,
+    /// VAE prior KL of the global cognition.
+    pub prior_global: Tensor<1>,
 }
 
 /// Actor, critic and predictor, for checkpoints.
@@ -1153,10 +1171,12 @@ impl Hccl {
             .powf_scalar(2.0)
             .sum_dim(1)
             .mean();
+        let prior = prior_kl(co.mu.clone(), co.logstd.clone());
         CriticTerms {
             td,
             gcd,
             rec,
+            prior,
             q,
             mu: co.mu,
             logstd: co.logstd,
@@ -1213,11 +1233,13 @@ impl Hccl {
             .sum_dim(1)
             .mean();
         let reg = out.logits.clone().powf_scalar(2.0).mean().mul_scalar(1e-3);
+        let prior = prior_kl(out.mu.clone(), out.logstd.clone());
         ActorTerms {
             pg,
             scd,
             tcd,
             rec,
+            prior,
             reg,
             out,
         }
@@ -1237,10 +1259,12 @@ impl Hccl {
             td: ct.td,
             gcd: ct.gcd,
             recon_global: ct.rec,
+            prior_global: ct.prior,
             pg: at.pg,
             scd: at.scd,
             tcd: at.tcd,
             recon_local: at.rec,
+            prior_local: at.prior,
         }
     }
 
@@ -1275,7 +1299,12 @@ impl Hccl {
         let ct = self.critic_terms(&ctx);
         let critic_loss = ct.td.clone()
             + ct.gcd.clone().mul_scalar(self.cfg.lambda_gcd)
-            + ct.rec.clone().mul_scalar(self.cfg.lambda_rec);
+            + ct.rec.clone().mul_scalar(self.cfg.lambda_rec)
+            + ct.prior.clone().mul_scalar(self.cfg.lambda_prior);
+        m.set(
+            "losses/prior_global",
+            ct.prior.clone().into_scalar::<f32>() as f64,
+        );
         m.set("losses/td", ct.td.clone().into_scalar::<f32>() as f64);
         m.set("losses/gcd", ct.gcd.clone().into_scalar::<f32>() as f64);
         m.set(
@@ -1305,7 +1334,12 @@ impl Hccl {
             + at.scd.clone().mul_scalar(self.cfg.lambda_scd)
             + at.tcd.clone().mul_scalar(self.cfg.lambda_tcd)
             + at.rec.clone().mul_scalar(self.cfg.lambda_rec)
+            + at.prior.clone().mul_scalar(self.cfg.lambda_prior)
             + at.reg.clone();
+        m.set(
+            "losses/prior_local",
+            at.prior.clone().into_scalar::<f32>() as f64,
+        );
         m.set("losses/actor", at.pg.clone().into_scalar::<f32>() as f64);
         m.set("losses/scd", at.scd.clone().into_scalar::<f32>() as f64);
         m.set("losses/tcd", at.tcd.clone().into_scalar::<f32>() as f64);

@@ -312,6 +312,10 @@ fn each_loss_moves_only_the_parameters_the_spec_names() {
         a > 0 && c == 0 && p == 0,
         "local reconstruction: {a} {c} {p}"
     );
+    let (a, c, p) = grads_of(|t| t.prior_local);
+    assert!(a > 0 && c == 0 && p == 0, "local prior: {a} {c} {p}");
+    let (a, c, p) = grads_of(|t| t.prior_global);
+    assert!(a == 0 && c > 0 && p == 0, "global prior: {a} {c} {p}");
     let (a, c, p) = grads_of(|t| t.gcd);
     assert!(
         a == 0 && c > 0 && p == 0,
@@ -384,6 +388,8 @@ fn an_update_logs_every_diagnostic_and_stays_finite() {
             "losses/recon_local",
             "losses/recon_global",
             "losses/pred",
+            "losses/prior_local",
+            "losses/prior_global",
             "diag/intrinsic",
             "diag/cognition_spread",
             "diag/sigma_local",
