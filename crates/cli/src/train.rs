@@ -38,12 +38,16 @@ pub struct TrainArgs {
     /// Override a training-config key, e.g. `--set train_every=4` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
+    /// Override a scenario key, e.g. `--scenario-set reward.w_round=0.8` for Table 4's reward
+    /// weights (repeatable; also set `id=...` so the variant's runs are named apart).
+    #[arg(long = "scenario-set", value_name = "KEY=VALUE")]
+    pub scenario_overrides: Vec<String>,
     /// Finish with one JSON line (the run summary).
     #[arg(long)]
     pub json: bool,
     /// Continue the interrupted (or, with a larger --episodes, finished) run in this directory
     /// from its last checkpoint; its own config is used, so only --episodes may be given.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides", "targets"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides", "targets", "scenario_overrides"])]
     pub resume: Option<PathBuf>,
 }
 
@@ -126,7 +130,10 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         };
     }
     let cfg = cfg.with_overrides(&a.overrides)?;
-    let scenario = registry::roundup_scenario(&cfg.scenario)?;
+    let scenario = crate::simulate::apply_overrides(
+        registry::roundup_scenario(&cfg.scenario)?,
+        &a.scenario_overrides,
+    )?;
     let command_line = std::env::args().collect::<Vec<_>>().join(" ");
     let bar = progress_bar(cfg.episodes);
     let summary = train(

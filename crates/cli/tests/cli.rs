@@ -255,3 +255,65 @@ fn render_draws_a_trained_hccl_run_with_cognition_heat_maps() {
     );
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn train_scenario_overrides_reach_the_run_and_bad_keys_are_named() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-scenset-{}", std::process::id()));
+    let out_s = out.to_string_lossy().to_string();
+    let bad = roundup(&[
+        "train",
+        "--algo",
+        "vdn",
+        "--episodes",
+        "1",
+        "--out",
+        &out_s,
+        "--scenario-set",
+        "reward.w_round=-1",
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("w_round"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    let ok = roundup(&[
+        "train",
+        "--algo",
+        "vdn",
+        "--episodes",
+        "1",
+        "--out",
+        &out_s,
+        "--json",
+        "--scenario-set",
+        "reward.w_round=0.8",
+        "--scenario-set",
+        "reward.w_succ=0.2",
+        "--scenario-set",
+        "id=s2-simple-a08",
+        "--set",
+        "warmup=64",
+        "--set",
+        "eval_every=1",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "final_eval_episodes=1",
+    ]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let text = String::from_utf8_lossy(&ok.stdout);
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["scenario"], "s2-simple-a08");
+    let dir = std::path::PathBuf::from(summary["run_dir"].as_str().unwrap());
+    let scen = std::fs::read_to_string(dir.join("scenario.resolved.toml")).unwrap();
+    assert!(
+        scen.contains("w_round = 0.8") && scen.contains("w_succ = 0.2"),
+        "{scen}"
+    );
+    let _ = std::fs::remove_dir_all(out);
+}
