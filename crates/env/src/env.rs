@@ -722,15 +722,7 @@ impl RoundupEnv {
     pub fn target_rewards(&self, out: &mut [f32]) {
         let (n, k) = (self.n, self.k);
         let rr = self.cfg.roundup.radius;
-        let bound = |x: f64| {
-            if x < 0.9 {
-                0.0
-            } else if x < 1.0 {
-                (x - 0.9) * 10.0
-            } else {
-                (2.0 * x - 2.0).exp().min(10.0)
-            }
-        };
+        let bound = crate::mpe_tag::bound;
         for (j, r) in out.iter_mut().enumerate().take(k) {
             let now = self.captured_at[j] == Some(self.t);
             if !self.active[j] && !now {

@@ -52,8 +52,8 @@ use crate::learner::{
 };
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, with_ids,
-    xavier_init, Mlp,
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
+    with_ids, xavier_init, Mlp,
 };
 use crate::partition::{nearest_groups, Partitioner};
 use crate::replay::Batch;
@@ -979,14 +979,6 @@ impl Hccl {
         )
     }
 
-    fn one_hot(&self, actions: &[u8]) -> Vec<f32> {
-        let mut v = vec![0.0; actions.len() * A];
-        for (r, &a) in actions.iter().enumerate() {
-            v[r * A + a as usize] = 1.0;
-        }
-        v
-    }
-
     /// Every agent row judged on the same joint action `[B, 5N]` → `[B·N, 5N]`.
     fn same_joint(&self, joint: Tensor<2>) -> Tensor<2> {
         let b = joint.dims()[0];
@@ -1117,7 +1109,7 @@ impl Hccl {
             comm,
             state: tensor2(&batch.state, b, sd, &d),
             state_next: tensor2(&batch.next_state, b, sd, &d),
-            actions: tensor2(&self.one_hot(&batch.actions), b, A * n, &d),
+            actions: tensor2(&one_hot(&batch.actions), b, A * n, &d),
             actions_next: a_next,
             groups,
             groups_next,

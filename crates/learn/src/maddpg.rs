@@ -27,8 +27,8 @@ use crate::learner::{
 };
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, soft_update, tensor2, to_vec, with_ids,
-    xavier_init, Mlp,
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
+    with_ids, xavier_init, Mlp,
 };
 use crate::replay::Batch;
 
@@ -121,14 +121,6 @@ impl Maddpg {
             .reshape([b * n, A * n]);
         self.critic_rows(state, rows)
     }
-
-    fn one_hot(&self, actions: &[u8]) -> Vec<f32> {
-        let mut v = vec![0.0; actions.len() * A];
-        for (r, &a) in actions.iter().enumerate() {
-            v[r * A + a as usize] = 1.0;
-        }
-        v
-    }
 }
 
 impl Learner for Maddpg {
@@ -170,7 +162,7 @@ impl Learner for Maddpg {
         let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
         let s = tensor2(&batch.state, b, sd, &d);
         let s_next = tensor2(&batch.next_state, b, sd, &d);
-        let a_buf = tensor2(&self.one_hot(&batch.actions), b, A * n, &d);
+        let a_buf = tensor2(&one_hot(&batch.actions), b, A * n, &d);
         // Critic.
         let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
         let a_next = gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0)

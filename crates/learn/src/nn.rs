@@ -231,3 +231,13 @@ pub fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
     }
     x
 }
+
+/// One-hot rows `[len, 5]` of discrete actions (the joint-action inputs of the critics).
+pub fn one_hot(actions: &[u8]) -> Vec<f32> {
+    let a = roundup_env::N_ACTIONS;
+    let mut v = vec![0.0; actions.len() * a];
+    for (r, &x) in actions.iter().enumerate() {
+        v[r * a + x as usize] = 1.0;
+    }
+    v
+}
