@@ -35,6 +35,10 @@ pub struct UpdateBench {
     /// Timed iterations per case (the median is reported).
     #[arg(long, default_value_t = 200)]
     pub iters: usize,
+    /// Which part to run: `all`, `mlp` (the JAX anchor MLP cases and the matmul rate),
+    /// `bilstm` (cases e1 and e1') or `algos` (the per-algorithm updates); for profiling one part.
+    #[arg(long, default_value = "all", value_parser = ["all", "mlp", "bilstm", "algos"])]
+    pub only: String,
     /// Finish with one JSON line.
     #[arg(long)]
     pub json: bool,
@@ -227,34 +231,41 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
             .ok_or_else(|| anyhow::anyhow!("unknown algorithm `{}`", a.algo))?]
     };
     let d = roundup_learn::cpu_device();
-    let gflops = matmul_gflops(a.iters.max(50));
-    println!("matmul 256x256x256 (burn flex, f32): {gflops:.1} GFLOP/s");
-    println!("\n| case | µs (median) | GFLOP/s | fraction of matmul rate |\n|---|---|---|---|");
+    let part = |p: &str| a.only == "all" || a.only == p;
+    let mut gflops = f64::NAN;
     let mut cases = serde_json::Map::new();
-    for (name, batch) in [
-        ("a: mlp step, batch 256", 256usize),
-        ("b: mlp step, batch 32", 32),
-        ("c: mlp step, batch 1024", 1024),
-    ] {
-        let us = mlp_step_us(batch, a.iters, &d);
-        let rate = mlp_step_flops(batch) / (us * 1e-6) / 1e9;
-        println!("| {name} | {us:.0} | {rate:.1} | {:.2} |", rate / gflops);
-        cases.insert(name.into(), us.into());
+    if part("mlp") {
+        gflops = matmul_gflops(a.iters.max(50));
+        println!("matmul 256x256x256 (burn flex, f32): {gflops:.1} GFLOP/s");
+        println!("\n| case | µs (median) | GFLOP/s | fraction of matmul rate |\n|---|---|---|---|");
+        for (name, batch) in [
+            ("a: mlp step, batch 256", 256usize),
+            ("b: mlp step, batch 32", 32),
+            ("c: mlp step, batch 1024", 1024),
+        ] {
+            let us = mlp_step_us(batch, a.iters, &d);
+            let rate = mlp_step_flops(batch) / (us * 1e-6) / 1e9;
+            println!("| {name} | {us:.0} | {rate:.1} | {:.2} |", rate / gflops);
+            cases.insert(name.into(), us.into());
+        }
+        let fwd = mlp_forward_us(a.iters, &d);
+        println!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
+        cases.insert("d: mlp forward, batch 12".into(), fwd.into());
     }
-    let fwd = mlp_forward_us(a.iters, &d);
-    println!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
-    cases.insert("d: mlp forward, batch 12".into(), fwd.into());
     for (name, per_agent) in [
         ("e1: bilstm step T=5 I=128 H=32 B=384 (burn BiLstm)", false),
         ("e1': the same, projection per agent (HCCL)", true),
     ] {
+        if !part("bilstm") {
+            break;
+        }
         let us = bilstm_step_us(per_agent, a.iters.clamp(1, 200), &d);
         println!("| {name} | {us:.0} | – | – |");
         cases.insert(name.into(), us.into());
     }
     println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
     let mut algos_us = serde_json::Map::new();
-    for algo in algos {
+    for algo in algos.into_iter().filter(|_| part("algos")) {
         if algo == Algo::Hccl {
             let (us, phases) = hccl_breakdown(a.iters.clamp(1, 100), &d);
             let parts: Vec<String> = roundup_learn::hccl::PHASES

@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use burn::tensor::Int;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
@@ -156,10 +155,6 @@ pub fn bilstm_step_us(per_agent: bool, iters: usize, device: &Device) -> f64 {
     );
     let mut optim = AdamConfig::new().init();
     let mut noise = NormalStream::new(ChaCha8Rng::seed_from_u64(6));
-    let js: Vec<i64> = (0..n)
-        .flat_map(|i| (0..n).filter(move |&j| j != i).map(|j| j as i64))
-        .collect();
-    let js = Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(js, [n * (n - 1)]), device);
     let links = Tensor::<3>::ones([b, n, n - 1], device);
     let pool: Vec<(Tensor<3>, Tensor<3>)> = (0..16)
         .map(|_| {
@@ -190,7 +185,7 @@ pub fn bilstm_step_us(per_agent: bool, iters: usize, device: &Device) -> f64 {
     let mut step = |i: usize| {
         let (x, y) = pool[i % pool.len()].clone();
         let seq = if per_agent {
-            crate::hccl::pair_bilstm(&net.lstm, x, links.clone(), &js)
+            crate::hccl::pair_bilstm(&net.lstm, x, links.clone())
         } else {
             net.lstm.forward(x, None).0
         };

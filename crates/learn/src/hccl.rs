@@ -35,7 +35,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::{Module, Param};
-use burn::nn::{BiLstm, BiLstmConfig, Linear, LinearConfig, Lstm, LstmConfig, LstmState};
+use burn::nn::{
+    BiLstm, BiLstmConfig, GateController, Linear, LinearConfig, Lstm, LstmConfig, LstmState,
+};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax};
@@ -102,132 +104,177 @@ fn off_diagonal(t: Tensor<3>, pairs: &Tensor<1, Int>) -> Tensor<3> {
         .reshape([b, n, n - 1])
 }
 
-/// One LSTM direction's weights with the four gates side by side (burn's gate order: input,
-/// forget, output, cell): input `[d_in, 4L]`, hidden `[L, 4L]`, summed biases `[4L]`.
-fn lstm_weights(l: &Lstm) -> (Tensor<2>, Tensor<2>, Tensor<1>) {
-    let forget = l
-        .forget_gate
-        .as_ref()
-        .expect("the hard-attention LSTM has a forget gate");
-    let gates = [&l.input_gate, forget, &l.output_gate, &l.cell_gate];
-    let wx = Tensor::cat(
-        gates
-            .iter()
-            .map(|g| g.input_transform.weight.val())
-            .collect(),
-        1,
-    );
-    let wh = Tensor::cat(
-        gates
-            .iter()
-            .map(|g| g.hidden_transform.weight.val())
-            .collect(),
-        1,
-    );
-    let bias = |lin: &Linear| {
-        lin.bias
-            .as_ref()
-            .map(|b| b.val())
-            .unwrap_or_else(|| Tensor::zeros([lin.weight.dims()[1]], &lin.weight.device()))
-    };
-    let b = Tensor::cat(
-        gates
-            .iter()
-            .map(|g| bias(&g.input_transform) + bias(&g.hidden_transform))
-            .collect(),
-        0,
-    );
-    (wx, wh, b)
-}
-
 /// `tanh(x) = 2σ(2x) − 1`: burn-flex evaluates `tanh` with libm's scalar `tanhf` (via
 /// `expm1f`), which profiling showed to be a third of the Bi-LSTM step; `σ` costs one `expf`.
 fn tanh_via_sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
 
-/// Runs one LSTM direction over pre-projected inputs `[R, T, 4L]` (input projection and
-/// biases already added); returns the hidden states `[R, T, L]`. The four gates share one
-/// `σ`: the cell block is pre-scaled by 2 so that its `tanh` is `2σ(2z) − 1`.
-fn lstm_scan(pre: Tensor<3>, wh: Tensor<2>, reverse: bool) -> Tensor<3> {
-    let [r, t, four_l] = pre.dims();
-    let l = four_l / 4;
-    let device = pre.device();
-    let scale: Tensor<2> = Tensor::<1>::from_data(
-        TensorData::new(
-            (0..four_l)
-                .map(|c| if c >= 3 * l { 2.0f32 } else { 1.0 })
-                .collect(),
-            [four_l],
-        ),
-        &device,
-    )
-    .reshape([1, four_l]);
-    // Scaling the cell-gate columns of the inputs and of W_h is the same as scaling z.
-    let pre = pre * scale.clone().reshape([1, 1, four_l]);
-    let wh = wh * scale;
-    let mut h: Tensor<2> = Tensor::zeros([r, l], &device);
-    let mut c: Tensor<2> = Tensor::zeros([r, l], &device);
-    let mut outs: Vec<Option<Tensor<2>>> = vec![None; t];
-    let order: Vec<usize> = if reverse {
-        (0..t).rev().collect()
-    } else {
-        (0..t).collect()
+/// Both directions' LSTM weights fused for [`pair_bilstm`]. Columns come in 8 blocks of width
+/// L: gate k (burn's order: input, forget, output, cell) × direction (forward, reverse), so a
+/// gate of both directions is one contiguous `[R, 2L]` slice lined up with the joint state
+/// `[h_fwd | h_rev]`. The cell blocks are scaled by 2 so that their `tanh` is `2σ(2z) − 1`
+/// and all four gates share one `σ`.
+struct FusedBiLstm {
+    /// Projection of the agent's own half `h_i` of the pair, both directions `[H, 8L]`.
+    own: Tensor<2>,
+    /// Projection of the partner half `h_j`, forward blocks only (reverse blocks 0) `[H, 8L]`.
+    partner_fwd: Tensor<2>,
+    /// The same for the reverse blocks `[H, 8L]`.
+    partner_rev: Tensor<2>,
+    /// Block-diagonal recurrent weights `[2L, 8L]` (the forward state feeds forward blocks).
+    hidden: Tensor<2>,
+    /// Input plus hidden biases `[8L]`.
+    bias: Tensor<1>,
+}
+
+fn fused_bilstm(lstm: &BiLstm, hd: usize, cell_scale: f64) -> FusedBiLstm {
+    let gates = |l: &Lstm| -> [GateController; 4] {
+        let forget = l
+            .forget_gate
+            .clone()
+            .expect("the hard-attention LSTM has a forget gate");
+        [
+            l.input_gate.clone(),
+            forget,
+            l.output_gate.clone(),
+            l.cell_gate.clone(),
+        ]
     };
-    for step in order {
-        let z: Tensor<2> =
-            pre.clone().slice(s![.., step, ..]).reshape([r, four_l]) + h.matmul(wh.clone());
-        let gates = sigmoid(z);
-        let i = gates.clone().slice(s![.., 0..l]);
-        let f = gates.clone().slice(s![.., l..2 * l]);
-        let o = gates.clone().slice(s![.., 2 * l..3 * l]);
-        let g = gates
-            .slice(s![.., 3 * l..4 * l])
-            .mul_scalar(2.0)
-            .sub_scalar(1.0);
-        c = f * c + i * g;
-        h = o * tanh_via_sigmoid(c.clone());
-        outs[step] = Some(h.clone());
+    let (fw, rv) = (gates(&lstm.forward), gates(&lstm.reverse));
+    let l = fw[0].hidden_transform.weight.dims()[1];
+    let device = fw[0].hidden_transform.weight.device();
+    let scale = |k: usize| if k == 3 { cell_scale } else { 1.0 };
+    let bias = |lin: &Linear| {
+        lin.bias
+            .as_ref()
+            .map(|b| b.val())
+            .unwrap_or_else(|| Tensor::zeros([l], &device))
+    };
+    let (mut own, mut pf, mut pr, mut hf, mut hr, mut bs) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let zeros_h = Tensor::<2>::zeros([hd, l], &device);
+    let zeros_l = Tensor::<2>::zeros([l, l], &device);
+    for k in 0..4 {
+        let s = scale(k);
+        let (f, r) = (&fw[k], &rv[k]);
+        let (wf, wr) = (
+            f.input_transform.weight.val().mul_scalar(s),
+            r.input_transform.weight.val().mul_scalar(s),
+        );
+        own.push(wf.clone().slice(s![0..hd, ..]));
+        own.push(wr.clone().slice(s![0..hd, ..]));
+        pf.push(wf.slice(s![hd..2 * hd, ..]));
+        pf.push(zeros_h.clone());
+        pr.push(zeros_h.clone());
+        pr.push(wr.slice(s![hd..2 * hd, ..]));
+        hf.push(f.hidden_transform.weight.val().mul_scalar(s));
+        hf.push(zeros_l.clone());
+        hr.push(zeros_l.clone());
+        hr.push(r.hidden_transform.weight.val().mul_scalar(s));
+        bs.push((bias(&f.input_transform) + bias(&f.hidden_transform)).mul_scalar(s));
+        bs.push((bias(&r.input_transform) + bias(&r.hidden_transform)).mul_scalar(s));
     }
-    Tensor::stack(
-        outs.into_iter()
-            .map(|o| o.expect("every step ran"))
-            .collect(),
-        1,
-    )
+    FusedBiLstm {
+        own: Tensor::cat(own, 1),
+        partner_fwd: Tensor::cat(pf, 1),
+        partner_rev: Tensor::cat(pr, 1),
+        hidden: Tensor::cat(vec![Tensor::cat(hf, 1), Tensor::cat(hr, 1)], 0),
+        bias: Tensor::cat(bs, 0),
+    }
 }
 
 /// The hard-attention Bi-LSTM over the pair sequences of every agent: for agent i the
 /// sequence is `[h_i; c_ij·h_j]`, j ≠ i in index order. `h` is `[B, N, H]`, `links`
-/// `[B, N, N−1]`; returns `[B·N, N−1, 2L]` (forward and reverse halves), exactly what burn's
-/// `BiLstm::forward` gives on the explicit pairs, with the input projection done per agent.
-pub fn pair_bilstm(
-    lstm: &BiLstm,
-    h: Tensor<3>,
-    links: Tensor<3>,
-    js: &Tensor<1, Int>,
-) -> Tensor<3> {
-    let [b, n, hd] = h.dims();
-    let flat: Tensor<2> = h.clone().reshape([b * n, hd]);
-    let mut halves = vec![];
-    for (dir, reverse) in [(&lstm.forward, false), (&lstm.reverse, true)] {
-        let (wx, wh, bias) = lstm_weights(dir);
-        let four_l = wh.dims()[1];
-        let own: Tensor<3> = flat
-            .clone()
-            .matmul(wx.clone().slice(s![0..hd, ..]))
-            .reshape([b * n, 1, four_l]);
-        let theirs: Tensor<3> = flat
-            .clone()
-            .matmul(wx.slice(s![hd..2 * hd, ..]))
-            .reshape([b, n, four_l]);
-        let theirs: Tensor<3> = (gather_others(theirs, js)
-            * links.clone().reshape([b, n, n - 1, 1]))
-        .reshape([b * n, n - 1, four_l]);
-        let pre = own + theirs + bias.reshape([1, 1, four_l]);
-        halves.push(lstm_scan(pre, wh, reverse));
+/// `[B, N, N−1]` (constant: no gradient flows into it); returns `[B·N, N−1, 2L]` (forward
+/// and reverse halves), what burn's `BiLstm::forward` gives on the explicit pairs.
+///
+/// Built for burn-flex, where every tensor op costs a dispatch and an allocation (profiled,
+/// `results/bench_update.md`): the input projection is done once per agent, not per pair;
+/// the two directions run as one recurrence (block-diagonal recurrent weights, a joint state
+/// `[h_fwd | h_rev]`), halving the op count; each step gathers its partners' projections with
+/// a small `select` instead of slicing a `[R, T, 4L]` tensor, whose backward would write a
+/// full-size zero tensor per step.
+pub fn pair_bilstm(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
+    if crate::fused::supported(&h.device()) {
+        return pair_bilstm_fused(lstm, h, links);
     }
-    Tensor::cat(halves, 2)
+    pair_bilstm_composed(lstm, h, links)
+}
+
+/// [`pair_bilstm`] with the recurrence in one fused operation ([`crate::fused`], burn-flex):
+/// the pre-activations of all steps are gathered in one `select` per direction.
+fn pair_bilstm_fused(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
+    let [b, n, hd] = h.dims();
+    let t_len = n - 1;
+    let device = h.device();
+    let w = fused_bilstm(lstm, hd, 1.0);
+    let eight_l = w.hidden.dims()[1];
+    // Own half plus biases, then the partner half of both directions: one matmul.
+    let proj = Tensor::cat(vec![w.own, w.partner_fwd + w.partner_rev], 1);
+    let bias = Tensor::cat(vec![w.bias, Tensor::zeros([eight_l], &device)], 0);
+    let p: Tensor<3> = (h.reshape([b * n, hd]).matmul(proj) + bias.reshape([1, 2 * eight_l]))
+        .reshape([b, n, 2 * eight_l]);
+    crate::fused::pair_bilstm_scan(p, links, w.hidden).reshape([b * n, t_len, eight_l / 4])
+}
+
+/// [`pair_bilstm`] composed of burn ops (any backend; the reference for the fused kernel).
+pub fn pair_bilstm_composed(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
+    let [b, n, hd] = h.dims();
+    let t_len = n - 1;
+    let device = h.device();
+    let w = fused_bilstm(lstm, hd, 2.0);
+    let eight_l = w.hidden.dims()[1];
+    let two_l = eight_l / 4;
+    let flat: Tensor<2> = h.reshape([b * n, hd]);
+    let own = flat.clone().matmul(w.own) + w.bias.reshape([1, eight_l]);
+    let partner_fwd: Tensor<3> = flat.clone().matmul(w.partner_fwd).reshape([b, n, eight_l]);
+    let partner_rev: Tensor<3> = flat.matmul(w.partner_rev).reshape([b, n, eight_l]);
+    // Step t's partner of agent i: j = t-th index ≠ i (forward), (T−1−t)-th (reverse).
+    let partner = |s: usize| -> Tensor<1, Int> {
+        let js: Vec<i64> = (0..n)
+            .map(|i| (if s < i { s } else { s + 1 }) as i64)
+            .collect();
+        Tensor::from_data(TensorData::new(js, [n]), &device)
+    };
+    let link = |s: usize| -> Tensor<3> { links.clone().slice(s![.., .., s..s + 1]) };
+    let mut hcat: Option<Tensor<2>> = None;
+    let mut c: Option<Tensor<2>> = None;
+    let mut states = Vec::with_capacity(t_len);
+    for t in 0..t_len {
+        let r = t_len - 1 - t;
+        let x: Tensor<3> = partner_fwd.clone().select(1, partner(t)) * link(t)
+            + partner_rev.clone().select(1, partner(r)) * link(r);
+        let mut z = own.clone() + x.reshape([b * n, eight_l]);
+        if let Some(hp) = &hcat {
+            z = z + hp.clone().matmul(w.hidden.clone());
+        }
+        let gates = sigmoid(z);
+        let i = gates.clone().slice(s![.., 0..two_l]);
+        let o = gates.clone().slice(s![.., 2 * two_l..3 * two_l]);
+        let g = gates
+            .clone()
+            .slice(s![.., 3 * two_l..4 * two_l])
+            .mul_scalar(2.0)
+            .sub_scalar(1.0);
+        let cn = match c {
+            Some(cp) => gates.slice(s![.., two_l..2 * two_l]) * cp + i * g,
+            None => i * g,
+        };
+        let hn = o * tanh_via_sigmoid(cn.clone());
+        states.push(hn.clone());
+        hcat = Some(hn);
+        c = Some(cn);
+    }
+    // Position p: the forward half of step p and the reverse half of step T−1−p.
+    let l = two_l / 2;
+    let half: Vec<f32> = (0..two_l).map(|k| (k < l) as u8 as f32).collect();
+    let fwd_mask =
+        Tensor::<1>::from_data(TensorData::new(half, [two_l]), &device).reshape([1, 1, two_l]);
+    let rev_mask = fwd_mask.clone().neg().add_scalar(1.0);
+    let by_step: Tensor<3> = Tensor::stack(states.clone(), 1);
+    let reversed: Tensor<3> = Tensor::stack(states.into_iter().rev().collect(), 1);
+    by_step * fwd_mask + reversed * rev_mask
 }
 
 /// The actor θ (shared by the UAVs, agent id in the input).
@@ -325,7 +372,7 @@ impl HcclActor {
         let c_ij = off_diagonal(comm, &pairs); // [B, N, N−1]
                                                // Hard attention (eqs. 8–9).
         let links = if flags.hard {
-            let seq = pair_bilstm(&self.hard_lstm, h.clone(), c_ij.clone(), &js);
+            let seq = pair_bilstm(&self.hard_lstm, h.clone(), c_ij.clone());
             let lh2 = seq.dims()[2];
             let logits: Tensor<4> = self
                 .hard_head
@@ -1195,9 +1242,12 @@ impl Hccl {
         let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
         let joint: Tensor<2> =
             (buf.clone() - buf * eye4.clone() + mine * eye4).reshape([rows, n * A]);
+        // Frozen copy: L_PG moves θ only, so the critic's weight gradients are not computed.
         let q_pi = self
             .nets
             .critic
+            .clone()
+            .no_grad()
             .forward(
                 c.state.clone(),
                 joint,
@@ -1463,7 +1513,7 @@ impl Learner for Hccl {
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
         let state: HcclState = load_json(&dir.join("learner.json"))?;
         self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
-        self.target = load_pack(&self.target, &dir.join("target.bpk"))?;
+        self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
         self.actor_optim = load_optim(AdamConfig::new().init(), &dir.join("actor_optim.bpk"))?;
         self.critic_optim = load_optim(AdamConfig::new().init(), &dir.join("critic_optim.bpk"))?;
         self.pred_optim = load_optim(AdamConfig::new().init(), &dir.join("pred_optim.bpk"))?;

@@ -11,6 +11,8 @@
 //! * [`maddpg`]: MADDPG with Gumbel straight-through actors.
 //! * [`hccl`]: HCCL, the paper's method (dynamic communication, hierarchical cognitive
 //!   consistency, opponent graph reasoning).
+//! * [`fused`]: the fused Bi-LSTM recurrence of HCCL's hard attention (a burn backend
+//!   extension for flex, with its backward).
 //! * [`partition`]: balanced partitions of the UAVs into subtask groups.
 //! * [`learner`]: the interface the training loop drives.
 //! * [`trainer`]: the training loop, evaluation and the run directory.
@@ -19,6 +21,7 @@
 pub mod bench;
 pub mod config;
 pub mod error;
+pub mod fused;
 pub mod hccl;
 pub mod learner;
 pub mod maddpg;

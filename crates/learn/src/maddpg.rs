@@ -260,7 +260,7 @@ impl Learner for Maddpg {
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
         let state: MaddpgState = load_json(&dir.join("learner.json"))?;
         self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
-        self.target = load_pack(&self.target, &dir.join("target.bpk"))?;
+        self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
         self.actor_optim = load_optim(AdamConfig::new().init(), &dir.join("actor_optim.bpk"))?;
         self.critic_optim = load_optim(AdamConfig::new().init(), &dir.join("critic_optim.bpk"))?;
         self.acting = self.nets.actor.valid();

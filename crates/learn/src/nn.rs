@@ -115,16 +115,20 @@ impl ModuleMapper for Polyak {
 }
 
 /// Soft target update `θ' ← (1 − τ)θ' + τθ` (τ = 1 is a hard copy). Both modules must have
-/// the same structure.
+/// the same structure. The result does not require gradients: a target network is never
+/// trained, and untracked parameters keep autodiff from recording its forward passes (for
+/// HCCL's target actor that was a Bi-LSTM graph built and thrown away on every update).
 pub fn soft_update<M: Module>(target: M, online: &M, tau: f64) -> M {
     let source = flat_params(online)
         .into_iter()
         .map(|t| t.detach())
         .collect::<Vec<_>>();
-    target.map(&mut Polyak {
-        source: source.into_iter(),
-        tau,
-    })
+    target
+        .map(&mut Polyak {
+            source: source.into_iter(),
+            tau,
+        })
+        .no_grad()
 }
 
 struct GradNorm<'a> {

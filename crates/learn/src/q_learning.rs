@@ -515,7 +515,7 @@ impl Learner for QLearner {
     fn load_checkpoint(&mut self, dir: &std::path::Path) -> crate::error::Result<()> {
         let state: QLearnerState = load_json(&dir.join("learner.json"))?;
         self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
-        self.target = load_pack(&self.target, &dir.join("target.bpk"))?;
+        self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
         self.optim = load_optim(AdamConfig::new().init(), &dir.join("optim.bpk"))?;
         self.acting = self.nets.valid();
         self.updates = state.updates;

@@ -5,13 +5,15 @@ use burn::module::Module;
 use burn::nn::BiLstmConfig;
 use burn::optim::GradientsParams;
 use burn::prelude::*;
-use burn::tensor::{Int, TensorData};
+use burn::tensor::TensorData;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::registry::roundup_scenario;
 use roundup_env::rng::{stream, Stream};
 use roundup_env::RoundupEnv;
-use roundup_learn::hccl::{pair_bilstm, pred_inputs, CommFlags, Hccl, HcclActor};
+use roundup_learn::hccl::{
+    pair_bilstm, pair_bilstm_composed, pred_inputs, CommFlags, Hccl, HcclActor,
+};
 use roundup_learn::replay::{ReplayBuffer, TransitionRef};
 use roundup_learn::{cpu_device, Algo, TrainConfig};
 
@@ -48,15 +50,10 @@ fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
     }
     let explicit = Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), &d);
     let (want, _) = lstm.forward(explicit, None);
-    let js: Vec<i64> = (0..n)
-        .flat_map(|i| (0..n).filter(move |&j| j != i).map(|j| j as i64))
-        .collect();
-    let js = Tensor::<1, Int>::from_data(TensorData::new(js, [n * (n - 1)]), &d);
     let got = pair_bilstm(
         &lstm,
         Tensor::<3>::from_data(TensorData::new(hv, [b, n, h]), &d),
         Tensor::<3>::from_data(TensorData::new(links, [b, n, n - 1]), &d),
-        &js,
     );
     assert_eq!(got.dims(), [b * n, n - 1, 2 * l]);
     let (g, w): (Vec<f32>, Vec<f32>) = (
@@ -69,6 +66,108 @@ fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
     assert!(max < 1e-5, "max |Δ| = {max}");
+}
+
+/// The fused kernel (flex) and the composition of burn ops give the same outputs and the same
+/// gradients for the input and every LSTM weight; the weight gradients also match burn's own
+/// `BiLstm` on the explicit pairs.
+#[test]
+fn fused_bilstm_gradients_equal_burns_bilstm_and_the_composed_ops() {
+    use burn::module::Module;
+    use burn::optim::GradientsParams;
+    let d = cpu_device();
+    assert!(
+        roundup_learn::fused::supported(&d),
+        "the default device runs the kernel"
+    );
+    let (b, n, h, l) = (2, 4, 5, 3);
+    let lstm = BiLstmConfig::new(2 * h, l, true).init(&d);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let hv = values(&mut rng, b * n * h);
+    let links: Vec<f32> = (0..b * n * (n - 1))
+        .map(|k| (k % 4 != 1) as u8 as f32)
+        .collect();
+    let probe = values(&mut rng, b * n * (n - 1) * 2 * l);
+    let probe_t =
+        || Tensor::<3>::from_data(TensorData::new(probe.clone(), [b * n, n - 1, 2 * l]), &d);
+    let input =
+        || Tensor::<3>::from_data(TensorData::new(hv.clone(), [b, n, h]), &d).require_grad();
+    let link_t = || Tensor::<3>::from_data(TensorData::new(links.clone(), [b, n, n - 1]), &d);
+    // Gradients of Σ probe·out for the three implementations.
+    let run = |fused: bool| {
+        let x = input();
+        let out = if fused {
+            pair_bilstm(&lstm, x.clone(), link_t())
+        } else {
+            pair_bilstm_composed(&lstm, x.clone(), link_t())
+        };
+        let grads = (out.clone() * probe_t()).sum().backward();
+        let dx = roundup_learn::nn::to_vec(x.grad(&grads).expect("input grad").into());
+        let gp = GradientsParams::from_grads(grads, &lstm);
+        (roundup_learn::nn::to_vec(out), dx, gp)
+    };
+    let (out_f, dx_f, gp_f) = run(true);
+    let (out_c, dx_c, gp_c) = run(false);
+    let mut pairs = vec![];
+    for bi in 0..b {
+        for i in 0..n {
+            for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
+                let c = links[(bi * n + i) * (n - 1) + s];
+                pairs.extend_from_slice(&hv[(bi * n + i) * h..(bi * n + i + 1) * h]);
+                pairs.extend(
+                    hv[(bi * n + j) * h..(bi * n + j + 1) * h]
+                        .iter()
+                        .map(|x| x * c),
+                );
+            }
+        }
+    }
+    let explicit = Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), &d);
+    let (want, _) = lstm.forward(explicit, None);
+    let gp_burn = GradientsParams::from_grads((want * probe_t()).sum().backward(), &lstm);
+    let close = |a: &[f32], b: &[f32], what: &str| {
+        assert_eq!(a.len(), b.len(), "{what}");
+        let max = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(max < 1e-5, "{what}: max |Δ| = {max}");
+    };
+    close(&out_f, &out_c, "outputs");
+    close(&dx_f, &dx_c, "input gradient");
+    // Every weight's gradient from the three, compared per parameter.
+    struct Compare<'a> {
+        grads: [&'a GradientsParams; 3],
+        seen: usize,
+    }
+    impl burn::module::ModuleVisitor for Compare<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            let [f, c, w] = self.grads.map(|g| {
+                roundup_learn::nn::to_vec(
+                    g.get::<D>(p.id)
+                        .expect("every LSTM weight gets a gradient")
+                        .reshape([-1]),
+                )
+            });
+            let max = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f32, f32::max)
+            };
+            assert!(max(&f, &c) < 1e-5, "weight gradient vs composed");
+            assert!(max(&f, &w) < 1e-5, "weight gradient vs burn's BiLstm");
+            assert!(f.iter().any(|v| v.abs() > 1e-6), "gradient not all zero");
+            self.seen += 1;
+        }
+    }
+    let mut cmp = Compare {
+        grads: [&gp_f, &gp_c, &gp_burn],
+        seen: 0,
+    };
+    lstm.visit(&mut cmp);
+    assert!(cmp.seen >= 16, "{} parameters", cmp.seen);
 }
 
 fn env_and_learner(cfg: &TrainConfig) -> (RoundupEnv, Hccl) {

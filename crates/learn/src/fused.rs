@@ -1,0 +1,587 @@
+//! A fused kernel for the recurrence of HCCL's hard-attention Bi-LSTM (eqs. 8–9) on burn-flex.
+//!
+//! Why it exists: built from burn's tensor ops, one LSTM step is ~20 separate ops, each with its
+//! own allocation and autodiff node; burn-flex evaluates `σ`/`tanh` with scalar libm calls and
+//! differentiates a slice by writing a zero tensor of the full input size. Measured on this
+//! machine (`roundup bench update --only bilstm`), that made the Bi-LSTM training step 3–4×
+//! slower than JAX's (case e1 of `shared/bench/jax_update_anchor.py`). This module registers
+//! one operation through burn's own backend-extension mechanism (`#[backend_extension]`): a
+//! forward kernel for the whole recurrence of both directions and its backward (BPTT),
+//! registered with burn's autodiff (`Backward`), so the rest of HCCL stays ordinary burn code.
+//! It is tested against burn's `BiLstm` (outputs and gradients, `tests/hccl.rs`); on any
+//! backend other than flex, [`crate::hccl::pair_bilstm`] uses the composition of burn ops.
+//!
+//! Layout. `p` `[B, N, 16L]`: per agent, its own-half projection plus biases (first 8L
+//! columns) and its projection as a partner (last 8L); within each 8L, column blocks of width
+//! L are gate k (input, forget, output, cell) × direction (forward, reverse), so a gate of both
+//! directions is one `2L` block lined up with the joint state `[h_fwd | h_rev]`. The kernel
+//! forms step t's pre-activation of agent i as `own_i + c_ij·partner_j` with j the t-th agent
+//! ≠ i (forward blocks) or the (T−1−t)-th (reverse blocks); `links` `[B, N, T]` holds c_ij
+//! and is a constant (no gradient). `w` `[2L, 8L]`: the block-diagonal recurrent weights.
+//! Output `[B, N, T, 2L]`: position p holds the forward state after pair p and the reverse
+//! state after pair p read from the end, as burn's `BiLstm` returns them.
+
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::TensorMetadata;
+use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, DispatchDevice, Flex};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+
+/// The fused pair Bi-LSTM recurrence as a backend operation.
+#[backend_extension(Flex, Autodiff)]
+pub trait PairBiLstmBackend: Backend {
+    /// Forward recurrence: `p` `[B, N, 16L]`, `links` `[B, N, T]`, `w` `[2L, 8L]` → hidden
+    /// states `[B, N, T, 2L]`.
+    fn pair_bilstm_scan(
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+    /// [`Self::pair_bilstm_scan`] keeping what the backward pass needs: the output (first
+    /// `B·N·T·2L` entries) followed by the activations, flattened.
+    fn pair_bilstm_scan_traced(
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+    /// Gradients of [`Self::pair_bilstm_scan`] for output gradient `grad` `[B, N, T, 2L]`,
+    /// from the `trace` of [`Self::pair_bilstm_scan_traced`]: `dp` and `dw` flattened and
+    /// concatenated, `[B·N·16L + 2L·8L]`.
+    fn pair_bilstm_scan_backward(
+        trace: FloatTensor<Self>,
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+}
+
+/// Whether the fused kernel serves `device` (burn-flex, with or without autodiff).
+pub fn supported(device: &Device) -> bool {
+    fn flex(d: &DispatchDevice) -> bool {
+        match d {
+            DispatchDevice::Flex(_) => true,
+            DispatchDevice::Autodiff(a) => flex(&a.clone().inner()),
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+    flex(device.as_dispatch())
+}
+
+/// [`PairBiLstmBackend::pair_bilstm_scan`] on tensors (differentiable in `p` and `w`).
+pub fn pair_bilstm_scan(p: Tensor<3>, links: Tensor<3>, w: Tensor<2>) -> Tensor<4> {
+    Tensor::from_dispatch(<Dispatch as PairBiLstmBackend>::pair_bilstm_scan(
+        p.into_dispatch(),
+        links.detach().into_dispatch(),
+        w.into_dispatch(),
+    ))
+}
+
+// ---------------------------------------------------------------- the kernels (plain f32)
+
+/// `e^x`, branch-free so that loops over it vectorise: Cody–Waite reduction by ln 2 and a
+/// degree-6 Taylor polynomial on |r| ≤ ln2/2 (relative error < 2e-7); the input is clamped
+/// to the finite range of f32.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest by the 1.5·2²³ trick (`round()` is a libm call on baseline x86-64).
+    const MAGIC: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// `dst[m×n] (+)= a[m×k] · b[k×n]`, with `a`/`b` read through (row, column) strides.
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    dst: &mut [f32],
+    accumulate: bool,
+    a: &[f32],
+    a_strides: (usize, usize),
+    b: &[f32],
+    b_strides: (usize, usize),
+    (m, k, n): (usize, usize, usize),
+) {
+    assert!(dst.len() >= m * n);
+    assert!(m == 0 || k == 0 || a.len() > (m - 1) * a_strides.0 + (k - 1) * a_strides.1);
+    assert!(k == 0 || n == 0 || b.len() > (k - 1) * b_strides.0 + (n - 1) * b_strides.1);
+    // SAFETY: the asserts above keep every index gemm touches inside the three slices.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_strides.1 as isize,
+            a_strides.0 as isize,
+            b.as_ptr(),
+            b_strides.1 as isize,
+            b_strides.0 as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
+}
+
+/// What the forward pass keeps for the backward pass, all time-major `[T, R, ·]`.
+struct Trace {
+    /// Gate activations i, f, o, g `[T, R, 8L]`.
+    gates: Vec<f32>,
+    /// Cell states `[T, R, 2L]`.
+    c: Vec<f32>,
+    /// `tanh(c)` `[T, R, 2L]`.
+    tanh_c: Vec<f32>,
+    /// Joint hidden states `[T, R, 2L]`.
+    h: Vec<f32>,
+}
+
+impl Trace {
+    /// `[out | gates | c | tanh_c | h]` in one buffer (what the autodiff node keeps).
+    fn pack(self, mut out: Vec<f32>) -> Vec<f32> {
+        out.reserve(self.gates.len() + 3 * self.c.len());
+        for part in [self.gates, self.c, self.tanh_c, self.h] {
+            out.extend(part);
+        }
+        out
+    }
+}
+
+/// A borrowed [`Trace`], read back from a packed buffer.
+struct TraceView<'a> {
+    gates: &'a [f32],
+    c: &'a [f32],
+    tanh_c: &'a [f32],
+    h: &'a [f32],
+}
+
+impl<'a> TraceView<'a> {
+    fn unpack(buf: &'a [f32], d: Dims) -> Self {
+        let n_state = d.t * d.rows() * d.l2;
+        let (_, rest) = buf.split_at(n_state);
+        let (gates, rest) = rest.split_at(4 * n_state);
+        let (c, rest) = rest.split_at(n_state);
+        let (tanh_c, h) = rest.split_at(n_state);
+        assert_eq!(h.len(), n_state, "trace buffer of the wrong size");
+        Self {
+            gates,
+            c,
+            tanh_c,
+            h,
+        }
+    }
+}
+
+/// Sizes: batch rows, steps, agents, and `2L`.
+#[derive(Clone, Copy)]
+struct Dims {
+    b: usize,
+    t: usize,
+    n: usize,
+    l2: usize,
+}
+
+impl Dims {
+    fn rows(&self) -> usize {
+        self.b * self.n
+    }
+    /// Output position of column `j` of the joint state at step `s`.
+    fn position(&self, s: usize, j: usize) -> usize {
+        if j < self.l2 / 2 {
+            s
+        } else {
+            self.t - 1 - s
+        }
+    }
+    /// Row of the partner of row `r` (agent i of batch row b) at pair position `pos`, and
+    /// the index of its link in `links` `[B, N, T]`.
+    fn partner(&self, r: usize, pos: usize) -> (usize, usize) {
+        let (bi, i) = (r / self.n, r % self.n);
+        let j = if pos < i { pos } else { pos + 1 };
+        (bi * self.n + j, r * self.t + pos)
+    }
+}
+
+fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, out: &mut [f32]) -> Trace {
+    let (rows, l2) = (d.rows(), d.l2);
+    let l8 = 4 * l2;
+    let mut tr = Trace {
+        gates: vec![0.0; d.t * rows * l8],
+        c: vec![0.0; d.t * rows * l2],
+        tanh_c: vec![0.0; d.t * rows * l2],
+        h: vec![0.0; d.t * rows * l2],
+    };
+    let mut z = vec![0.0f32; rows * l8];
+    for s in 0..d.t {
+        if s > 0 {
+            let h_prev = &tr.h[(s - 1) * rows * l2..s * rows * l2];
+            matmul(&mut z, false, h_prev, (l2, 1), w, (l8, 1), (rows, l2, l8));
+        } else {
+            z.fill(0.0);
+        }
+        // Slices of exactly one row's width, so that the loops below vectorise.
+        let (c_done, c_rest) = tr.c.split_at_mut(s * rows * l2);
+        let c_step = &mut c_rest[..rows * l2];
+        let zeros = vec![0.0f32; rows * l2];
+        let c_prev_step = if s > 0 {
+            &c_done[(s - 1) * rows * l2..]
+        } else {
+            &zeros[..]
+        };
+        let half = l2 / 2;
+        for r in 0..rows {
+            let zr = &mut z[r * l8..(r + 1) * l8];
+            let (jf, lf) = d.partner(r, s);
+            let (jr, lr) = d.partner(r, d.t - 1 - s);
+            let (cf, cr) = (links[lf], links[lr]);
+            let own = &p[r * 2 * l8..r * 2 * l8 + l8];
+            let pf = &p[jf * 2 * l8 + l8..(jf + 1) * 2 * l8];
+            let pr = &p[jr * 2 * l8 + l8..(jr + 1) * 2 * l8];
+            for k in 0..4 {
+                let (a, m) = (k * l2, k * l2 + half);
+                for ((zc, o), q) in zr[a..m].iter_mut().zip(&own[a..m]).zip(&pf[a..m]) {
+                    *zc += o + cf * q;
+                }
+                for ((zc, o), q) in zr[m..a + l2]
+                    .iter_mut()
+                    .zip(&own[m..a + l2])
+                    .zip(&pr[m..a + l2])
+                {
+                    *zc += o + cr * q;
+                }
+            }
+            for v in zr[..3 * l2].iter_mut() {
+                *v = sigmoid(*v);
+            }
+            for v in zr[3 * l2..].iter_mut() {
+                *v = tanh(*v);
+            }
+            tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8].copy_from_slice(zr);
+            let (ig, rest) = zr.split_at(l2);
+            let (fg, rest) = rest.split_at(l2);
+            let (og, gg) = rest.split_at(l2);
+            let base = (s * rows + r) * l2;
+            let c = &mut c_step[r * l2..(r + 1) * l2];
+            let c_prev = &c_prev_step[r * l2..(r + 1) * l2];
+            for j in 0..l2 {
+                c[j] = fg[j] * c_prev[j] + ig[j] * gg[j];
+            }
+            let tc = &mut tr.tanh_c[base..base + l2];
+            for (t, &cv) in tc.iter_mut().zip(c.iter()) {
+                *t = tanh(cv);
+            }
+            let h = &mut tr.h[base..base + l2];
+            for ((hv, &o), &t) in h.iter_mut().zip(og).zip(tc.iter()) {
+                *hv = o * t;
+            }
+            for j in 0..l2 {
+                out[(r * d.t + d.position(s, j)) * l2 + j] = tr.h[base + j];
+            }
+        }
+    }
+    tr
+}
+
+/// BPTT through [`forward`], whose activations `tr` holds: returns `dp` (layout of `p`) and
+/// `dw`.
+fn backward(
+    tr: TraceView,
+    p: &[f32],
+    links: &[f32],
+    w: &[f32],
+    d: Dims,
+    grad: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    let (rows, l2) = (d.rows(), d.l2);
+    let l8 = 4 * l2;
+    let mut dp = vec![0.0f32; p.len()];
+    let mut dw = vec![0.0f32; w.len()];
+    let mut dh_next = vec![0.0f32; rows * l2];
+    let mut dc_next = vec![0.0f32; rows * l2];
+    let mut dz = vec![0.0f32; rows * l8];
+    let zeros = vec![0.0f32; rows * l2];
+    let half = l2 / 2;
+    let mut dh = vec![0.0f32; l2];
+    for s in (0..d.t).rev() {
+        let c_prev_step = if s > 0 {
+            &tr.c[(s - 1) * rows * l2..s * rows * l2]
+        } else {
+            &zeros[..]
+        };
+        for r in 0..rows {
+            let base = (s * rows + r) * l2;
+            // dh = ∂out at this step's two positions + the gradient from step s+1.
+            let gf = (r * d.t + s) * l2;
+            let gr = (r * d.t + d.t - 1 - s) * l2;
+            dh[..half].copy_from_slice(&grad[gf..gf + half]);
+            dh[half..].copy_from_slice(&grad[gr + half..gr + l2]);
+            for (a, b) in dh.iter_mut().zip(&dh_next[r * l2..(r + 1) * l2]) {
+                *a += b;
+            }
+            let g = &tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8];
+            let (ig, rest) = g.split_at(l2);
+            let (fg, rest) = rest.split_at(l2);
+            let (og, gg) = rest.split_at(l2);
+            let tc = &tr.tanh_c[base..base + l2];
+            let c_prev = &c_prev_step[r * l2..(r + 1) * l2];
+            let dc_row = &mut dc_next[r * l2..(r + 1) * l2];
+            let dzr = &mut dz[r * l8..(r + 1) * l8];
+            let (dzi, rest) = dzr.split_at_mut(l2);
+            let (dzf, rest) = rest.split_at_mut(l2);
+            let (dzo, dzg) = rest.split_at_mut(l2);
+            for j in 0..l2 {
+                let dc = dh[j] * og[j] * (1.0 - tc[j] * tc[j]) + dc_row[j];
+                dc_row[j] = dc * fg[j];
+                dzi[j] = dc * gg[j] * ig[j] * (1.0 - ig[j]);
+                dzf[j] = dc * c_prev[j] * fg[j] * (1.0 - fg[j]);
+                dzo[j] = dh[j] * tc[j] * og[j] * (1.0 - og[j]);
+                dzg[j] = dc * ig[j] * (1.0 - gg[j] * gg[j]);
+            }
+            let dzr = &dz[r * l8..(r + 1) * l8];
+            let (jf, lf) = d.partner(r, s);
+            let (jr, lr) = d.partner(r, d.t - 1 - s);
+            let (cf, cr) = (links[lf], links[lr]);
+            for (a, b) in dp[r * 2 * l8..r * 2 * l8 + l8].iter_mut().zip(dzr) {
+                *a += b;
+            }
+            for k in 0..4 {
+                let (a, m) = (k * l2, k * l2 + half);
+                let pf = &mut dp[jf * 2 * l8 + l8 + a..jf * 2 * l8 + l8 + m];
+                for (x, y) in pf.iter_mut().zip(&dzr[a..m]) {
+                    *x += cf * y;
+                }
+                let pr = &mut dp[jr * 2 * l8 + l8 + m..jr * 2 * l8 + l8 + a + l2];
+                for (x, y) in pr.iter_mut().zip(&dzr[m..a + l2]) {
+                    *x += cr * y;
+                }
+            }
+        }
+        if s > 0 {
+            let h_prev = &tr.h[(s - 1) * rows * l2..s * rows * l2];
+            // dW += h_{s−1}ᵀ dz ; dh_{s−1} = dz Wᵀ.
+            matmul(&mut dw, true, h_prev, (1, l2), &dz, (l8, 1), (l2, rows, l8));
+            matmul(
+                &mut dh_next,
+                false,
+                &dz,
+                (l8, 1),
+                w,
+                (1, l8),
+                (rows, l8, l2),
+            );
+        }
+    }
+    (dp, dw)
+}
+
+// ---------------------------------------------------------------- the backends
+
+fn flex_f32(t: FlexTensor) -> (Vec<f32>, Vec<usize>) {
+    let dims = t.layout().shape().to_vec();
+    let data = t.into_data();
+    (data.try_into_vec::<f32>().expect("f32 tensor"), dims)
+}
+
+fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
+    assert_eq!(p.len(), 3, "pair_bilstm_scan: p must be [B, N, 16L]");
+    assert_eq!(
+        w,
+        [p[2] / 8, p[2] / 2],
+        "pair_bilstm_scan: w must be [2L, 8L]"
+    );
+    assert_eq!(
+        links,
+        [p[0], p[1], p[1] - 1],
+        "pair_bilstm_scan: links must be [B, N, N−1]"
+    );
+    Dims {
+        b: p[0],
+        t: p[1] - 1,
+        n: p[1],
+        l2: p[2] / 8,
+    }
+}
+
+impl PairBiLstmBackend for Flex {
+    fn pair_bilstm_scan(
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let (pv, pd) = flex_f32(p);
+        let (lv, ld) = flex_f32(links);
+        let (wv, wd) = flex_f32(w);
+        let d = dims_of(&pd, &ld, &wd);
+        let mut out = vec![0.0; d.rows() * d.t * d.l2];
+        forward(&pv, &lv, &wv, d, &mut out);
+        FlexTensor::from_data(TensorData::new(out, [d.b, d.n, d.t, d.l2]))
+    }
+
+    fn pair_bilstm_scan_traced(
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let (pv, pd) = flex_f32(p);
+        let (lv, ld) = flex_f32(links);
+        let (wv, wd) = flex_f32(w);
+        let d = dims_of(&pd, &ld, &wd);
+        let mut out = vec![0.0; d.rows() * d.t * d.l2];
+        let packed = forward(&pv, &lv, &wv, d, &mut out).pack(out);
+        let len = packed.len();
+        FlexTensor::from_data(TensorData::new(packed, [len]))
+    }
+
+    fn pair_bilstm_scan_backward(
+        trace: FloatTensor<Self>,
+        p: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let (tv, _) = flex_f32(trace);
+        let (pv, pd) = flex_f32(p);
+        let (lv, ld) = flex_f32(links);
+        let (wv, wd) = flex_f32(w);
+        let (gv, _) = flex_f32(grad);
+        let d = dims_of(&pd, &ld, &wd);
+        let (mut dx, dw) = backward(TraceView::unpack(&tv, d), &pv, &lv, &wv, d, &gv);
+        dx.extend(dw);
+        let len = dx.len();
+        FlexTensor::from_data(TensorData::new(dx, [len]))
+    }
+}
+
+#[derive(Debug)]
+struct ScanBackward;
+
+impl<B: Backend + PairBiLstmBackend> Backward<B, 2> for ScanBackward {
+    type State = (
+        FloatTensor<B>,
+        FloatTensor<B>,
+        FloatTensor<B>,
+        FloatTensor<B>,
+    );
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let (trace, x, links, w) = ops.state;
+        let (x_shape, w_shape) = (x.shape(), w.shape());
+        let grad = grads.consume::<B>(&ops.node);
+        let packed = B::pair_bilstm_scan_backward(trace, x, links, w, grad);
+        let nx = x_shape.num_elements();
+        let nw = w_shape.num_elements();
+        let [px, pw] = ops.parents;
+        if let Some(node) = px {
+            let dx = B::float_reshape(
+                B::float_slice(packed.clone(), &[burn::tensor::Slice::from(0..nx)]),
+                x_shape,
+            );
+            grads.register::<B>(node.id, dx);
+        }
+        if let Some(node) = pw {
+            let dw = B::float_reshape(
+                B::float_slice(packed, &[burn::tensor::Slice::from(nx..nx + nw)]),
+                w_shape,
+            );
+            grads.register::<B>(node.id, dw);
+        }
+    }
+}
+
+impl<B: Backend + PairBiLstmBackend, C: CheckpointStrategy> PairBiLstmBackend for Autodiff<B, C> {
+    fn pair_bilstm_scan(
+        x: FloatTensor<Self>,
+        links: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let (xp, lp, wp) = (
+            x.primitive().clone(),
+            links.primitive().clone(),
+            w.primitive().clone(),
+        );
+        match ScanBackward
+            .prepare::<C>([x.node(), w.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let [b, n, p16] = xp.shape().dims::<3>();
+                let out_shape = burn::tensor::Shape::new([b, n, n - 1, p16 / 8]);
+                let trace = B::pair_bilstm_scan_traced(xp.clone(), lp.clone(), wp.clone());
+                let out = B::float_reshape(
+                    B::float_slice(
+                        trace.clone(),
+                        &[burn::tensor::Slice::from(0..out_shape.num_elements())],
+                    ),
+                    out_shape,
+                );
+                prep.finish((trace, xp, lp, wp), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::pair_bilstm_scan(xp, lp, wp)),
+        }
+    }
+
+    fn pair_bilstm_scan_traced(
+        _p: FloatTensor<Self>,
+        _links: FloatTensor<Self>,
+        _w: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        unreachable!("the traced kernel runs on the inner backend")
+    }
+
+    fn pair_bilstm_scan_backward(
+        _trace: FloatTensor<Self>,
+        _p: FloatTensor<Self>,
+        _links: FloatTensor<Self>,
+        _w: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        unreachable!("the backward kernel runs on the inner backend")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_matches_libm_over_the_lstm_range() {
+        let mut worst = 0.0f32;
+        for k in -20_000..=20_000 {
+            let x = k as f32 * 1e-3 * 4.0;
+            let rel = (exp(x) - x.exp()).abs() / x.exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 1e-6, "worst relative error {worst}");
+        assert!(exp(-1000.0) >= 0.0 && exp(1000.0).is_finite());
+        assert!((sigmoid(-200.0)).abs() < 1e-30 && (sigmoid(200.0) - 1.0).abs() < 1e-7);
+        assert!((tanh(50.0) - 1.0).abs() < 1e-7 && (tanh(-50.0) + 1.0).abs() < 1e-7);
+    }
+}
