@@ -13,11 +13,10 @@
 //!
 //! Layout. `p` `[B, N, 16L]`: per agent, its own-half projection plus biases (first 8L
 //! columns) and its projection as a partner (last 8L); within each 8L, column blocks of width
-//! L are gate k (input, forget, output, cell) × direction (forward, reverse), so a gate of both
-//! directions is one `2L` block lined up with the joint state `[h_fwd | h_rev]`. The kernel
+//! L are direction (forward, reverse) × gate (input, forget, output, cell). The kernel
 //! forms step t's pre-activation of agent i as `own_i + c_ij·partner_j` with j the t-th agent
 //! ≠ i (forward blocks) or the (T−1−t)-th (reverse blocks); `links` `[B, N, T]` holds c_ij
-//! and is a constant (no gradient). `w` `[2L, 8L]`: the block-diagonal recurrent weights.
+//! and is a constant (no gradient). `w` `[2L, 4L]`: the recurrent weights U_fwd over U_rev.
 //! Output `[B, N, T, 2L]`: position p holds the forward state after pair p and the reverse
 //! state after pair p read from the end, as burn's `BiLstm` returns them.
 
@@ -34,7 +33,7 @@ use burn::tensor::TensorData;
 /// The fused pair Bi-LSTM recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
 pub trait PairBiLstmBackend: Backend {
-    /// Forward recurrence: `p` `[B, N, 16L]`, `links` `[B, N, T]`, `w` `[2L, 8L]` → hidden
+    /// Forward recurrence: `p` `[B, N, 16L]`, `links` `[B, N, T]`, `w` `[2L, 4L]` → hidden
     /// states `[B, N, T, 2L]`.
     fn pair_bilstm_scan(
         p: FloatTensor<Self>,
@@ -50,7 +49,7 @@ pub trait PairBiLstmBackend: Backend {
     ) -> FloatTensor<Self>;
     /// Gradients of [`Self::pair_bilstm_scan`] for output gradient `grad` `[B, N, T, 2L]`,
     /// from the `trace` of [`Self::pair_bilstm_scan_traced`]: `dp` and `dw` flattened and
-    /// concatenated, `[B·N·16L + 2L·8L]`.
+    /// concatenated, `[B·N·16L + 2L·4L]`.
     fn pair_bilstm_scan_backward(
         trace: FloatTensor<Self>,
         p: FloatTensor<Self>,
@@ -111,10 +110,12 @@ fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
-/// `dst[m×n] (+)= a[m×k] · b[k×n]`, with `a`/`b` read through (row, column) strides.
+/// `dst[m×n] (+)= a[m×k] · b[k×n]`; every operand is read through (row, column) strides
+/// (`dst` with column stride 1).
 #[allow(clippy::too_many_arguments)]
 fn matmul(
     dst: &mut [f32],
+    dst_row_stride: usize,
     accumulate: bool,
     a: &[f32],
     a_strides: (usize, usize),
@@ -122,9 +123,12 @@ fn matmul(
     b_strides: (usize, usize),
     (m, k, n): (usize, usize, usize),
 ) {
-    assert!(dst.len() >= m * n);
-    assert!(m == 0 || k == 0 || a.len() > (m - 1) * a_strides.0 + (k - 1) * a_strides.1);
-    assert!(k == 0 || n == 0 || b.len() > (k - 1) * b_strides.0 + (n - 1) * b_strides.1);
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(dst.len() > (m - 1) * dst_row_stride + (n - 1));
+    assert!(k == 0 || a.len() > (m - 1) * a_strides.0 + (k - 1) * a_strides.1);
+    assert!(k == 0 || b.len() > (k - 1) * b_strides.0 + (n - 1) * b_strides.1);
     // SAFETY: the asserts above keep every index gemm touches inside the three slices.
     unsafe {
         gemm::gemm(
@@ -133,7 +137,7 @@ fn matmul(
             k,
             dst.as_mut_ptr(),
             1,
-            n as isize,
+            dst_row_stride as isize,
             accumulate,
             a.as_ptr(),
             a_strides.1 as isize,
@@ -153,7 +157,7 @@ fn matmul(
 
 /// What the forward pass keeps for the backward pass, all time-major `[T, R, ·]`.
 struct Trace {
-    /// Gate activations i, f, o, g `[T, R, 8L]`.
+    /// Gate activations `[T, R, 8L]` (direction-major: d, then gate i, f, o, g).
     gates: Vec<f32>,
     /// Cell states `[T, R, 2L]`.
     c: Vec<f32>,
@@ -184,7 +188,7 @@ struct TraceView<'a> {
 
 impl<'a> TraceView<'a> {
     fn unpack(buf: &'a [f32], d: Dims) -> Self {
-        let n_state = d.t * d.rows() * d.l2;
+        let n_state = d.t * d.rows() * 2 * d.l;
         let (_, rest) = buf.split_at(n_state);
         let (gates, rest) = rest.split_at(4 * n_state);
         let (c, rest) = rest.split_at(n_state);
@@ -199,26 +203,18 @@ impl<'a> TraceView<'a> {
     }
 }
 
-/// Sizes: batch rows, steps, agents, and `2L`.
+/// Sizes: batch rows, steps, agents, and the hidden size L of one direction.
 #[derive(Clone, Copy)]
 struct Dims {
     b: usize,
     t: usize,
     n: usize,
-    l2: usize,
+    l: usize,
 }
 
 impl Dims {
     fn rows(&self) -> usize {
         self.b * self.n
-    }
-    /// Output position of column `j` of the joint state at step `s`.
-    fn position(&self, s: usize, j: usize) -> usize {
-        if j < self.l2 / 2 {
-            s
-        } else {
-            self.t - 1 - s
-        }
     }
     /// Row of the partner of row `r` (agent i of batch row b) at pair position `pos`, and
     /// the index of its link in `links` `[B, N, T]`.
@@ -230,8 +226,8 @@ impl Dims {
 }
 
 fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, out: &mut [f32]) -> Trace {
-    let (rows, l2) = (d.rows(), d.l2);
-    let l8 = 4 * l2;
+    let (rows, l) = (d.rows(), d.l);
+    let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
     let mut tr = Trace {
         gates: vec![0.0; d.t * rows * l8],
         c: vec![0.0; d.t * rows * l2],
@@ -239,70 +235,82 @@ fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, out: &mut [f32]) -> Tra
         h: vec![0.0; d.t * rows * l2],
     };
     let mut z = vec![0.0f32; rows * l8];
+    let zeros = vec![0.0f32; rows * l2];
     for s in 0..d.t {
         if s > 0 {
+            // z_d = h_d(s−1) · U_d for each direction d (no block-diagonal zeros).
             let h_prev = &tr.h[(s - 1) * rows * l2..s * rows * l2];
-            matmul(&mut z, false, h_prev, (l2, 1), w, (l8, 1), (rows, l2, l8));
+            for dir in 0..2 {
+                matmul(
+                    &mut z[dir * l4..],
+                    l8,
+                    false,
+                    &h_prev[dir * l..],
+                    (l2, 1),
+                    &w[dir * l * l4..],
+                    (l4, 1),
+                    (rows, l, l4),
+                );
+            }
         } else {
             z.fill(0.0);
         }
         // Slices of exactly one row's width, so that the loops below vectorise.
         let (c_done, c_rest) = tr.c.split_at_mut(s * rows * l2);
         let c_step = &mut c_rest[..rows * l2];
-        let zeros = vec![0.0f32; rows * l2];
         let c_prev_step = if s > 0 {
             &c_done[(s - 1) * rows * l2..]
         } else {
             &zeros[..]
         };
-        let half = l2 / 2;
         for r in 0..rows {
             let zr = &mut z[r * l8..(r + 1) * l8];
             let (jf, lf) = d.partner(r, s);
             let (jr, lr) = d.partner(r, d.t - 1 - s);
             let (cf, cr) = (links[lf], links[lr]);
-            let own = &p[r * 2 * l8..r * 2 * l8 + l8];
-            let pf = &p[jf * 2 * l8 + l8..(jf + 1) * 2 * l8];
-            let pr = &p[jr * 2 * l8 + l8..(jr + 1) * 2 * l8];
-            for k in 0..4 {
-                let (a, m) = (k * l2, k * l2 + half);
-                for ((zc, o), q) in zr[a..m].iter_mut().zip(&own[a..m]).zip(&pf[a..m]) {
-                    *zc += o + cf * q;
-                }
-                for ((zc, o), q) in zr[m..a + l2]
-                    .iter_mut()
-                    .zip(&own[m..a + l2])
-                    .zip(&pr[m..a + l2])
-                {
-                    *zc += o + cr * q;
-                }
+            let own = &p[r * l16..r * l16 + l8];
+            let pf = &p[jf * l16 + l8..jf * l16 + l8 + l4];
+            let pr = &p[jr * l16 + l8 + l4..(jr + 1) * l16];
+            for ((zc, o), q) in zr[..l4].iter_mut().zip(&own[..l4]).zip(pf) {
+                *zc += o + cf * q;
             }
-            for v in zr[..3 * l2].iter_mut() {
-                *v = sigmoid(*v);
+            for ((zc, o), q) in zr[l4..].iter_mut().zip(&own[l4..]).zip(pr) {
+                *zc += o + cr * q;
             }
-            for v in zr[3 * l2..].iter_mut() {
-                *v = tanh(*v);
+            for dir in 0..2 {
+                for v in zr[dir * l4..dir * l4 + 3 * l].iter_mut() {
+                    *v = sigmoid(*v);
+                }
+                for v in zr[dir * l4 + 3 * l..(dir + 1) * l4].iter_mut() {
+                    *v = tanh(*v);
+                }
             }
             tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8].copy_from_slice(zr);
-            let (ig, rest) = zr.split_at(l2);
-            let (fg, rest) = rest.split_at(l2);
-            let (og, gg) = rest.split_at(l2);
             let base = (s * rows + r) * l2;
-            let c = &mut c_step[r * l2..(r + 1) * l2];
-            let c_prev = &c_prev_step[r * l2..(r + 1) * l2];
-            for j in 0..l2 {
-                c[j] = fg[j] * c_prev[j] + ig[j] * gg[j];
-            }
-            let tc = &mut tr.tanh_c[base..base + l2];
-            for (t, &cv) in tc.iter_mut().zip(c.iter()) {
-                *t = tanh(cv);
-            }
-            let h = &mut tr.h[base..base + l2];
-            for ((hv, &o), &t) in h.iter_mut().zip(og).zip(tc.iter()) {
-                *hv = o * t;
-            }
-            for j in 0..l2 {
-                out[(r * d.t + d.position(s, j)) * l2 + j] = tr.h[base + j];
+            for dir in 0..2 {
+                let g = &zr[dir * l4..(dir + 1) * l4];
+                let (ig, rest) = g.split_at(l);
+                let (fg, rest) = rest.split_at(l);
+                let (og, gg) = rest.split_at(l);
+                let span = r * l2 + dir * l..r * l2 + (dir + 1) * l;
+                let c = &mut c_step[span.clone()];
+                let c_prev = &c_prev_step[span];
+                for j in 0..l {
+                    c[j] = fg[j] * c_prev[j] + ig[j] * gg[j];
+                }
+                let at = base + dir * l..base + (dir + 1) * l;
+                let tc = &mut tr.tanh_c[at.clone()];
+                for (t, &cv) in tc.iter_mut().zip(c.iter()) {
+                    *t = tanh(cv);
+                }
+                let h = &mut tr.h[at];
+                for ((hv, &o), &t) in h.iter_mut().zip(og).zip(tc.iter()) {
+                    *hv = o * t;
+                }
+                // Forward states go to position s, reverse states to T−1−s.
+                let pos = if dir == 0 { s } else { d.t - 1 - s };
+                let o_at = (r * d.t + pos) * l2 + dir * l;
+                out[o_at..o_at + l].copy_from_slice(h);
             }
         }
     }
@@ -319,15 +327,14 @@ fn backward(
     d: Dims,
     grad: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
-    let (rows, l2) = (d.rows(), d.l2);
-    let l8 = 4 * l2;
+    let (rows, l) = (d.rows(), d.l);
+    let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
     let mut dp = vec![0.0f32; p.len()];
     let mut dw = vec![0.0f32; w.len()];
     let mut dh_next = vec![0.0f32; rows * l2];
     let mut dc_next = vec![0.0f32; rows * l2];
     let mut dz = vec![0.0f32; rows * l8];
     let zeros = vec![0.0f32; rows * l2];
-    let half = l2 / 2;
     let mut dh = vec![0.0f32; l2];
     for s in (0..d.t).rev() {
         let c_prev_step = if s > 0 {
@@ -340,62 +347,78 @@ fn backward(
             // dh = ∂out at this step's two positions + the gradient from step s+1.
             let gf = (r * d.t + s) * l2;
             let gr = (r * d.t + d.t - 1 - s) * l2;
-            dh[..half].copy_from_slice(&grad[gf..gf + half]);
-            dh[half..].copy_from_slice(&grad[gr + half..gr + l2]);
+            dh[..l].copy_from_slice(&grad[gf..gf + l]);
+            dh[l..].copy_from_slice(&grad[gr + l..gr + l2]);
             for (a, b) in dh.iter_mut().zip(&dh_next[r * l2..(r + 1) * l2]) {
                 *a += b;
             }
-            let g = &tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8];
-            let (ig, rest) = g.split_at(l2);
-            let (fg, rest) = rest.split_at(l2);
-            let (og, gg) = rest.split_at(l2);
-            let tc = &tr.tanh_c[base..base + l2];
-            let c_prev = &c_prev_step[r * l2..(r + 1) * l2];
-            let dc_row = &mut dc_next[r * l2..(r + 1) * l2];
-            let dzr = &mut dz[r * l8..(r + 1) * l8];
-            let (dzi, rest) = dzr.split_at_mut(l2);
-            let (dzf, rest) = rest.split_at_mut(l2);
-            let (dzo, dzg) = rest.split_at_mut(l2);
-            for j in 0..l2 {
-                let dc = dh[j] * og[j] * (1.0 - tc[j] * tc[j]) + dc_row[j];
-                dc_row[j] = dc * fg[j];
-                dzi[j] = dc * gg[j] * ig[j] * (1.0 - ig[j]);
-                dzf[j] = dc * c_prev[j] * fg[j] * (1.0 - fg[j]);
-                dzo[j] = dh[j] * tc[j] * og[j] * (1.0 - og[j]);
-                dzg[j] = dc * ig[j] * (1.0 - gg[j] * gg[j]);
+            let g_row = &tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8];
+            let dz_row = &mut dz[r * l8..(r + 1) * l8];
+            for dir in 0..2 {
+                let g = &g_row[dir * l4..(dir + 1) * l4];
+                let (ig, rest) = g.split_at(l);
+                let (fg, rest) = rest.split_at(l);
+                let (og, gg) = rest.split_at(l);
+                let at = base + dir * l..base + (dir + 1) * l;
+                let tc = &tr.tanh_c[at];
+                let span = r * l2 + dir * l..r * l2 + (dir + 1) * l;
+                let c_prev = &c_prev_step[span.clone()];
+                let dc_row = &mut dc_next[span];
+                let dh_d = &dh[dir * l..(dir + 1) * l];
+                let dzd = &mut dz_row[dir * l4..(dir + 1) * l4];
+                let (dzi, rest) = dzd.split_at_mut(l);
+                let (dzf, rest) = rest.split_at_mut(l);
+                let (dzo, dzg) = rest.split_at_mut(l);
+                for j in 0..l {
+                    let dc = dh_d[j] * og[j] * (1.0 - tc[j] * tc[j]) + dc_row[j];
+                    dc_row[j] = dc * fg[j];
+                    dzi[j] = dc * gg[j] * ig[j] * (1.0 - ig[j]);
+                    dzf[j] = dc * c_prev[j] * fg[j] * (1.0 - fg[j]);
+                    dzo[j] = dh_d[j] * tc[j] * og[j] * (1.0 - og[j]);
+                    dzg[j] = dc * ig[j] * (1.0 - gg[j] * gg[j]);
+                }
             }
-            let dzr = &dz[r * l8..(r + 1) * l8];
+            let dz_row = &dz[r * l8..(r + 1) * l8];
             let (jf, lf) = d.partner(r, s);
             let (jr, lr) = d.partner(r, d.t - 1 - s);
             let (cf, cr) = (links[lf], links[lr]);
-            for (a, b) in dp[r * 2 * l8..r * 2 * l8 + l8].iter_mut().zip(dzr) {
+            for (a, b) in dp[r * l16..r * l16 + l8].iter_mut().zip(dz_row) {
                 *a += b;
             }
-            for k in 0..4 {
-                let (a, m) = (k * l2, k * l2 + half);
-                let pf = &mut dp[jf * 2 * l8 + l8 + a..jf * 2 * l8 + l8 + m];
-                for (x, y) in pf.iter_mut().zip(&dzr[a..m]) {
-                    *x += cf * y;
-                }
-                let pr = &mut dp[jr * 2 * l8 + l8 + m..jr * 2 * l8 + l8 + a + l2];
-                for (x, y) in pr.iter_mut().zip(&dzr[m..a + l2]) {
-                    *x += cr * y;
-                }
+            let pf = &mut dp[jf * l16 + l8..jf * l16 + l8 + l4];
+            for (x, y) in pf.iter_mut().zip(&dz_row[..l4]) {
+                *x += cf * y;
+            }
+            let pr = &mut dp[jr * l16 + l8 + l4..(jr + 1) * l16];
+            for (x, y) in pr.iter_mut().zip(&dz_row[l4..]) {
+                *x += cr * y;
             }
         }
         if s > 0 {
             let h_prev = &tr.h[(s - 1) * rows * l2..s * rows * l2];
-            // dW += h_{s−1}ᵀ dz ; dh_{s−1} = dz Wᵀ.
-            matmul(&mut dw, true, h_prev, (1, l2), &dz, (l8, 1), (l2, rows, l8));
-            matmul(
-                &mut dh_next,
-                false,
-                &dz,
-                (l8, 1),
-                w,
-                (1, l8),
-                (rows, l8, l2),
-            );
+            for dir in 0..2 {
+                // dU_d += h_d(s−1)ᵀ dz_d ; dh_d(s−1) = dz_d U_dᵀ.
+                matmul(
+                    &mut dw[dir * l * l4..],
+                    l4,
+                    true,
+                    &h_prev[dir * l..],
+                    (1, l2),
+                    &dz[dir * l4..],
+                    (l8, 1),
+                    (l, rows, l4),
+                );
+                matmul(
+                    &mut dh_next[dir * l..],
+                    l2,
+                    false,
+                    &dz[dir * l4..],
+                    (l8, 1),
+                    &w[dir * l * l4..],
+                    (1, l4),
+                    (rows, l4, l),
+                );
+            }
         }
     }
     (dp, dw)
@@ -413,8 +436,8 @@ fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
     assert_eq!(p.len(), 3, "pair_bilstm_scan: p must be [B, N, 16L]");
     assert_eq!(
         w,
-        [p[2] / 8, p[2] / 2],
-        "pair_bilstm_scan: w must be [2L, 8L]"
+        [p[2] / 8, p[2] / 4],
+        "pair_bilstm_scan: w must be [2L, 4L]"
     );
     assert_eq!(
         links,
@@ -425,7 +448,7 @@ fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
         b: p[0],
         t: p[1] - 1,
         n: p[1],
-        l2: p[2] / 8,
+        l: p[2] / 16,
     }
 }
 
@@ -439,9 +462,9 @@ impl PairBiLstmBackend for Flex {
         let (lv, ld) = flex_f32(links);
         let (wv, wd) = flex_f32(w);
         let d = dims_of(&pd, &ld, &wd);
-        let mut out = vec![0.0; d.rows() * d.t * d.l2];
+        let mut out = vec![0.0; d.rows() * d.t * 2 * d.l];
         forward(&pv, &lv, &wv, d, &mut out);
-        FlexTensor::from_data(TensorData::new(out, [d.b, d.n, d.t, d.l2]))
+        FlexTensor::from_data(TensorData::new(out, [d.b, d.n, d.t, 2 * d.l]))
     }
 
     fn pair_bilstm_scan_traced(
@@ -453,7 +476,7 @@ impl PairBiLstmBackend for Flex {
         let (lv, ld) = flex_f32(links);
         let (wv, wd) = flex_f32(w);
         let d = dims_of(&pd, &ld, &wd);
-        let mut out = vec![0.0; d.rows() * d.t * d.l2];
+        let mut out = vec![0.0; d.rows() * d.t * 2 * d.l];
         let packed = forward(&pv, &lv, &wv, d, &mut out).pack(out);
         let len = packed.len();
         FlexTensor::from_data(TensorData::new(packed, [len]))

@@ -128,20 +128,22 @@ struct FusedBiLstm {
     bias: Tensor<1>,
 }
 
+/// One direction's gates in burn's order: input, forget, output, cell.
+fn gate_list(l: &Lstm) -> [GateController; 4] {
+    let forget = l
+        .forget_gate
+        .clone()
+        .expect("the hard-attention LSTM has a forget gate");
+    [
+        l.input_gate.clone(),
+        forget,
+        l.output_gate.clone(),
+        l.cell_gate.clone(),
+    ]
+}
+
 fn fused_bilstm(lstm: &BiLstm, hd: usize, cell_scale: f64) -> FusedBiLstm {
-    let gates = |l: &Lstm| -> [GateController; 4] {
-        let forget = l
-            .forget_gate
-            .clone()
-            .expect("the hard-attention LSTM has a forget gate");
-        [
-            l.input_gate.clone(),
-            forget,
-            l.output_gate.clone(),
-            l.cell_gate.clone(),
-        ]
-    };
-    let (fw, rv) = (gates(&lstm.forward), gates(&lstm.reverse));
+    let (fw, rv) = (gate_list(&lstm.forward), gate_list(&lstm.reverse));
     let l = fw[0].hidden_transform.weight.dims()[1];
     let device = fw[0].hidden_transform.weight.device();
     let scale = |k: usize| if k == 3 { cell_scale } else { 1.0 };
@@ -208,14 +210,44 @@ fn pair_bilstm_fused(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3>
     let [b, n, hd] = h.dims();
     let t_len = n - 1;
     let device = h.device();
-    let w = fused_bilstm(lstm, hd, 1.0);
-    let eight_l = w.hidden.dims()[1];
-    // Own half plus biases, then the partner half of both directions: one matmul.
-    let proj = Tensor::cat(vec![w.own, w.partner_fwd + w.partner_rev], 1);
-    let bias = Tensor::cat(vec![w.bias, Tensor::zeros([eight_l], &device)], 0);
-    let p: Tensor<3> = (h.reshape([b * n, hd]).matmul(proj) + bias.reshape([1, 2 * eight_l]))
-        .reshape([b, n, 2 * eight_l]);
-    crate::fused::pair_bilstm_scan(p, links, w.hidden).reshape([b * n, t_len, eight_l / 4])
+    // The weights in the kernel's layout (direction-major, then gate), in few ops: each op
+    // is a node of the autodiff graph.
+    let (fw, rv) = (gate_list(&lstm.forward), gate_list(&lstm.reverse));
+    let l = fw[0].hidden_transform.weight.dims()[1];
+    let eight_l = 8 * l;
+    let both = |f: &dyn Fn(&GateController) -> Tensor<2>| -> Vec<Tensor<2>> {
+        fw.iter().chain(rv.iter()).map(f).collect()
+    };
+    let input = Tensor::cat(both(&|g| g.input_transform.weight.val()), 1); // [2H, 8L]
+    let proj = Tensor::cat(
+        vec![
+            input.clone().slice(s![0..hd, ..]),
+            input.slice(s![hd..2 * hd, ..]),
+        ],
+        1,
+    ); // [H, 16L]: own half, partner half
+    let recurrent = |gates: &[GateController; 4]| {
+        Tensor::cat(
+            gates
+                .iter()
+                .map(|g| g.hidden_transform.weight.val())
+                .collect(),
+            1,
+        )
+    };
+    let hidden = Tensor::cat(vec![recurrent(&fw), recurrent(&rv)], 0); // [2L, 4L]
+    let bias_of = |lin: &Linear| -> Tensor<2> {
+        lin.bias
+            .as_ref()
+            .map(|b| b.val())
+            .unwrap_or_else(|| Tensor::zeros([l], &device))
+            .reshape([1, l])
+    };
+    let bias = Tensor::cat(both(&|g| bias_of(&g.input_transform)), 1)
+        + Tensor::cat(both(&|g| bias_of(&g.hidden_transform)), 1);
+    let bias = Tensor::cat(vec![bias, Tensor::zeros([1, eight_l], &device)], 1);
+    let p: Tensor<3> = (h.reshape([b * n, hd]).matmul(proj) + bias).reshape([b, n, 2 * eight_l]);
+    crate::fused::pair_bilstm_scan(p, links, hidden).reshape([b * n, t_len, 2 * l])
 }
 
 /// [`pair_bilstm`] composed of burn ops (any backend; the reference for the fused kernel).
