@@ -155,30 +155,40 @@ fn matmul(
     }
 }
 
-/// What the forward pass keeps for the backward pass, all time-major `[T, R, ·]`.
-struct Trace {
-    /// Gate activations `[T, R, 8L]` (direction-major: d, then gate i, f, o, g).
-    gates: Vec<f32>,
-    /// Cell states `[T, R, 2L]`.
-    c: Vec<f32>,
-    /// `tanh(c)` `[T, R, 2L]`.
-    tanh_c: Vec<f32>,
-    /// Joint hidden states `[T, R, 2L]`.
-    h: Vec<f32>,
+/// The forward pass's buffer `[out | gates | c | tanh_c | h]`: the output `[R, T, 2L]`, then
+/// what the backward pass needs, time-major: gate activations `[T, R, 8L]` (direction-major:
+/// d, then gate i, f, o, g), cell states, `tanh(c)` and joint hidden states `[T, R, 2L]`.
+/// One allocation, kept whole by the autodiff node.
+struct Trace<'a> {
+    out: &'a mut [f32],
+    gates: &'a mut [f32],
+    c: &'a mut [f32],
+    tanh_c: &'a mut [f32],
+    h: &'a mut [f32],
 }
 
-impl Trace {
-    /// `[out | gates | c | tanh_c | h]` in one buffer (what the autodiff node keeps).
-    fn pack(self, mut out: Vec<f32>) -> Vec<f32> {
-        out.reserve(self.gates.len() + 3 * self.c.len());
-        for part in [self.gates, self.c, self.tanh_c, self.h] {
-            out.extend(part);
+impl<'a> Trace<'a> {
+    fn len(d: Dims) -> usize {
+        8 * d.t * d.rows() * 2 * d.l
+    }
+    fn split(buf: &'a mut [f32], d: Dims) -> Self {
+        let n_state = d.t * d.rows() * 2 * d.l;
+        let (out, rest) = buf.split_at_mut(n_state);
+        let (gates, rest) = rest.split_at_mut(4 * n_state);
+        let (c, rest) = rest.split_at_mut(n_state);
+        let (tanh_c, h) = rest.split_at_mut(n_state);
+        assert_eq!(h.len(), n_state, "trace buffer of the wrong size");
+        Self {
+            out,
+            gates,
+            c,
+            tanh_c,
+            h,
         }
-        out
     }
 }
 
-/// A borrowed [`Trace`], read back from a packed buffer.
+/// A [`Trace`] read back.
 struct TraceView<'a> {
     gates: &'a [f32],
     c: &'a [f32],
@@ -225,15 +235,11 @@ impl Dims {
     }
 }
 
-fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, out: &mut [f32]) -> Trace {
+/// The recurrence; `buf` is laid out as [`Trace`] and fully overwritten.
+fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32]) {
     let (rows, l) = (d.rows(), d.l);
     let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
-    let mut tr = Trace {
-        gates: vec![0.0; d.t * rows * l8],
-        c: vec![0.0; d.t * rows * l2],
-        tanh_c: vec![0.0; d.t * rows * l2],
-        h: vec![0.0; d.t * rows * l2],
-    };
+    let tr = Trace::split(buf, d);
     let mut z = vec![0.0f32; rows * l8];
     let zeros = vec![0.0f32; rows * l2];
     for s in 0..d.t {
@@ -310,11 +316,10 @@ fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, out: &mut [f32]) -> Tra
                 // Forward states go to position s, reverse states to T−1−s.
                 let pos = if dir == 0 { s } else { d.t - 1 - s };
                 let o_at = (r * d.t + pos) * l2 + dir * l;
-                out[o_at..o_at + l].copy_from_slice(h);
+                tr.out[o_at..o_at + l].copy_from_slice(h);
             }
         }
     }
-    tr
 }
 
 /// BPTT through [`forward`], whose activations `tr` holds: returns `dp` (layout of `p`) and
@@ -426,10 +431,19 @@ fn backward(
 
 // ---------------------------------------------------------------- the backends
 
-fn flex_f32(t: FlexTensor) -> (Vec<f32>, Vec<usize>) {
+/// A contiguous f32 view of a flex tensor (copied only if it is strided) and its shape.
+fn flex_f32(t: &FlexTensor) -> (std::borrow::Cow<'_, [f32]>, Vec<usize>) {
     let dims = t.layout().shape().to_vec();
-    let data = t.into_data();
-    (data.try_into_vec::<f32>().expect("f32 tensor"), dims)
+    let values = match t.as_slice::<f32>() {
+        Some(v) => std::borrow::Cow::Borrowed(v),
+        None => std::borrow::Cow::Owned(
+            t.to_contiguous()
+                .as_slice::<f32>()
+                .expect("pair_bilstm_scan: f32 tensors")
+                .to_vec(),
+        ),
+    };
+    (values, dims)
 }
 
 fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
@@ -458,13 +472,14 @@ impl PairBiLstmBackend for Flex {
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (pv, pd) = flex_f32(p);
-        let (lv, ld) = flex_f32(links);
-        let (wv, wd) = flex_f32(w);
+        let (pv, pd) = flex_f32(&p);
+        let (lv, ld) = flex_f32(&links);
+        let (wv, wd) = flex_f32(&w);
         let d = dims_of(&pd, &ld, &wd);
-        let mut out = vec![0.0; d.rows() * d.t * 2 * d.l];
-        forward(&pv, &lv, &wv, d, &mut out);
-        FlexTensor::from_data(TensorData::new(out, [d.b, d.n, d.t, 2 * d.l]))
+        let mut buf = vec![0.0; Trace::len(d)];
+        forward(&pv, &lv, &wv, d, &mut buf);
+        buf.truncate(d.rows() * d.t * 2 * d.l);
+        FlexTensor::from_data(TensorData::new(buf, [d.b, d.n, d.t, 2 * d.l]))
     }
 
     fn pair_bilstm_scan_traced(
@@ -472,14 +487,14 @@ impl PairBiLstmBackend for Flex {
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (pv, pd) = flex_f32(p);
-        let (lv, ld) = flex_f32(links);
-        let (wv, wd) = flex_f32(w);
+        let (pv, pd) = flex_f32(&p);
+        let (lv, ld) = flex_f32(&links);
+        let (wv, wd) = flex_f32(&w);
         let d = dims_of(&pd, &ld, &wd);
-        let mut out = vec![0.0; d.rows() * d.t * 2 * d.l];
-        let packed = forward(&pv, &lv, &wv, d, &mut out).pack(out);
-        let len = packed.len();
-        FlexTensor::from_data(TensorData::new(packed, [len]))
+        let mut buf = vec![0.0; Trace::len(d)];
+        forward(&pv, &lv, &wv, d, &mut buf);
+        let len = buf.len();
+        FlexTensor::from_data(TensorData::new(buf, [len]))
     }
 
     fn pair_bilstm_scan_backward(
@@ -489,11 +504,11 @@ impl PairBiLstmBackend for Flex {
         w: FloatTensor<Self>,
         grad: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (tv, _) = flex_f32(trace);
-        let (pv, pd) = flex_f32(p);
-        let (lv, ld) = flex_f32(links);
-        let (wv, wd) = flex_f32(w);
-        let (gv, _) = flex_f32(grad);
+        let (tv, _) = flex_f32(&trace);
+        let (pv, pd) = flex_f32(&p);
+        let (lv, ld) = flex_f32(&links);
+        let (wv, wd) = flex_f32(&w);
+        let (gv, _) = flex_f32(&grad);
         let d = dims_of(&pd, &ld, &wd);
         let (mut dx, dw) = backward(TraceView::unpack(&tv, d), &pv, &lv, &wv, d, &gv);
         dx.extend(dw);
