@@ -1101,8 +1101,9 @@ impl Hccl {
     }
 
     /// The predictor's loss on `batch` and, from the same pass (so before its step), the
-    /// intrinsic signal R_in per agent row (eq. 33–34). `None` without opponent reasoning.
-    fn predictor_loss(&self, batch: &Batch) -> Option<(Tensor<1>, Vec<f32>)> {
+    /// intrinsic signal R_in per agent row (eq. 33–34) and the policy's prediction inputs at
+    /// t (as [`Self::policy_preds`], detached). `None` without opponent reasoning.
+    fn predictor_loss(&self, batch: &Batch) -> Option<(Tensor<1>, Vec<f32>, Tensor<2>)> {
         if !self.cfg.opponent_reasoning {
             return None;
         }
@@ -1119,6 +1120,10 @@ impl Hccl {
             d,
         );
         let vis = tensor2(&p.target_mask, rows, k, d);
+        let policy_input = Tensor::cat(
+            vec![pred.clone().detach().reshape([rows, 4 * k]), vis.clone()],
+            1,
+        );
         let err: Tensor<2> = ((pred - labels) * vis.clone().reshape([rows, k, 1]))
             .powf_scalar(2.0)
             .sum_dim(2)
@@ -1130,19 +1135,26 @@ impl Hccl {
                 .div(vis.clone().sum_dim(1).clamp_min(1.0)),
         );
         let loss = err.sum().div(vis.sum().clamp_min(1.0)).reshape([1]);
-        Some((loss, r_in))
+        Some((loss, r_in, policy_input))
     }
 
     /// Tensors shared by the critic and actor losses, and the actor's stochastic pass at t
     /// (its graph is kept for the actor loss after the critic step). Groups at t come from
     /// that pass's cognition means and groups at t+1 from the target actor's deterministic
     /// pass at t+1, which also gives the bootstrap actions `a'`: one actor pass per side.
-    fn context(&mut self, batch: &Batch, r_in: &[f32], m: &mut Metrics) -> (Ctx, ActorOut) {
+    fn context(
+        &mut self,
+        batch: &Batch,
+        r_in: &[f32],
+        preds: Option<Tensor<2>>,
+        m: &mut Metrics,
+    ) -> (Ctx, ActorOut) {
         let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
         let rows = b * n;
         let d = self.device.clone();
         let acting_pred = self.nets.predictor.valid();
-        let (preds, _) = self.policy_preds(&acting_pred, &batch.obs);
+        // Predictions at t come from the predictor pass of this update (before its step).
+        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs).0);
         let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs);
         let t3 = |v: &[f32], c: usize| {
             Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
@@ -1325,7 +1337,8 @@ impl Hccl {
         let mut m = Metrics::default();
         let pred = self.predictor_loss(batch);
         let r_in = pred.as_ref().map(|p| p.1.clone()).unwrap_or_default();
-        let (ctx, ao) = self.context(batch, &r_in, &mut m);
+        let preds = pred.as_ref().map(|p| p.2.clone());
+        let (ctx, ao) = self.context(batch, &r_in, preds, &mut m);
         let ct = self.critic_terms(&ctx);
         let at = self.actor_terms(&ctx, ao, ct.mu.clone(), ct.logstd.clone());
         LossTerms {
@@ -1350,7 +1363,9 @@ impl Hccl {
         // 1. Predictor φ (its error before the step is the intrinsic signal).
         let t = Instant::now();
         let mut r_in = vec![];
-        if let Some((loss, ri)) = self.predictor_loss(batch) {
+        let mut preds = None;
+        if let Some((loss, ri, policy_input)) = self.predictor_loss(batch) {
+            preds = Some(policy_input);
             m.set("losses/pred", loss.clone().into_scalar::<f32>() as f64);
             m.set(
                 "diag/intrinsic",
@@ -1366,7 +1381,7 @@ impl Hccl {
         self.phase_s[1] += t.elapsed().as_secs_f64();
         // 0. Groups and the shared tensors.
         let t = Instant::now();
-        let (ctx, ao) = self.context(batch, &r_in, &mut m);
+        let (ctx, ao) = self.context(batch, &r_in, preds, &mut m);
         self.phase_s[0] += t.elapsed().as_secs_f64();
         // 2.–3. Critic: TD on r = R_ex ± λ_in R_in, GCD, global reconstruction.
         let t = Instant::now();
