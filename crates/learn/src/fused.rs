@@ -89,15 +89,18 @@ pub fn pair_bilstm_scan(p: Tensor<3>, links: Tensor<3>, w: Tensor<2>) -> Tensor<
 #[inline(always)]
 fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    // Round to nearest by the 1.5·2²³ trick (`round()` is a libm call on baseline x86-64).
+    // Round to nearest by the 1.5·2²³ trick (`round()` is a libm call on baseline x86-64);
+    // the low bits of y then hold n, which gives 2ⁿ by integer ops alone (a float → int
+    // cast would not vectorise: it saturates lane by lane).
     const MAGIC: f32 = 12_582_912.0;
-    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let y = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = y - MAGIC;
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    p * f32::from_bits(y.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23)
 }
 
 #[inline(always)]
