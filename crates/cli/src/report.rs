@@ -329,11 +329,16 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     md.push_str("\n| algo [variant] | seeds | final success, mean ± 95% CI |\n|---|---|---|\n");
     for (algo, xs) in &by_algo {
         let (m, ci) = mean_ci(xs);
+        // One seed has no interval: say so rather than print ± 0.
+        let ci = if xs.len() < 2 {
+            "(one seed, no interval)".to_string()
+        } else {
+            format!("± {:.1}", 100.0 * ci)
+        };
         md.push_str(&format!(
-            "| {algo} | {} | {:.1} % ± {:.1} |\n",
+            "| {algo} | {} | {:.1} % {ci} |\n",
             xs.len(),
-            100.0 * m,
-            100.0 * ci
+            100.0 * m
         ));
     }
     let unfinished: Vec<String> = runs
