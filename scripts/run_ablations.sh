@@ -5,6 +5,7 @@
 #   nearest       assignment = "nearest" (groups by nearest target: "with neighborhoods")
 #   w_round_08    Table 4's reward weights w_round 0.8 / w_succ 0.2 (scenario override)
 #   learned       targets co-trained by MADDPG (--targets learned, Fig. 16)
+#   no_hard       hard_attention = false (every comm link kept)
 # ONLY="no_opponent nearest" picks some; SEED=1 another seed. Then:
 #   roundup report --runs runs/hccl_v2 runs/ablations --out results/hccl_ablations
 set -euo pipefail
@@ -21,6 +22,7 @@ declare -A args=(
   [nearest]="--set assignment=nearest"
   [w_round_08]="--scenario-set reward.w_round=0.8 --scenario-set reward.w_succ=0.2 --scenario-set id=s2-simple-w08-v0"
   [learned]="--targets learned"
+  [no_hard]="--set hard_attention=false"
 )
 names=${ONLY:-"no_opponent nearest w_round_08 learned"}
 running=0
