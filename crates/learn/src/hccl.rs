@@ -375,6 +375,22 @@ impl HcclActor {
         }
     }
 
+    /// A switched-off attention takes no part in any pass (hard: the Bi-LSTM and its head;
+    /// soft: query and key): its parameters are frozen. (Left trainable, the optimiser re-created them as autodiff
+    /// leaves on every update that no backward ever consumed, and burn's graph cleaner
+    /// slowed each update down more and more: 8× after ~75 episodes.)
+    fn frozen_unless(mut self, flags: CommFlags) -> Self {
+        if !flags.hard {
+            self.hard_lstm = self.hard_lstm.no_grad();
+            self.hard_head = self.hard_head.no_grad();
+        }
+        if !flags.soft {
+            self.query = self.query.no_grad();
+            self.key = self.key.no_grad();
+        }
+        self
+    }
+
     /// Sets the hard-attention logit bias to [0, +1] so links start mostly on (spec A22).
     fn with_link_bias(mut self) -> Self {
         let device = self.hard_head.weight.device();
@@ -426,11 +442,11 @@ impl HcclActor {
         };
         // Soft attention (eq. 10) and the message (eq. 11).
         let att = self.query.weight.dims()[1];
-        let q: Tensor<3> = self.query.forward(h2.clone()).reshape([b, n, att]);
-        let kx: Tensor<3> = self.key.forward(h2.clone()).reshape([b, n, att]);
         let v: Tensor<3> = relu(self.value.forward(h2.clone())).reshape([b, n, att]);
         let v_others: Tensor<3> = gather_others(v, &js).reshape([b * n, n - 1, att]);
         let weights = if flags.soft {
+            let q: Tensor<3> = self.query.forward(h2.clone()).reshape([b, n, att]);
+            let kx: Tensor<3> = self.key.forward(h2.clone()).reshape([b, n, att]);
             let scores =
                 off_diagonal(q.matmul(kx.swap_dims(1, 2)), &pairs).div_scalar((att as f64).sqrt());
             let e = links.clone() * scores;
@@ -901,7 +917,10 @@ impl Hccl {
         let mut noise = init_rng.clone();
         noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
         let mut nets = xavier_init(nets, init_rng);
-        nets.actor = nets.actor.with_link_bias();
+        nets.actor = nets.actor.with_link_bias().frozen_unless(CommFlags {
+            hard: cfg.hard_attention,
+            soft: cfg.soft_attention,
+        });
         let target = HcclTargets {
             actor: nets.actor.clone(),
             critic: nets.critic.clone(),
@@ -1532,6 +1551,7 @@ impl Learner for Hccl {
 
     fn load(&mut self, path: &Path) -> Result<()> {
         self.nets = load_module(&self.nets, path)?;
+        self.nets.actor = self.nets.actor.clone().frozen_unless(self.flags());
         self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, 1.0);
         self.target.critic = soft_update(self.target.critic.clone(), &self.nets.critic, 1.0);
         self.acting = self.nets.valid();
@@ -1560,6 +1580,7 @@ impl Learner for Hccl {
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
         let state: HcclState = load_json(&dir.join("learner.json"))?;
         self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
+        self.nets.actor = self.nets.actor.clone().frozen_unless(self.flags());
         self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
         self.actor_optim = load_optim(AdamConfig::new().init(), &dir.join("actor_optim.bpk"))?;
         self.critic_optim = load_optim(AdamConfig::new().init(), &dir.join("critic_optim.bpk"))?;

@@ -507,3 +507,52 @@ fn an_update_logs_every_diagnostic_and_stays_finite() {
         let _ = learner.nets().actor.clone().num_params();
     }
 }
+
+/// Regression: with an attention switched off, its parameters were left trainable; the
+/// optimiser re-created them as autodiff leaves on every update that no backward consumed,
+/// and burn's graph cleaner made each update slower (8× after ~75 episodes with the hard
+/// attention off). They are frozen now, also after a checkpoint is reloaded.
+#[test]
+fn switched_off_attention_is_frozen_so_the_autodiff_graph_does_not_grow() {
+    struct Trainable(usize, usize);
+    impl burn::module::ModuleVisitor for Trainable {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            self.0 += 1;
+            self.1 += p.val().is_require_grad() as usize;
+        }
+    }
+    let count = |l: &Hccl| {
+        let mut t = Trainable(0, 0);
+        burn::module::Module::visit(&l.nets().actor, &mut t);
+        (t.0, t.1)
+    };
+    let (_, full) = env_and_learner(&hccl_cfg());
+    let (all, trainable_full) = count(&full);
+    assert_eq!(
+        all, trainable_full,
+        "everything trains with both attentions on"
+    );
+    for (hard, soft) in [(false, true), (true, false), (false, false)] {
+        let cfg = TrainConfig {
+            hard_attention: hard,
+            soft_attention: soft,
+            ..hccl_cfg()
+        };
+        let (mut env, mut l) = env_and_learner(&cfg);
+        let (_, before) = count(&l);
+        assert!(
+            before < all,
+            "hard {hard} soft {soft}: switched-off parts frozen"
+        );
+        let batch = small_batch(&mut env, 8);
+        l.update(&batch);
+        assert_eq!(count(&l).1, before, "an update keeps them frozen");
+        let dir = std::env::temp_dir().join(format!("roundup_frozen_{hard}_{soft}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        roundup_learn::learner::Learner::save_checkpoint(&l, &dir).unwrap();
+        let (_, mut reloaded) = env_and_learner(&cfg);
+        roundup_learn::learner::Learner::load_checkpoint(&mut reloaded, &dir).unwrap();
+        assert_eq!(count(&reloaded).1, before, "and so does a reload");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
