@@ -469,18 +469,24 @@ fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
     }
 }
 
+/// Runs [`forward`] on flex tensors: the sizes and the full [`Trace`] buffer.
+fn traced_forward(p: &FlexTensor, links: &FlexTensor, w: &FlexTensor) -> (Dims, Vec<f32>) {
+    let (pv, pd) = flex_f32(p);
+    let (lv, ld) = flex_f32(links);
+    let (wv, wd) = flex_f32(w);
+    let d = dims_of(&pd, &ld, &wd);
+    let mut buf = vec![0.0; Trace::len(d)];
+    forward(&pv, &lv, &wv, d, &mut buf);
+    (d, buf)
+}
+
 impl PairBiLstmBackend for Flex {
     fn pair_bilstm_scan(
         p: FloatTensor<Self>,
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (pv, pd) = flex_f32(&p);
-        let (lv, ld) = flex_f32(&links);
-        let (wv, wd) = flex_f32(&w);
-        let d = dims_of(&pd, &ld, &wd);
-        let mut buf = vec![0.0; Trace::len(d)];
-        forward(&pv, &lv, &wv, d, &mut buf);
+        let (d, mut buf) = traced_forward(&p, &links, &w);
         buf.truncate(d.rows() * d.t * 2 * d.l);
         FlexTensor::from_data(TensorData::new(buf, [d.b, d.n, d.t, 2 * d.l]))
     }
@@ -490,12 +496,7 @@ impl PairBiLstmBackend for Flex {
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (pv, pd) = flex_f32(&p);
-        let (lv, ld) = flex_f32(&links);
-        let (wv, wd) = flex_f32(&w);
-        let d = dims_of(&pd, &ld, &wd);
-        let mut buf = vec![0.0; Trace::len(d)];
-        forward(&pv, &lv, &wv, d, &mut buf);
+        let (_, buf) = traced_forward(&p, &links, &w);
         let len = buf.len();
         FlexTensor::from_data(TensorData::new(buf, [len]))
     }
