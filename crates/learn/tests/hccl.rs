@@ -23,17 +23,9 @@ fn values(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
         .collect()
 }
 
-#[test]
-fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
-    let d = cpu_device();
-    let (b, n, h, l) = (3, 5, 8, 6);
-    let lstm = BiLstmConfig::new(2 * h, l, true).init(&d);
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let hv = values(&mut rng, b * n * h);
-    let links: Vec<f32> = (0..b * n * (n - 1))
-        .map(|k| (k % 3 != 0) as u8 as f32)
-        .collect();
-    // The explicit pair sequences [h_i; c_ij h_j], j ≠ i.
+/// The explicit pair sequences `[h_i; c_ij h_j]`, j ≠ i, `[B·N, N−1, 2H]`: the input burn's
+/// `BiLstm` gets in the reference computations.
+fn explicit_pairs(hv: &[f32], links: &[f32], [b, n, h]: [usize; 3], d: &Device) -> Tensor<3> {
     let mut pairs = vec![];
     for bi in 0..b {
         for i in 0..n {
@@ -48,7 +40,20 @@ fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
             }
         }
     }
-    let explicit = Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), &d);
+    Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), d)
+}
+
+#[test]
+fn per_agent_projection_bilstm_equals_burns_bilstm_on_the_pairs() {
+    let d = cpu_device();
+    let (b, n, h, l) = (3, 5, 8, 6);
+    let lstm = BiLstmConfig::new(2 * h, l, true).init(&d);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let hv = values(&mut rng, b * n * h);
+    let links: Vec<f32> = (0..b * n * (n - 1))
+        .map(|k| (k % 3 != 0) as u8 as f32)
+        .collect();
+    let explicit = explicit_pairs(&hv, &links, [b, n, h], &d);
     let (want, _) = lstm.forward(explicit, None);
     let got = pair_bilstm(
         &lstm,
@@ -108,21 +113,7 @@ fn fused_bilstm_gradients_equal_burns_bilstm_and_the_composed_ops() {
     };
     let (out_f, dx_f, gp_f) = run(true);
     let (out_c, dx_c, gp_c) = run(false);
-    let mut pairs = vec![];
-    for bi in 0..b {
-        for i in 0..n {
-            for (s, j) in (0..n).filter(|&j| j != i).enumerate() {
-                let c = links[(bi * n + i) * (n - 1) + s];
-                pairs.extend_from_slice(&hv[(bi * n + i) * h..(bi * n + i + 1) * h]);
-                pairs.extend(
-                    hv[(bi * n + j) * h..(bi * n + j + 1) * h]
-                        .iter()
-                        .map(|x| x * c),
-                );
-            }
-        }
-    }
-    let explicit = Tensor::<3>::from_data(TensorData::new(pairs, [b * n, n - 1, 2 * h]), &d);
+    let explicit = explicit_pairs(&hv, &links, [b, n, h], &d);
     let (want, _) = lstm.forward(explicit, None);
     let gp_burn = GradientsParams::from_grads((want * probe_t()).sum().backward(), &lstm);
     let close = |a: &[f32], b: &[f32], what: &str| {
