@@ -2,6 +2,7 @@
 //! roundup scenario, before and after calibration, and a perception-range sweep).
 
 use anyhow::Result;
+use clap::builder::TypedValueParser;
 use clap::Args;
 use roundup_env::registry;
 
@@ -11,7 +12,7 @@ use crate::simulate::{apply_overrides, play, stats};
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
     /// Episodes per row.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=1_000_000).map(|v| v as usize))]
     pub episodes: usize,
     /// Master seed (episode e of every row uses mix(seed, e)).
     #[arg(long, default_value_t = 0)]

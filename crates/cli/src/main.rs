@@ -61,7 +61,27 @@ fn main() {
         Command::Bench(cmd) => bench::run(&cmd),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        let message = error_message(&e);
+        eprintln!("error: {message}");
+        if std::env::args().any(|a| a == "--json") {
+            println!("{}", serde_json::json!({ "error": message }));
+        }
         std::process::exit(2);
     }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text the message
+/// already contains (library errors often print their source themselves).
+fn error_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            if !message.is_empty() {
+                message.push_str(": ");
+            }
+            message.push_str(&text);
+        }
+    }
+    message
 }

@@ -3,7 +3,7 @@
 //! that rounded a target up, and a legend. The font is bundled (DejaVu Sans), so no system
 //! font lookup happens.
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
@@ -191,7 +191,13 @@ pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Ve
         return Err(anyhow!("the episode record is empty"));
     }
     ensure_font();
-    std::fs::create_dir_all(dir)?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(anyhow!(
+            "--out {}: is a file, not a directory (the figures are written into a directory)",
+            dir.display()
+        ));
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("--out {}", dir.display()))?;
     let last = rec.uav.len() - 1;
     let title = format!(
         "{title} · {} steps · {}",

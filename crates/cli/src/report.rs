@@ -72,20 +72,56 @@ fn find_runs(roots: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 fn load(dir: &Path, metric: &str) -> Result<Run> {
     let (cfg, scenario) = roundup_learn::run::read_run(dir)?;
-    let csv = std::fs::read_to_string(dir.join("metrics.csv"))
-        .with_context(|| format!("{}/metrics.csv", dir.display()))?;
-    let curve = csv
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
+    let path = dir.join("metrics.csv");
+    let csv = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let mut curve = Vec::new();
+    for (i, l) in csv.lines().enumerate().skip(1) {
+        let row = (|| {
             let mut f = l.split(',');
-            let (_, ep, name, v) = (f.next()?, f.next()?, f.next()?, f.next()?);
-            (name == metric).then(|| Some((ep.parse().ok()?, v.parse().ok()?)))?
-        })
-        .collect();
-    let summary = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+            let (step, ep, name, v) = (f.next()?, f.next()?, f.next()?, f.next()?);
+            if f.next().is_some() || name.is_empty() {
+                return None;
+            }
+            step.parse::<u64>().ok()?;
+            Some((name, ep.parse::<f64>().ok()?, v.parse::<f64>().ok()?))
+        })();
+        let Some((name, ep, v)) = row else {
+            bail!(
+                "{}:{}: not a metrics row `env_step,episode,name,value`: {:?}",
+                path.display(),
+                i + 1,
+                l.chars().take(80).collect::<String>()
+            );
+        };
+        if name == metric {
+            curve.push((ep, v));
+        }
+    }
+    let eval_path = dir.join("eval.jsonl");
+    if let Ok(text) = std::fs::read_to_string(&eval_path) {
+        for (i, l) in text.lines().enumerate() {
+            if serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .filter(|v| v.is_object())
+                .is_none()
+            {
+                bail!(
+                    "{}:{}: not a JSON object: {:?}",
+                    eval_path.display(),
+                    i + 1,
+                    l.chars().take(80).collect::<String>()
+                );
+            }
+        }
+    }
+    let summary_path = dir.join("summary.json");
+    let summary = match std::fs::read_to_string(&summary_path) {
+        Ok(t) => Some(
+            serde_json::from_str(&t)
+                .with_context(|| format!("{}: not a run summary", summary_path.display()))?,
+        ),
+        Err(_) => None,
+    };
     Ok(Run {
         dir: dir.to_path_buf(),
         algo: cfg.algo.name().into(),
@@ -98,7 +134,8 @@ fn load(dir: &Path, metric: &str) -> Result<Run> {
 }
 
 /// Keys of a run's config that only say which run it is, not how it learns.
-const BOOKKEEPING: [&str; 8] = [
+const BOOKKEEPING: [&str; 9] = [
+    "max_memory_mib",
     "algo",
     "scenario",
     "seed",

@@ -210,6 +210,28 @@ pub struct RewardConfig {
     pub round_bonus: f64,
     /// R_succ of eq. 40 when all targets are rounded up (20).
     pub success_bonus: f64,
+    /// When R_succ is paid: `all` (eq. 40, the paper: once, at the step the last target is
+    /// rounded up) or `each` (to every UAV at the step each target is rounded up;
+    /// `s2-simple-v1`, see docs/env.md "Reward versions").
+    pub success_on: SuccessOn,
+    /// Weight of the potential-based enclosure shaping (not in the paper; 0 = off): every
+    /// UAV receives `enclose_weight·(shaping_gamma·Φ(s') − Φ(s))`, Φ from
+    /// [`crate::reward::enclosure_quality`].
+    pub enclose_weight: f64,
+    /// The discount γ of that shaping; set it to the learner's γ (0.9) for the
+    /// policy-invariance guarantee.
+    pub shaping_gamma: f64,
+}
+
+/// When the success reward R_succ of eq. 40 is paid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SuccessOn {
+    /// Once, to every UAV, at the step when all targets are rounded up (paper, `-v0`).
+    All,
+    /// To every UAV, at the step each target is rounded up (×2 if two fall in one step),
+    /// so the first capture is not a loss in discounted return (`-v1`).
+    Each,
 }
 
 impl Default for RewardConfig {
@@ -220,6 +242,9 @@ impl Default for RewardConfig {
             collision_penalty: 2.0,
             round_bonus: 10.0,
             success_bonus: 20.0,
+            success_on: SuccessOn::All,
+            enclose_weight: 0.0,
+            shaping_gamma: 0.9,
         }
     }
 }
@@ -301,19 +326,32 @@ impl Default for ScenarioConfig {
     }
 }
 
+/// The largest value accepted for a field: far beyond any plausible world (the arena is
+/// 4 units wide, speeds ~1/step), near enough that no return overflows to `inf`.
+fn upper_bound(field: &str) -> f64 {
+    match field {
+        "world.dt" => 10.0,
+        "world.contact_force" => 1e6,
+        f if f.starts_with("reward.") => 1e6,
+        _ => 1e4,
+    }
+}
+
 fn positive(field: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
+    let hi = upper_bound(field);
+    if v.is_finite() && v > 0.0 && v <= hi {
         Ok(())
     } else {
-        Err(invalid(field, v, "a finite number > 0"))
+        Err(invalid(field, v, &format!("a number > 0 and <= {hi}")))
     }
 }
 
 fn non_negative(field: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
+    let hi = upper_bound(field);
+    if v.is_finite() && (0.0..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(invalid(field, v, "a finite number >= 0"))
+        Err(invalid(field, v, &format!("a number in [0, {hi}]")))
     }
 }
 
@@ -434,9 +472,11 @@ impl ScenarioConfig {
             ("reward.collision_penalty", r.collision_penalty),
             ("reward.round_bonus", r.round_bonus),
             ("reward.success_bonus", r.success_bonus),
+            ("reward.enclose_weight", r.enclose_weight),
         ] {
             non_negative(f, v)?;
         }
+        in_range("reward.shaping_gamma", r.shaping_gamma, 0.0, 1.0)?;
         let s = &self.spawn;
         positive("spawn.half", s.half)?;
         if s.half > w.half_width {

@@ -18,13 +18,13 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ScenarioConfig, TargetStrategy};
+use crate::config::{ScenarioConfig, SuccessOn, TargetStrategy};
 use crate::error::{EnvError, Result};
 use crate::neighbours::Neighbours;
 use crate::physics::{
     action_direction, add_contact_forces, integrate_walled, Bodies, SweepAndPrune,
 };
-use crate::reward::{boundary, Components};
+use crate::reward::{boundary, enclosure_quality, Components};
 use crate::rng::{stream, uniform, NormalStream, Stream};
 use crate::roundup::is_rounded_up;
 use crate::targets::escape_force;
@@ -89,6 +89,9 @@ pub struct RoundupEnv {
     nearest2: Vec<f64>,
     uav_scratch: Vec<[f64; 2]>,
     angle_scratch: Vec<f64>,
+    dist_scratch: Vec<(f64, usize)>,
+    /// Φ of the enclosure shaping at the current state (0 when shaping is off).
+    potential: f64,
 }
 
 impl RoundupEnv {
@@ -138,6 +141,8 @@ impl RoundupEnv {
             captured_mask: vec![false; k],
             uav_scratch: Vec::with_capacity(n),
             angle_scratch: Vec::with_capacity(n),
+            dist_scratch: Vec::with_capacity(n),
+            potential: 0.0,
             cfg,
         })
     }
@@ -162,8 +167,34 @@ impl RoundupEnv {
             .iter_mut()
             .for_each(|c| *c = Components::default());
         self.refresh_neighbours();
+        self.captured_mask.iter_mut().for_each(|c| *c = false);
+        self.potential = self.enclosure_potential();
         self.observe();
         Ok(())
+    }
+
+    /// Φ(s) of the enclosure shaping: −Σ over targets active and not rounded up at this
+    /// step of (1 − enclosure quality); 0 when `reward.enclose_weight` is 0.
+    fn enclosure_potential(&mut self) -> f64 {
+        if self.cfg.reward.enclose_weight == 0.0 {
+            return 0.0;
+        }
+        let n = self.n;
+        let mut phi = 0.0;
+        for j in 0..self.k {
+            if self.active[j] && !self.captured_mask[j] {
+                let q = enclosure_quality(
+                    self.bodies.pos[n + j],
+                    &self.bodies.pos[..n],
+                    self.cfg.roundup.min_uavs,
+                    self.cfg.roundup.radius,
+                    &mut self.dist_scratch,
+                    &mut self.angle_scratch,
+                );
+                phi -= 1.0 - q;
+            }
+        }
+        phi
     }
 
     /// Rejection sampling of the initial positions (spec §4.1.2).
@@ -286,7 +317,7 @@ impl RoundupEnv {
             .iter()
             .zip(&self.captured_mask)
             .all(|(a, c)| !a || *c);
-        self.compute_rewards(all_captured);
+        self.compute_rewards(all_captured, captured_now);
         for j in 0..self.k {
             if self.captured_mask[j] {
                 self.active[j] = false;
@@ -417,7 +448,11 @@ impl RoundupEnv {
     }
 
     /// Phase 5: eqs. 36–41 for every UAV (spec §4.1.3 step 6).
-    fn compute_rewards(&mut self, all_captured: bool) {
+    fn compute_rewards(&mut self, all_captured: bool, captured_now: usize) {
+        let phi_next = self.enclosure_potential();
+        let shape = self.cfg.reward.enclose_weight
+            * (self.cfg.reward.shaping_gamma * phi_next - self.potential);
+        self.potential = phi_next;
         let (n, k, m) = (self.n, self.k, self.m);
         let r = &self.cfg.reward;
         let round_r2 = self.cfg.roundup.radius * self.cfg.roundup.radius;
@@ -462,7 +497,12 @@ impl RoundupEnv {
                 } else {
                     0.0
                 },
-                succ: if all_captured { r.success_bonus } else { 0.0 },
+                succ: match r.success_on {
+                    SuccessOn::All if all_captured => r.success_bonus,
+                    SuccessOn::All => 0.0,
+                    SuccessOn::Each => r.success_bonus * captured_now as f64,
+                },
+                shape,
             };
         }
         // UAV–UAV overlaps (eq. 39): pairs closer than 2·d_u.
@@ -643,6 +683,20 @@ impl RoundupEnv {
                 o[5 + 3 * n + 2 * q] = ((op[1] - p[1]) / l) as f32;
             }
         }
+    }
+
+    /// Changes the targets' perception range from the next step on (a training
+    /// curriculum; the scenario otherwise stays as built).
+    pub fn set_target_perception_range(&mut self, range: f64) -> Result<()> {
+        if !(range.is_finite() && range > 0.0 && range <= 1e6) {
+            return Err(crate::error::invalid(
+                "target.perception_range",
+                range,
+                "a finite number in (0, 1e6]",
+            ));
+        }
+        self.cfg.target.perception_range = range;
+        Ok(())
     }
 
     // ---- accessors -------------------------------------------------------------------

@@ -29,6 +29,6 @@ pub mod scripted;
 pub mod targets;
 
 pub use batch::BatchEnv;
-pub use config::{ScenarioConfig, TargetStrategy};
+pub use config::{ScenarioConfig, SuccessOn, TargetStrategy};
 pub use env::{RoundupEnv, StepOutcome, N_ACTIONS};
 pub use error::{EnvError, Result};

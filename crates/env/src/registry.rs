@@ -1,7 +1,7 @@
 //! Registered scenarios under versioned ids (JaxMARL style). Bump the version suffix
 //! whenever dynamics, observations or rewards of a scenario change.
 
-use crate::config::{ScenarioConfig, TargetStrategy};
+use crate::config::{ScenarioConfig, SuccessOn, TargetStrategy};
 use crate::error::{EnvError, Result};
 use crate::mpe_tag::MpeTagConfig;
 
@@ -16,15 +16,27 @@ pub enum Scenario {
 }
 
 /// Ids and one-line descriptions of every registered scenario.
-pub const SCENARIOS: [(&str, &str); 4] = [
-    ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario."),
-    ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario)."),
-    ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape."),
+pub const SCENARIOS: [(&str, &str); 7] = [
+    ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),
+    ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario), paper reward."),
+    ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape, paper reward."),
+    ("s2-simple-v1", "s2-simple-v0 with R_succ paid at each target's roundup (docs/env.md, reward versions)."),
+    ("s2-complex-v1", "s2-complex-v0 with R_succ paid at each target's roundup."),
+    ("s3-simple-v1", "s3-simple-v0 with R_succ paid at each target's roundup."),
     ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
 ];
 
 /// The scenario registered under `id`.
 pub fn scenario(id: &str) -> Result<Scenario> {
+    // `-v1`: the `-v0` world (same task: dynamics, ranges, roundup test, time limit) with
+    // the success reward paid at every capture.
+    if let Some(base) = id.strip_suffix("-v1") {
+        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v0")) {
+            c.id = id.into();
+            c.reward.success_on = SuccessOn::Each;
+            return Ok(Scenario::Roundup(c));
+        }
+    }
     let base = ScenarioConfig::default();
     let s = match id {
         "s2-simple-v0" => Scenario::Roundup(ScenarioConfig {

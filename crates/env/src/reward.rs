@@ -4,10 +4,11 @@
 //! also returned unweighted, so that learners can re-weight rewards later (Table 4).
 
 /// Number of reward components in [`Components`].
-pub const N_COMPONENTS: usize = 5;
+pub const N_COMPONENTS: usize = 6;
 
 /// Names of the components, in storage order (stable: used in logs and CSV headers).
-pub const COMPONENT_NAMES: [&str; N_COMPONENTS] = ["dist", "coll", "cross", "round", "succ"];
+pub const COMPONENT_NAMES: [&str; N_COMPONENTS] =
+    ["dist", "coll", "cross", "round", "succ", "shape"];
 
 /// The unweighted reward components of one UAV at one step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -20,20 +21,64 @@ pub struct Components {
     pub cross: f64,
     /// Eq. 41: bonus when within r_round of an active target (unweighted).
     pub round: f64,
-    /// Eq. 40: bonus when all targets are rounded up (unweighted, the same for every UAV).
+    /// Eq. 40: bonus when all targets are rounded up (unweighted, the same for every UAV);
+    /// with `success_on = each`, the bonus times the targets rounded up at this step.
     pub succ: f64,
+    /// Potential-based enclosure shaping `w_enc·(γ·Φ(s') − Φ(s))` (not in the paper; 0
+    /// unless `reward.enclose_weight > 0`, see [`enclosure_potential`]). Already weighted.
+    pub shape: f64,
 }
 
 impl Components {
     /// Eq. 36 with weights `w_round` (α) and `w_succ` (β).
     pub fn total(&self, w_round: f64, w_succ: f64) -> f64 {
-        self.dist + self.coll + self.cross + w_round * self.round + w_succ * self.succ
+        self.dist + self.coll + self.cross + w_round * self.round + w_succ * self.succ + self.shape
     }
 
     /// The components as an array in [`COMPONENT_NAMES`] order.
     pub fn to_array(&self) -> [f64; N_COMPONENTS] {
-        [self.dist, self.coll, self.cross, self.round, self.succ]
+        [
+            self.dist, self.coll, self.cross, self.round, self.succ, self.shape,
+        ]
     }
+}
+
+/// The enclosure quality of one active target in [0, 1] from the positions of its
+/// `m` nearest UAVs (`m` = `roundup.min_uavs`): the mean of their *spread* (1 when
+/// the largest bearing gap is that of an even ring, 2π/m; 0 when it is 2π) and their
+/// *closeness* (per UAV 1 within `radius` of the target, falling linearly to 0 at
+/// `4·radius`). The potential Φ(s) = −Σ_active (1 − quality) is 0 when every target is
+/// rounded up, so shaping by `γΦ(s') − Φ(s)` leaves the optimal policies unchanged
+/// (Ng, Harada & Russell 1999) and pays the last step of a capture instead of punishing it.
+pub fn enclosure_quality(
+    target: [f64; 2],
+    uavs: &[[f64; 2]],
+    m: usize,
+    radius: f64,
+    dists: &mut Vec<(f64, usize)>,
+    angles: &mut Vec<f64>,
+) -> f64 {
+    dists.clear();
+    dists.extend(uavs.iter().enumerate().map(|(i, p)| {
+        (
+            ((p[0] - target[0]).powi(2) + (p[1] - target[1]).powi(2)).sqrt(),
+            i,
+        )
+    }));
+    let m = m.min(dists.len()).max(1);
+    dists.select_nth_unstable_by(m - 1, |a, b| a.0.total_cmp(&b.0));
+    let nearest = &dists[..m];
+    let closeness = nearest
+        .iter()
+        .map(|(d, _)| ((4.0 * radius - d) / (3.0 * radius)).clamp(0.0, 1.0))
+        .sum::<f64>()
+        / m as f64;
+    let gap =
+        crate::roundup::largest_bearing_gap(target, nearest.iter().map(|(_, i)| uavs[*i]), angles);
+    let tau = std::f64::consts::TAU;
+    let even = tau / m as f64;
+    let spread = ((tau - gap) / (tau - even)).clamp(0.0, 1.0);
+    0.5 * (spread + closeness)
 }
 
 /// Eq. 38, the boundary-crossing magnitude for one coordinate's absolute value `x`
@@ -62,6 +107,32 @@ mod tests {
     }
 
     #[test]
+    fn enclosure_quality_is_one_for_a_tight_even_ring_and_low_for_one_side() {
+        let (mut d, mut a) = (vec![], vec![]);
+        let ring: Vec<[f64; 2]> = (0..3)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / 3.0;
+                [0.3 * t.cos(), 0.3 * t.sin()]
+            })
+            .collect();
+        let q = enclosure_quality([0.0, 0.0], &ring, 3, 0.5, &mut d, &mut a);
+        assert!((q - 1.0).abs() < 1e-9, "{q}");
+        // Same distance, all on one side: closeness 1, spread small.
+        let side = [[0.3, 0.0], [0.29, 0.05], [0.29, -0.05]];
+        let q_side = enclosure_quality([0.0, 0.0], &side, 3, 0.5, &mut d, &mut a);
+        assert!(q_side < 0.6, "{q_side}");
+        // An even ring far away: spread 1, closeness 0.
+        let far: Vec<[f64; 2]> = ring.iter().map(|p| [p[0] * 10.0, p[1] * 10.0]).collect();
+        let q_far = enclosure_quality([0.0, 0.0], &far, 3, 0.5, &mut d, &mut a);
+        assert!((q_far - 0.5).abs() < 1e-9, "{q_far}");
+        // Extra UAVs further away do not change it (only the m nearest count).
+        let mut more = ring.clone();
+        more.push([3.0, 3.0]);
+        let q_more = enclosure_quality([0.0, 0.0], &more, 3, 0.5, &mut d, &mut a);
+        assert_eq!(q, q_more);
+    }
+
+    #[test]
     fn total_applies_only_the_two_weights() {
         let c = Components {
             dist: -1.0,
@@ -69,7 +140,8 @@ mod tests {
             cross: -0.5,
             round: 10.0,
             succ: 20.0,
+            shape: 0.25,
         };
-        assert!((c.total(0.2, 0.8) - (-3.5 + 2.0 + 16.0)).abs() < 1e-12);
+        assert!((c.total(0.2, 0.8) - (-3.5 + 2.0 + 16.0 + 0.25)).abs() < 1e-12);
     }
 }

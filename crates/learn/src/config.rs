@@ -181,6 +181,16 @@ pub struct TrainConfig {
     pub hard_attention: bool,
     /// HCCL: soft attention on (false: uniform weights over the kept links).
     pub soft_attention: bool,
+    /// Refuse a run whose estimated memory (replay at capacity, networks, optimiser) exceeds
+    /// this many MiB (0 = the memory the machine has available, `MemAvailable`).
+    pub max_memory_mib: u64,
+    /// Curriculum (not in the paper; 0 = off): over the first this many training episodes
+    /// the targets' perception range rises linearly from `curriculum_perception_start` to the
+    /// scenario's value (then stays there). Evaluations always use the full scenario.
+    pub curriculum_episodes: usize,
+    /// Curriculum: the targets' perception range at episode 0 (0.01: they wander and
+    /// never flee).
+    pub curriculum_perception_start: f64,
 }
 
 impl Default for TrainConfig {
@@ -231,6 +241,9 @@ impl Default for TrainConfig {
             assignment: Assignment::Cognition,
             hard_attention: true,
             soft_attention: true,
+            max_memory_mib: 0,
+            curriculum_episodes: 0,
+            curriculum_perception_start: 0.01,
         }
     }
 }
@@ -331,10 +344,29 @@ impl TrainConfig {
         if self.warmup < self.batch_size {
             return Err(bad("warmup", self.warmup, "an integer >= batch_size"));
         }
+        if !(self.curriculum_perception_start.is_finite() && self.curriculum_perception_start > 0.0)
+        {
+            return Err(bad(
+                "curriculum_perception_start",
+                self.curriculum_perception_start,
+                "a finite number > 0",
+            ));
+        }
         if self.buffer_size < self.warmup {
             return Err(bad("buffer_size", self.buffer_size, "an integer >= warmup"));
         }
         Ok(())
+    }
+
+    /// The targets' perception range at training episode `episode` (0-based) under the
+    /// curriculum, given the scenario's `full` value; `full` when the curriculum is off.
+    pub fn curriculum_perception(&self, episode: usize, full: f64) -> f64 {
+        if self.curriculum_episodes == 0 || episode >= self.curriculum_episodes {
+            return full;
+        }
+        let f = episode as f64 / self.curriculum_episodes as f64;
+        let start = self.curriculum_perception_start;
+        start + f * (full - start)
     }
 
     /// ε of the ε-greedy schedule at training episode `episode` (0-based): linear decay.

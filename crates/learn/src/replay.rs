@@ -1,5 +1,8 @@
 //! A FIFO replay buffer of joint transitions with the masks the algorithms need, and seeded
-//! uniform sampling. Storage is flat (structure of arrays), one row per transition.
+//! uniform sampling. Storage is flat (structure of arrays), one row per transition; it grows
+//! as the buffer fills (nothing is allocated up front for rows not yet written), so a
+//! large `buffer_size` costs memory only when it is used ([`ReplayBuffer::bytes_per_row`]
+//! gives the cost a run is checked against before it starts).
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -81,16 +84,23 @@ impl ReplayBuffer {
             n,
             od: obs_dim,
             sd: state_dim,
-            obs: vec![0.0; capacity * n * obs_dim],
-            state: vec![0.0; capacity * state_dim],
-            comm: vec![0; capacity * n * n],
-            actions: vec![0; capacity * n],
-            rewards: vec![0.0; capacity * n],
-            next_obs: vec![0.0; capacity * n * obs_dim],
-            next_state: vec![0.0; capacity * state_dim],
-            next_comm: vec![0; capacity * n * n],
-            terminal: vec![0; capacity],
+            obs: Vec::new(),
+            state: Vec::new(),
+            comm: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            next_obs: Vec::new(),
+            next_state: Vec::new(),
+            next_comm: Vec::new(),
+            terminal: Vec::new(),
         }
+    }
+
+    /// Bytes one stored transition takes for `n` agents with these observation and state
+    /// sizes (the buffer holds at most `capacity` of them).
+    pub fn bytes_per_row(n: usize, obs_dim: usize, state_dim: usize) -> u128 {
+        let (n, od, sd) = (n as u128, obs_dim as u128, state_dim as u128);
+        4 * (2 * n * od + 2 * sd + n) + 2 * n * n + n + 1
     }
 
     /// Number of stored transitions.
@@ -106,15 +116,26 @@ impl ReplayBuffer {
     /// Appends a transition, overwriting the oldest when full.
     pub fn push(&mut self, t: &TransitionRef<'_>) {
         let (i, n, od, sd) = (self.head, self.n, self.od, self.sd);
-        self.obs[i * n * od..(i + 1) * n * od].copy_from_slice(t.obs);
-        self.state[i * sd..(i + 1) * sd].copy_from_slice(t.state);
-        self.comm[i * n * n..(i + 1) * n * n].copy_from_slice(t.comm);
-        self.actions[i * n..(i + 1) * n].copy_from_slice(t.actions);
-        self.rewards[i * n..(i + 1) * n].copy_from_slice(t.rewards);
-        self.next_obs[i * n * od..(i + 1) * n * od].copy_from_slice(t.next_obs);
-        self.next_state[i * sd..(i + 1) * sd].copy_from_slice(t.next_state);
-        self.next_comm[i * n * n..(i + 1) * n * n].copy_from_slice(t.next_comm);
-        self.terminal[i] = t.terminal as u8;
+        // While filling, row `i` is the next one after the stored rows: append it.
+        fn put<T: Copy>(v: &mut Vec<T>, i: usize, row: &[T]) {
+            let w = row.len();
+            if v.len() == i * w {
+                v.extend_from_slice(row);
+            } else {
+                v[i * w..(i + 1) * w].copy_from_slice(row);
+            }
+        }
+        debug_assert_eq!(t.obs.len(), n * od);
+        debug_assert_eq!(t.state.len(), sd);
+        put(&mut self.obs, i, t.obs);
+        put(&mut self.state, i, t.state);
+        put(&mut self.comm, i, t.comm);
+        put(&mut self.actions, i, t.actions);
+        put(&mut self.rewards, i, t.rewards);
+        put(&mut self.next_obs, i, t.next_obs);
+        put(&mut self.next_state, i, t.next_state);
+        put(&mut self.next_comm, i, t.next_comm);
+        put(&mut self.terminal, i, &[t.terminal as u8]);
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -211,16 +232,18 @@ impl ReplayBuffer {
             *h = usize::try_from(u64::from_le_bytes(take(8)?.try_into().ok()?)).ok()?;
         }
         let [capacity, len, head, n, od, sd] = header;
-        if len > capacity || head >= capacity.max(1) {
+        // A buffer still filling has its head right after its rows.
+        if len > capacity || head >= capacity.max(1) || (len < capacity && head != len) {
             return None;
         }
         let mut rb = ReplayBuffer::new(capacity, n, od, sd);
         rb.len = len;
         rb.head = head;
         let mut f32s = |dst: &mut Vec<f32>, w: usize| -> Option<()> {
-            let src = take(len * w * 4)?;
-            for (d, c) in dst.iter_mut().zip(src.chunks_exact(4)) {
-                *d = f32::from_le_bytes(c.try_into().ok()?);
+            let src = take(len.checked_mul(w)?.checked_mul(4)?)?;
+            dst.reserve_exact(len * w);
+            for c in src.chunks_exact(4) {
+                dst.push(f32::from_le_bytes(c.try_into().ok()?));
             }
             Some(())
         };
@@ -230,7 +253,7 @@ impl ReplayBuffer {
         f32s(&mut rb.next_obs, n * od)?;
         f32s(&mut rb.next_state, sd)?;
         let mut u8s = |dst: &mut Vec<u8>, w: usize| -> Option<()> {
-            dst[..len * w].copy_from_slice(take(len * w)?);
+            dst.extend_from_slice(take(len.checked_mul(w)?)?);
             Some(())
         };
         u8s(&mut rb.comm, n * n)?;

@@ -11,8 +11,16 @@
 //! | `checkpoint/` | everything `--resume` needs: weights with parameter ids, target networks, optimiser state, replay buffer, random streams, loop counters, log lengths |
 //! | `summary.json` | the final figures |
 //! | `events.out.tfevents.*` | the same metrics for TensorBoard (`tensorboard --logdir runs/`) |
+//! | `lock` | the pid of the process that trains in it (an exclusive advisory lock while it lives) |
 //!
 //! Small files are written atomically (temporary file, fsync, rename).
+//!
+//! What a run directory guarantees: one process at a time trains in it (a second `train
+//! --resume` is refused with the holder's pid); every checkpoint carries `manifest.json`
+//! with the CRC-32C and length of each of its files, of the model files and of
+//! `config.resolved.toml`/`scenario.resolved.toml`, checked before anything is loaded (a
+//! damaged or edited file is named, never used); a log shorter than its checkpoint
+//! recorded is refused, not padded; and a refused resume changes nothing on disk.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -23,7 +31,7 @@ use roundup_env::ScenarioConfig;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::Metrics;
-use crate::tensorboard::EventWriter;
+use crate::tensorboard::{crc32c, EventWriter};
 use crate::trainer::{EvalResult, RunSummary};
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
@@ -71,6 +79,151 @@ pub fn checkpoint_dir(run: &Path) -> Option<PathBuf> {
 /// The file written last into a checkpoint: its presence marks the checkpoint complete.
 pub const CHECKPOINT_COMPLETE: &str = "trainer.json";
 
+/// The checksums of a checkpoint, written into it after its files.
+pub const MANIFEST: &str = "manifest.json";
+
+/// Files of the run directory itself that a checkpoint's manifest covers (when present).
+const RUN_FILES: [&str; 4] = [
+    "config.resolved.toml",
+    "scenario.resolved.toml",
+    "model.safetensors",
+    "model_targets.safetensors",
+];
+
+/// One file's length and CRC-32C.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FileSum {
+    /// Bytes.
+    pub len: u64,
+    /// CRC-32C of the bytes.
+    pub crc32c: u32,
+}
+
+/// `manifest.json`: path (relative to the run directory) → checksum.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// Every covered file.
+    pub files: std::collections::BTreeMap<String, FileSum>,
+}
+
+fn file_sum(path: &Path) -> Result<FileSum> {
+    let bytes = std::fs::read(path).map_err(io(path))?;
+    Ok(FileSum {
+        len: bytes.len() as u64,
+        crc32c: crc32c(&bytes),
+    })
+}
+
+fn bad_run(path: &Path, detail: String) -> LearnError {
+    LearnError::BadRun {
+        path: path.display().to_string(),
+        detail,
+    }
+}
+
+impl Manifest {
+    /// Reads the manifest of checkpoint `ck` (a directory inside `run`).
+    pub fn read(run: &Path, ck: &Path) -> Result<Manifest> {
+        let p = ck.join(MANIFEST);
+        let text = std::fs::read_to_string(&p).map_err(|e| {
+            bad_run(
+                run,
+                format!(
+                    "{}: {e} (a checkpoint without checksums cannot be trusted; it predates them or was damaged)",
+                    p.display()
+                ),
+            )
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| bad_run(run, format!("{}: not a manifest: {e}", p.display())))
+    }
+
+    /// Checks the files of the manifest whose relative path satisfies `which`, the
+    /// checkpoint's own files read from `ck` (it may be `checkpoint.old/`); the error names
+    /// the first damaged or missing file.
+    pub fn verify(&self, run: &Path, ck: &Path, which: impl Fn(&str) -> bool) -> Result<()> {
+        for (rel, want) in self.files.iter().filter(|(r, _)| which(r)) {
+            let p = match rel.strip_prefix("checkpoint/") {
+                Some(inner) => ck.join(inner),
+                None => run.join(rel),
+            };
+            let got = file_sum(&p)
+                .map_err(|_| bad_run(run, format!("{rel} is missing (the checkpoint lists it)")))?;
+            if &got != want {
+                return Err(bad_run(
+                    run,
+                    format!(
+                        "{rel} is damaged or was changed after the checkpoint: {} bytes, CRC-32C {:08x}; the manifest recorded {} bytes, {:08x}",
+                        got.len, got.crc32c, want.len, want.crc32c
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Records (or replaces) the checksum of `rel` in the manifest file of checkpoint `ck`
+    /// (a deliberate change, e.g. the config of an extended run).
+    pub fn update_entry(run: &Path, ck: &Path, rel: &str) -> Result<()> {
+        let mut m = Manifest::read(run, ck)?;
+        m.files.insert(rel.to_string(), file_sum(&run.join(rel))?);
+        write_atomic(
+            &ck.join(MANIFEST),
+            serde_json::to_string_pretty(&m)
+                .unwrap_or_default()
+                .as_bytes(),
+        )
+    }
+}
+
+/// Holds the exclusive lock of a run directory while it lives.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// Takes the lock of run directory `dir` or says which process holds it.
+    pub fn acquire(dir: &Path) -> Result<RunLock> {
+        let p = dir.join("lock");
+        let f = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&p)
+            .map_err(io(&p))?;
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let holder = std::fs::read_to_string(&p).unwrap_or_default();
+                let holder = holder.trim();
+                return Err(bad_run(
+                    dir,
+                    format!(
+                        "in use by another roundup process (pid {}); wait for it to end or stop it",
+                        if holder.is_empty() { "unknown" } else { holder }
+                    ),
+                ));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io(&p)(e)),
+        }
+        Ok(RunLock { _file: f, path: p })
+    }
+
+    /// Writes this process's pid into the lock file (done once the run is sure to go on,
+    /// so that a refused resume leaves the file as it was).
+    pub fn claim(&mut self) -> Result<()> {
+        use std::io::Seek;
+        let p = &self.path;
+        self._file.set_len(0).map_err(io(p))?;
+        self._file.rewind().map_err(io(p))?;
+        writeln!(self._file, "{}", std::process::id()).map_err(io(p))?;
+        self._file.sync_all().map_err(io(p))
+    }
+}
+
 fn sync_dir(dir: &Path) -> Result<()> {
     for entry in std::fs::read_dir(dir).map_err(io(dir))? {
         let p = entry.map_err(io(dir))?.path();
@@ -82,6 +235,7 @@ fn sync_dir(dir: &Path) -> Result<()> {
 /// An open run directory.
 pub struct RunDir {
     path: PathBuf,
+    _lock: RunLock,
     metrics: BufWriter<File>,
     eval: BufWriter<File>,
     events: EventWriter,
@@ -118,6 +272,8 @@ impl RunDir {
             k += 1;
         }
         std::fs::create_dir_all(&path).map_err(io(&path))?;
+        let mut lock = RunLock::acquire(&path)?;
+        lock.claim()?;
         write_atomic(
             &path.join("config.resolved.toml"),
             cfg.to_toml_string().as_bytes(),
@@ -160,14 +316,44 @@ impl RunDir {
         let events = EventWriter::create(&path).map_err(io(&path))?;
         Ok(Self {
             path,
+            _lock: lock,
             metrics,
             eval,
             events,
         })
     }
 
-    /// Reopens an existing run directory to continue it, cutting its logs back to `lengths`.
-    pub fn reopen(path: &Path, lengths: &LogLengths) -> Result<Self> {
+    /// Checks that the logs are at least as long as a checkpoint recorded (a shorter one
+    /// means the run directory is inconsistent: it is refused, never padded).
+    pub fn check_logs(path: &Path, lengths: &LogLengths) -> Result<()> {
+        for (name, want) in [
+            ("metrics.csv", lengths.metrics),
+            ("eval.jsonl", lengths.eval),
+            (lengths.events_file.as_str(), lengths.events),
+        ] {
+            let p = path.join(name);
+            let have = std::fs::metadata(&p)
+                .map_err(|e| bad_run(path, format!("{name}: {e}")))?
+                .len();
+            if have < want {
+                return Err(bad_run(
+                    path,
+                    format!(
+                        "{name} is {have} bytes, {} fewer than the checkpoint recorded ({want}): the logs were cut or replaced, so the run cannot be continued consistently",
+                        want - have
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Reopens an existing run directory to continue it, cutting its logs back to `lengths`
+    /// (checked first with [`Self::check_logs`]); `lock` is the directory's lock, taken by
+    /// the caller before it read anything.
+    pub fn reopen(path: &Path, lengths: &LogLengths, mut lock: RunLock) -> Result<Self> {
+        Self::check_logs(path, lengths)?;
+        lock.claim()?;
         let cut = |name: &str, len: u64| -> Result<BufWriter<File>> {
             let p = path.join(name);
             let f = OpenOptions::new().write(true).open(&p).map_err(io(&p))?;
@@ -187,6 +373,7 @@ impl RunDir {
         }
         Ok(Self {
             path: path.to_path_buf(),
+            _lock: lock,
             metrics,
             eval,
             events,
@@ -230,6 +417,36 @@ impl RunDir {
                 detail: format!("checkpoint written without {CHECKPOINT_COMPLETE}"),
             });
         }
+        // The manifest: every file of the checkpoint, as it will be named after the swap,
+        // and the run's configs and model files.
+        let mut manifest = Manifest::default();
+        let mut stack = vec![partial.clone()];
+        while let Some(d) = stack.pop() {
+            for entry in std::fs::read_dir(&d).map_err(io(&d))? {
+                let p = entry.map_err(io(&d))?.path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.file_name().is_some_and(|f| f != MANIFEST) {
+                    let rel = p.strip_prefix(&partial).unwrap_or(&p);
+                    let rel = Path::new("checkpoint").join(rel);
+                    manifest
+                        .files
+                        .insert(rel.to_string_lossy().replace('\\', "/"), file_sum(&p)?);
+                }
+            }
+        }
+        for name in RUN_FILES {
+            let p = self.path.join(name);
+            if p.exists() {
+                manifest.files.insert(name.to_string(), file_sum(&p)?);
+            }
+        }
+        write_atomic(
+            &partial.join(MANIFEST),
+            serde_json::to_string_pretty(&manifest)
+                .unwrap_or_default()
+                .as_bytes(),
+        )?;
         sync_dir(&partial)?;
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(io(&old))?;

@@ -27,7 +27,10 @@ use crate::error::{LearnError, Result};
 use crate::learner::{build, load_json, save_json, Learner};
 use crate::metrics::Metrics;
 use crate::replay::{Batch, ReplayBuffer, TransitionRef};
-use crate::run::{checkpoint_dir, read_run, write_atomic, LogLengths, RunDir, CHECKPOINT_COMPLETE};
+use crate::run::{
+    checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
+    CHECKPOINT_COMPLETE,
+};
 
 /// Evaluation episodes use seeds `mix(EVAL_SEED, e)`, the same for every run and algorithm,
 /// and disjoint in practice from training seeds.
@@ -246,6 +249,11 @@ pub fn load_trained(
     Option<Box<dyn Learner>>,
 )> {
     let (cfg, scenario) = read_run(run_dir)?;
+    // The model files and configs must be those the last checkpoint recorded.
+    if let Some(ck) = checkpoint_dir(run_dir) {
+        Manifest::read(run_dir, &ck)?
+            .verify(run_dir, &ck, |rel| !rel.starts_with("checkpoint/"))?;
+    }
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
     learner.load(&run_dir.join("model.safetensors"))?;
@@ -257,6 +265,77 @@ pub fn load_trained(
         None
     };
     Ok((cfg, scenario, learner, targets))
+}
+
+/// The memory a run of `cfg` on `env` is estimated to need, in bytes: the replay buffers at
+/// capacity (UAVs, and targets when learned) and a generous bound for the networks, their
+/// target copies, gradients, Adam moments and a minibatch's activations.
+pub fn estimated_memory(cfg: &TrainConfig, env: &RoundupEnv) -> u128 {
+    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    let mut replay = cfg.buffer_size as u128 * ReplayBuffer::bytes_per_row(n, od, sd);
+    if cfg.targets == TargetMode::Learned {
+        replay += cfg.buffer_size as u128
+            * ReplayBuffer::bytes_per_row(env.n_targets(), env.target_obs_dim(), sd);
+    }
+    let h = [
+        cfg.hidden,
+        cfg.critic_hidden,
+        cfg.qmix_hyper,
+        cfg.qmix_embed,
+        cfg.ncc_cognition_dim,
+        cfg.hccl_attention_dim,
+        cfg.hccl_lstm_hidden * 2,
+        cfg.hccl_gat_dim,
+    ]
+    .into_iter()
+    .max()
+    .unwrap_or(1) as u128;
+    // The widest input any network reads: the state with every agent's observation and action.
+    let width = (sd + n * (od + roundup_env::N_ACTIONS) + 4 * h as usize) as u128;
+    let params = 8 * (width * h + h * h);
+    // Parameters, target copy, gradient, two Adam moments, spares for autodiff: 8 copies.
+    let nets = 8 * 4 * params;
+    let activations = 16 * 4 * cfg.batch_size as u128 * n as u128 * (width + h);
+    replay + nets + activations
+}
+
+/// Bytes of memory available to a new run: `max_memory_mib`, or `MemAvailable` of
+/// /proc/meminfo (`None` where neither is known: no check).
+fn memory_limit(cfg: &TrainConfig) -> Option<u128> {
+    if cfg.max_memory_mib > 0 {
+        return Some(cfg.max_memory_mib as u128 * 1024 * 1024);
+    }
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Refuses, before anything is allocated, a run that cannot fit in memory.
+pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
+    let env = RoundupEnv::new(scenario.clone())?;
+    let need = estimated_memory(cfg, &env);
+    if let Some(limit) = memory_limit(cfg) {
+        if need > limit {
+            let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
+            return Err(LearnError::InvalidConfig {
+                field: "buffer_size / hidden / scenario size".into(),
+                value: format!(
+                    "an estimated {:.1} GiB (replay of {} transitions of {} bytes, networks of width up to {})",
+                    gib(need),
+                    cfg.buffer_size,
+                    ReplayBuffer::bytes_per_row(env.n_uavs(), env.obs_dim(), env.state_dim()),
+                    [cfg.hidden, cfg.critic_hidden].into_iter().max().unwrap_or(0),
+                ),
+                allowed: format!(
+                    "at most {:.1} GiB ({}); lower buffer_size or hidden, or raise max_memory_mib",
+                    gib(limit),
+                    if cfg.max_memory_mib > 0 { "max_memory_mib" } else { "the memory available on this machine" }
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
@@ -274,6 +353,7 @@ pub fn train(
 ) -> Result<RunSummary> {
     cfg.validate()?;
     let scenario = &scenario_for(cfg, scenario);
+    check_memory(cfg, scenario)?;
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let learner = build(
@@ -313,11 +393,20 @@ pub fn resume(
     device: &Device,
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<RunSummary> {
-    let (mut cfg, scenario) = read_run(run_dir)?;
     let bad = |detail: String| LearnError::BadRun {
         path: run_dir.display().to_string(),
         detail,
     };
+    if !run_dir.join("config.resolved.toml").is_file() {
+        return Err(bad(
+            "not a run directory (no config.resolved.toml); pass a directory made by `roundup train`"
+                .into(),
+        ));
+    }
+    // Nothing on disk changes until the checkpoint is loaded and verified: the lock first
+    // (its pid is written only by RunDir::reopen), then checksums, then the loads.
+    let lock = RunLock::acquire(run_dir)?;
+    let (mut cfg, scenario) = read_run(run_dir)?;
     let ck = checkpoint_dir(run_dir).ok_or_else(|| {
         bad(format!(
             "no checkpoint to resume from (one is written every checkpoint_every = {} episodes); \
@@ -325,6 +414,9 @@ pub fn resume(
             cfg.checkpoint_every
         ))
     })?;
+    let manifest = Manifest::read(run_dir, &ck)?;
+    // The checkpoint's files and the configs; the model files are only the portable copy.
+    manifest.verify(run_dir, &ck, |rel| !rel.starts_with("model"))?;
     let state: LoopState = load_json(&ck.join(CHECKPOINT_COMPLETE))?;
     if let Some(e) = episodes {
         cfg.episodes = e;
@@ -335,12 +427,6 @@ pub fn resume(
             "already trained for {} episodes; pass --episodes with more than that to extend it",
             state.episodes_done
         )));
-    }
-    if episodes.is_some() {
-        write_atomic(
-            &run_dir.join("config.resolved.toml"),
-            cfg.to_toml_string().as_bytes(),
-        )?;
     }
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
@@ -376,7 +462,16 @@ pub fn resume(
     } else {
         None
     };
-    let run = RunDir::reopen(run_dir, &state.logs)?;
+    RunDir::check_logs(run_dir, &state.logs)?;
+    // Verified and loaded: from here on the run directory may change.
+    if episodes.is_some() {
+        write_atomic(
+            &run_dir.join("config.resolved.toml"),
+            cfg.to_toml_string().as_bytes(),
+        )?;
+        Manifest::update_entry(run_dir, &ck, "config.resolved.toml")?;
+    }
+    let run = RunDir::reopen(run_dir, &state.logs, lock)?;
     run_loop(
         &cfg, &scenario, run, env, learner, buffer, targets, state, progress,
     )
@@ -438,7 +533,11 @@ fn run_loop(
     let mut actions = vec![0u8; n];
     let (mut obs, mut st, mut comm) = (vec![0f32; n * od], vec![0f32; sd], vec![0u8; n * n]);
     let steps_before = state.env_steps;
+    let full_perception = scenario.target.perception_range;
     for episode in state.episodes_done..cfg.episodes {
+        if cfg.curriculum_episodes > 0 {
+            env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
+        }
         env.reset(mix_seed(cfg.seed, episode as u64))?;
         let eps = cfg.epsilon(episode);
         let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
@@ -525,6 +624,10 @@ fn run_loop(
         );
         m.set("charts/success_rate", rate);
         m.set("charts/epsilon", eps);
+        m.set(
+            "charts/target_perception",
+            env.config().target.perception_range,
+        );
         m.set("charts/sps", sps);
         for (name, v) in roundup_env::reward::COMPONENT_NAMES.iter().zip(comps) {
             m.set(component_metric(name), v);
@@ -600,6 +703,7 @@ fn component_metric(name: &str) -> &'static str {
         "coll" => "rewards/coll",
         "cross" => "rewards/cross",
         "round" => "rewards/round",
+        "shape" => "rewards/shape",
         _ => "rewards/succ",
     }
 }
