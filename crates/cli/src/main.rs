@@ -3,6 +3,7 @@
 
 mod bench;
 mod calibrate;
+mod imitate;
 mod render;
 mod render_run;
 mod report;
@@ -34,6 +35,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Greedy evaluation of a trained run.
     Eval(train::EvalArgs),
+    /// Behaviour cloning / DAgger of the heuristic team from the UAVs' own observations.
+    Imitate(imitate::ImitateArgs),
     /// One greedy episode of a trained run: trajectory PNG/SVG/GIF and cognition heat maps.
     Render(render_run::RenderArgs),
     /// Success-rate curves of runs (mean and 95% CI across seeds of one algorithm).
@@ -57,6 +60,7 @@ fn main() {
         Command::Plot(args) => report::run_plot(&args),
         Command::Report(args) => report::run_report(&args),
         Command::Eval(args) => train::run_eval(&args),
+        Command::Imitate(args) => imitate::run(&args),
         Command::Render(args) => render_run::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };

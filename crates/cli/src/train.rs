@@ -60,6 +60,14 @@ pub struct EvalArgs {
     /// Greedy evaluation episodes (fixed evaluation seeds).
     #[arg(long, default_value_t = 200)]
     pub episodes: usize,
+    /// Evaluate on this scenario (id or `.toml`) instead of the run's own; it must have the
+    /// run's dimensions (UAVs, targets, obstacles: the networks' input sizes).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Override a key of the evaluation scenario, e.g. `--scenario-set target.max_speed=1.0`
+    /// (repeatable).
+    #[arg(long = "scenario-set", value_name = "KEY=VALUE")]
+    pub scenario_overrides: Vec<String>,
     /// Finish with one JSON line: success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
@@ -181,9 +189,32 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be >= 1");
     }
-    let (_, scenario, learner, targets) = load_trained(&a.run, &device())?;
+    let (_, trained_on, learner, targets) = load_trained(&a.run, &device())?;
+    let mut scenario = match &a.scenario {
+        Some(id) => registry::roundup_scenario(id)?,
+        None => trained_on.clone(),
+    };
+    if targets.is_some() {
+        scenario.target.strategy = roundup_env::TargetStrategy::External;
+    }
+    let scenario = crate::simulate::apply_overrides(scenario, &a.scenario_overrides)?;
+    let dims = |s: &roundup_env::ScenarioConfig| (s.uavs, s.targets, s.obstacles);
+    if dims(&scenario) != dims(&trained_on) {
+        bail!(
+            "--scenario {}: {} UAVs, {} targets, {} obstacles, but the run was trained on {} with {} UAVs, {} targets, {} obstacles (the networks' input sizes): evaluate on a scenario of the same dimensions",
+            scenario.id,
+            scenario.uavs,
+            scenario.targets,
+            scenario.obstacles,
+            trained_on.id,
+            trained_on.uavs,
+            trained_on.targets,
+            trained_on.obstacles
+        );
+    }
     let ev = evaluate_with(learner.as_ref(), targets.as_deref(), &scenario, a.episodes)?;
     println!("run           {}", a.run.display());
+    println!("scenario      {}", scenario.id);
     println!("success_rate  {:.3}", ev.success_rate);
     println!(
         "mean_steps    {}",
@@ -195,7 +226,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return})
         );
     }
     Ok(())

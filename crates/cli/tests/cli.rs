@@ -317,3 +317,62 @@ fn train_scenario_overrides_reach_the_run_and_bad_keys_are_named() {
     );
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn a_second_process_cannot_resume_a_run_that_is_still_training() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-lock-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roundup"))
+        .args(["train", "--algo", "vdn", "--episodes", "100000", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start training");
+    let pid = child.id().to_string();
+    let started = std::time::Instant::now();
+    let dir = loop {
+        let found = std::fs::read_dir(&out).ok().and_then(|mut d| d.next());
+        if let Some(Ok(e)) = found {
+            let lock = std::fs::read_to_string(e.path().join("lock")).unwrap_or_default();
+            if lock.trim() == pid {
+                break e.path();
+            }
+        }
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "the training process never locked its run directory"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let second = Command::new(env!("CARGO_BIN_EXE_roundup"))
+        .args(["train", "--resume"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("in use by another roundup process") && err.contains(&pid),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn json_errors_are_one_object_on_stdout_and_do_not_repeat_themselves() {
+    let out = roundup(&["eval", "--run", "/nonexistent/run", "--json"]);
+    assert_eq!(out.status.code(), Some(2));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    let msg = v["error"].as_str().unwrap();
+    assert!(msg.contains("/nonexistent/run"), "{msg}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.matches("No such file or directory").count(),
+        1,
+        "{stderr}"
+    );
+}

@@ -15,6 +15,8 @@
 //!   extension for flex, with its backward).
 //! * [`partition`]: balanced partitions of the UAVs into subtask groups.
 //! * [`learner`]: the interface the training loop drives.
+//! * [`imitate`]: behaviour cloning / DAgger of the scripted heuristic from the UAVs'
+//!   observations (does the observation suffice?).
 //! * [`trainer`]: the training loop, evaluation and the run directory.
 #![warn(missing_docs)]
 
@@ -23,6 +25,7 @@ pub mod config;
 pub mod error;
 pub mod fused;
 pub mod hccl;
+pub mod imitate;
 pub mod learner;
 pub mod maddpg;
 pub mod metrics;

@@ -248,12 +248,12 @@ pub fn load_trained(
     Box<dyn Learner>,
     Option<Box<dyn Learner>>,
 )> {
-    let (cfg, scenario) = read_run(run_dir)?;
     // The model files and configs must be those the last checkpoint recorded.
     if let Some(ck) = checkpoint_dir(run_dir) {
         Manifest::read(run_dir, &ck)?
             .verify(run_dir, &ck, |rel| !rel.starts_with("checkpoint/"))?;
     }
+    let (cfg, scenario) = read_run(run_dir)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
     learner.load(&run_dir.join("model.safetensors"))?;
@@ -406,17 +406,19 @@ pub fn resume(
     // Nothing on disk changes until the checkpoint is loaded and verified: the lock first
     // (its pid is written only by RunDir::reopen), then checksums, then the loads.
     let lock = RunLock::acquire(run_dir)?;
-    let (mut cfg, scenario) = read_run(run_dir)?;
     let ck = checkpoint_dir(run_dir).ok_or_else(|| {
+        let every = read_run(run_dir)
+            .map(|(c, _)| c.checkpoint_every.to_string())
+            .unwrap_or_else(|_| "?".into());
         bad(format!(
-            "no checkpoint to resume from (one is written every checkpoint_every = {} episodes); \
-             start the run again",
-            cfg.checkpoint_every
+            "no checkpoint to resume from (one is written every checkpoint_every = {every} episodes); \
+             start the run again"
         ))
     })?;
     let manifest = Manifest::read(run_dir, &ck)?;
     // The checkpoint's files and the configs; the model files are only the portable copy.
     manifest.verify(run_dir, &ck, |rel| !rel.starts_with("model"))?;
+    let (mut cfg, scenario) = read_run(run_dir)?;
     let state: LoopState = load_json(&ck.join(CHECKPOINT_COMPLETE))?;
     if let Some(e) = episodes {
         cfg.episodes = e;

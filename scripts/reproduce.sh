@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Table 3, Fig. 15 and Fig. 16 of the paper from real runs (issue 9, part 2), as one
+# resumable campaign: finished runs are skipped, killed ones resumed from their checkpoint
+# (scripts/run_job.sh), LANES (2) jobs at a time, one thread each. Re-run it after an
+# interruption; at the end it regenerates results/table3.{md,json,png} and the other tables.
+#
+#   scripts/reproduce.sh                 # everything below, in this order
+#   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios regime
+#   DRY=1 scripts/reproduce.sh           # print the job list only
+#
+# The campaign runs one frozen copy of the binary (runs/campaign/bin/roundup, REFRESH_BIN=1
+# to replace it), so a rebuild while it goes does not mix builds.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=${OUT:-runs/campaign}
+episodes=${EPISODES:-2000}
+parts=${PARTS:-"table3 v0 scenarios regime"}
+scenario=${SCENARIO:-s2-simple-v1}
+cargo build --release -q -p roundup
+mkdir -p "$root/bin"
+[ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
+# The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
+# docs/hccl.md and the paired check of the `regime` part).
+regime() {
+  case $1 in
+    maddpg|ncc_vdn) echo "--set train_every=4" ;;
+    hccl) echo "--set train_every=8" ;;
+    *) echo "" ;;
+  esac
+}
+jobs=()
+add() { jobs+=("$*"); }  # OUT_DIR ALGO SEED ARGS...
+for part in $parts; do
+  case $part in
+    table3)
+      for seed in 0 1 2 3 4; do
+        for algo in vdn hccl idqn qmix commnet ncc_vdn maddpg; do
+          add "$root/table3/$algo" "$algo" "$seed" --scenario "$scenario" $(regime "$algo")
+        done
+      done ;;
+    v0)
+      for seed in 0 1 2; do
+        for algo in vdn hccl; do
+          add "$root/v0/$algo" "$algo" "$seed" --scenario s2-simple-v0 $(regime "$algo")
+        done
+      done ;;
+    scenarios)
+      for s in s2-complex-v1 s3-simple-v1; do
+        for seed in 0 1 2; do
+          for algo in vdn hccl; do
+            add "$root/$s/$algo" "$algo" "$seed" --scenario "$s" $(regime "$algo")
+          done
+        done
+      done ;;
+    regime)
+      for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
+      for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done ;;
+    *) echo "unknown part $part (table3 v0 scenarios regime)"; exit 2 ;;
+  esac
+done
+echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
+if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
+printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
+  out=$0 algo=$1 seed=$2; shift 3
+  scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" --episodes '"$episodes"' "$@"
+' | awk -v total="${#jobs[@]}" '/^(done|skip|FAILED)/ {k++} {printf "[%d/%d] %s\n", k, total, $0; fflush()}'
+bin=$root/bin/roundup
+report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
+mkdir -p results
+report "$root/table3" results/table3
+report "$root/v0" results/table3_v0
+report "$root/s2-complex-v1" results/table3_s2_complex
+report "$root/s3-simple-v1" results/table3_s3
+report "$root/regime" results/regime
