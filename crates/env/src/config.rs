@@ -337,12 +337,25 @@ fn upper_bound(field: &str) -> f64 {
     }
 }
 
+/// A value as a message shows it: huge or tiny numbers in exponent form.
+fn shown(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e7 || v.abs() < 1e-4) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
 fn positive(field: &str, v: f64) -> Result<()> {
     let hi = upper_bound(field);
     if v.is_finite() && v > 0.0 && v <= hi {
         Ok(())
     } else {
-        Err(invalid(field, v, &format!("a number > 0 and <= {hi}")))
+        Err(invalid(
+            field,
+            shown(v),
+            &format!("a number > 0 and <= {hi}"),
+        ))
     }
 }
 
@@ -351,7 +364,11 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && (0.0..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(invalid(field, v, &format!("a number in [0, {hi}]")))
+        Err(invalid(
+            field,
+            shown(v),
+            &format!("a number >= 0 and <= {hi}"),
+        ))
     }
 }
 

@@ -861,6 +861,7 @@ impl RoundupEnv {
         self.bodies.vel[n..n + k].copy_from_slice(target_vel);
         self.bodies.pos[n + k..].copy_from_slice(obstacle_pos);
         self.refresh_neighbours();
+        self.potential = self.enclosure_potential();
         self.observe();
         Ok(())
     }

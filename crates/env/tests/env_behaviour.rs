@@ -317,3 +317,103 @@ fn learned_target_rewards_follow_the_spec_formula() {
         r[1]
     );
 }
+
+/// Three UAVs in a tight ring around target 0 (at `q`), the other three far away.
+fn ring_scene(c: ScenarioConfig) -> RoundupEnv {
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    let q = [0.5, 0.5];
+    let mut uavs: Vec<[f64; 2]> = (0..3)
+        .map(|m| {
+            let a = std::f64::consts::TAU * m as f64 / 3.0;
+            [q[0] + 0.3 * a.cos(), q[1] + 0.3 * a.sin()]
+        })
+        .collect();
+    uavs.extend([[-1.5, -1.5], [-1.0, -1.5], [-1.5, -1.0]]);
+    env.set_kinematics(
+        &uavs,
+        &[[0.0; 2]; 6],
+        &[q, [-1.5, 1.5]],
+        &[[0.0; 2]; 2],
+        &[[1.5, -0.5], [-0.3, -0.2]],
+    )
+    .unwrap();
+    env
+}
+
+#[test]
+fn v1_pays_the_success_bonus_at_the_first_capture_and_v0_does_not() {
+    for (id, succ) in [("s2-simple-v0", 0.0), ("s2-simple-v1", 20.0)] {
+        let mut c = roundup_scenario(id).unwrap();
+        c.uav.noise_std = 0.0;
+        c.target.strategy = roundup_env::TargetStrategy::External;
+        let mut env = ring_scene(c);
+        let out = env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+        assert_eq!(out.captured_now, 1, "{id}");
+        assert!(!out.terminal, "{id}: one target is left");
+        assert!(
+            env.components().iter().all(|c| c.succ == succ),
+            "{id}: succ {:?}",
+            env.components()[0]
+        );
+    }
+}
+
+#[test]
+fn v1_keeps_the_v0_task_and_changes_only_when_success_is_paid() {
+    for base in ["s2-simple", "s2-complex", "s3-simple"] {
+        let v0 = roundup_scenario(&format!("{base}-v0")).unwrap();
+        let mut v1 = roundup_scenario(&format!("{base}-v1")).unwrap();
+        assert_eq!(v1.reward.success_on, roundup_env::SuccessOn::Each);
+        v1.reward.success_on = v0.reward.success_on;
+        v1.id = v0.id.clone();
+        assert_eq!(v0, v1, "{base}: only success_on differs");
+    }
+}
+
+#[test]
+fn enclosure_shaping_rewards_a_capture_and_is_zero_when_off() {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    let mut off = ring_scene(c.clone());
+    off.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    assert!(off.components().iter().all(|c| c.shape == 0.0));
+    c.reward.enclose_weight = 10.0;
+    let mut on = ring_scene(c);
+    on.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    // Target 0 (quality ~1) is rounded up, so its term of Φ goes from ~0 to 0; target 1
+    // (three UAVs far away) keeps its term: the shaping is γΦ' − Φ = (γ − 1)·Φ_1 > 0.
+    let shape = on.components()[0].shape;
+    assert!(shape > 0.0, "{shape}");
+    assert!(
+        on.components().iter().all(|c| c.shape == shape),
+        "the same for every UAV"
+    );
+    // Everything else is unchanged.
+    for (a, b) in off.components().iter().zip(on.components()) {
+        assert_eq!(
+            (a.dist, a.coll, a.round, a.succ),
+            (b.dist, b.coll, b.round, b.succ)
+        );
+    }
+}
+
+#[test]
+fn physical_values_beyond_their_bounds_are_rejected_by_name() {
+    for (field, set) in [
+        (
+            "uav.accel",
+            (|c: &mut ScenarioConfig| c.uav.accel = 1e308) as fn(&mut ScenarioConfig),
+        ),
+        ("world.dt", |c| c.world.dt = 1e308),
+        ("world.contact_force", |c| c.world.contact_force = 1e308),
+        ("world.half_width", |c| c.world.half_width = 1e308),
+        ("reward.success_bonus", |c| c.reward.success_bonus = 1e308),
+    ] {
+        let mut c = s2();
+        set(&mut c);
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains(field) && msg.contains("<="), "{field}: {msg}");
+    }
+}

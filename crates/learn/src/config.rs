@@ -181,6 +181,14 @@ pub struct TrainConfig {
     pub hard_attention: bool,
     /// HCCL: soft attention on (false: uniform weights over the kept links).
     pub soft_attention: bool,
+    /// Teacher episodes (not in the paper; 0 = off): every this many training episodes one
+    /// is played by the scripted heuristic team instead of the learner; its transitions go
+    /// to the replay like any other (the learners are off-policy), so successful roundups
+    /// are in the data from the start. Their outcomes are logged as `charts/teacher`, and
+    /// they are left out of `charts/success_rate`. Evaluations are the learner's alone.
+    pub teacher_every: usize,
+    /// Teacher episodes stop after this many training episodes (0 = never).
+    pub teacher_until: usize,
     /// Refuse a run whose estimated memory (replay at capacity, networks, optimiser) exceeds
     /// this many MiB (0 = the memory the machine has available, `MemAvailable`).
     pub max_memory_mib: u64,
@@ -241,6 +249,8 @@ impl Default for TrainConfig {
             assignment: Assignment::Cognition,
             hard_attention: true,
             soft_attention: true,
+            teacher_every: 0,
+            teacher_until: 0,
             max_memory_mib: 0,
             curriculum_episodes: 0,
             curriculum_perception_start: 0.01,
@@ -352,10 +362,24 @@ impl TrainConfig {
                 "a finite number > 0",
             ));
         }
+        if self.teacher_every > 0 && self.targets == TargetMode::Learned {
+            return Err(bad(
+                "teacher_every",
+                self.teacher_every,
+                "0 with learned targets (the teacher plays against scripted targets)",
+            ));
+        }
         if self.buffer_size < self.warmup {
             return Err(bad("buffer_size", self.buffer_size, "an integer >= warmup"));
         }
         Ok(())
+    }
+
+    /// Whether training episode `episode` (0-based) is played by the teacher.
+    pub fn is_teacher_episode(&self, episode: usize) -> bool {
+        self.teacher_every > 0
+            && episode % self.teacher_every == 0
+            && (self.teacher_until == 0 || episode < self.teacher_until)
     }
 
     /// The targets' perception range at training episode `episode` (0-based) under the

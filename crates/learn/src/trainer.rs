@@ -536,18 +536,27 @@ fn run_loop(
     let (mut obs, mut st, mut comm) = (vec![0f32; n * od], vec![0f32; sd], vec![0u8; n * n]);
     let steps_before = state.env_steps;
     let full_perception = scenario.target.perception_range;
+    let mut teacher = roundup_env::scripted::HeuristicTeam::new();
     for episode in state.episodes_done..cfg.episodes {
         if cfg.curriculum_episodes > 0 {
             env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
         }
         env.reset(mix_seed(cfg.seed, episode as u64))?;
+        let teaching = cfg.is_teacher_episode(episode);
+        if teaching {
+            roundup_env::scripted::Team::reset(&mut teacher, &env);
+        }
         let eps = cfg.epsilon(episode);
         let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
         let success = loop {
             obs.copy_from_slice(env.obs());
             st.copy_from_slice(env.state());
             comm.copy_from_slice(env.comm());
-            learner.act(&obs, &comm, eps, &mut explore, &mut actions);
+            if teaching {
+                roundup_env::scripted::Team::act(&mut teacher, &env, &mut actions);
+            } else {
+                learner.act(&obs, &comm, eps, &mut explore, &mut actions);
+            }
             let out = match targets.as_mut() {
                 Some(t) => {
                     t.obs.copy_from_slice(env.target_obs());
@@ -610,16 +619,21 @@ fn run_loop(
         };
         learner.end_episode(episode + 1);
         state.episodes_done = episode + 1;
-        if state.recent.len() == 100 {
-            state.recent.pop_front();
+        if !teaching {
+            if state.recent.len() == 100 {
+                state.recent.pop_front();
+            }
+            state.recent.push_back(success);
         }
-        state.recent.push_back(success);
         let rate = success_rate(&state.recent);
         let sps = (state.env_steps - steps_before) as f64 / t0.elapsed().as_secs_f64();
         let mut m = state.last_update.clone();
         m.set("charts/episode_return", ret);
         m.set("charts/episode_steps", env.t() as f64);
         m.set("charts/success", success as u8 as f64);
+        if cfg.teacher_every > 0 {
+            m.set("charts/teacher", teaching as u8 as f64);
+        }
         m.set(
             "charts/targets_captured",
             env.active().iter().filter(|a| !**a).count() as f64,

@@ -154,7 +154,10 @@ fn a_flipped_byte_in_any_checkpointed_file_is_named_and_changes_nothing() {
                 .unwrap_err()
                 .to_string()
         };
-        assert!(err.contains(rel.as_str()) && err.contains("damaged"), "{rel}: {err}");
+        assert!(
+            err.contains(rel.as_str()) && err.contains("damaged"),
+            "{rel}: {err}"
+        );
         assert_eq!(snapshot(&dir), before, "{rel}: the refusal changed the run");
         std::fs::write(&p, orig).unwrap();
     }
@@ -195,7 +198,10 @@ fn extending_a_run_records_the_new_config_in_the_manifest() {
 fn the_memory_estimate_refuses_before_allocating() {
     let root = root("memory");
     let (mut cfg, scenario) = tiny(Algo::Vdn, 2);
-    for (key, value) in [("buffer_size", 100_000_000_000usize), ("hidden", 1_000_000_000)] {
+    for (key, value) in [
+        ("buffer_size", 100_000_000_000usize),
+        ("hidden", 1_000_000_000),
+    ] {
         let mut c = cfg.clone();
         match key {
             "buffer_size" => c.buffer_size = value,
@@ -204,7 +210,10 @@ fn the_memory_estimate_refuses_before_allocating() {
         let msg = train(&c, &scenario, &root, "test", &cpu_device(), &mut go)
             .unwrap_err()
             .to_string();
-        assert!(msg.contains("estimated") && msg.contains("GiB"), "{key}: {msg}");
+        assert!(
+            msg.contains("estimated") && msg.contains("GiB"),
+            "{key}: {msg}"
+        );
         assert!(!root.exists(), "{key}: no run directory is left behind");
     }
     // An explicit limit applies too.

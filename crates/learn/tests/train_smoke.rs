@@ -104,3 +104,56 @@ fn shipped_algo_configs_parse() {
         );
     }
 }
+
+/// The value of metric `name` at every episode of a run, in order.
+fn series(csv: &str, name: &str) -> Vec<f64> {
+    csv.lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.len() == 4 && f[2] == name).then(|| f[3].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn curriculum_and_teacher_episodes_follow_their_schedules() {
+    let root = std::env::temp_dir().join(format!("roundup-schedule-{}", std::process::id()));
+    let mut scenario = roundup_scenario("s2-simple-v1").unwrap();
+    scenario.max_steps = 20;
+    let cfg = TrainConfig {
+        algo: Algo::Vdn,
+        episodes: 6,
+        warmup: 40,
+        batch_size: 16,
+        buffer_size: 1000,
+        eval_every: 3,
+        eval_episodes: 1,
+        final_eval_episodes: 1,
+        checkpoint_every: 3,
+        curriculum_episodes: 4,
+        curriculum_perception_start: 0.1,
+        teacher_every: 2,
+        teacher_until: 4,
+        ..Default::default()
+    };
+    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap();
+    let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+    let perception = series(&csv, "charts/target_perception");
+    let want = [0.1, 0.2, 0.3, 0.4, 0.5, 0.5];
+    assert_eq!(perception.len(), 6);
+    for (p, w) in perception.iter().zip(want) {
+        assert!((p - w).abs() < 1e-12, "{perception:?}");
+    }
+    assert_eq!(
+        series(&csv, "charts/teacher"),
+        [1.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        "episodes 0 and 2 are the teacher's, none from episode 4 on"
+    );
+    // The evaluation scenario is the full task: the run directory records perception 0.5.
+    let scen = std::fs::read_to_string(s.run_dir.join("scenario.resolved.toml")).unwrap();
+    assert!(scen.contains("perception_range = 0.5"), "{scen}");
+    let _ = std::fs::remove_dir_all(root);
+}
