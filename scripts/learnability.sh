@@ -37,6 +37,6 @@ for v in "${variants[@]}"; do
   for s in $seeds; do jobs+=("$name $s $args"); done
 done
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-1}" -L 1 bash -c '
-  name=$0 seed=$1; shift 2
+  name=$0 seed=$1; shift 1
   scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" --episodes '"$episodes"' "$@"
 '

@@ -61,7 +61,7 @@ done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
-  out=$0 algo=$1 seed=$2; shift 3
+  out=$0 algo=$1 seed=$2; shift 2
   scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" --episodes '"$episodes"' "$@"
 ' | awk -v total="${#jobs[@]}" '/^(done|skip|FAILED)/ {k++} {printf "[%d/%d] %s\n", k, total, $0; fflush()}'
 bin=$root/bin/roundup

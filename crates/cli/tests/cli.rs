@@ -376,3 +376,96 @@ fn json_errors_are_one_object_on_stdout_and_do_not_repeat_themselves() {
         "{stderr}"
     );
 }
+
+/// A finished one-episode IDQN run under `out`; returns its directory.
+fn tiny_run(out: &std::path::Path) -> String {
+    let out_s = out.to_string_lossy().to_string();
+    let t = roundup(&[
+        "train",
+        "--algo",
+        "idqn",
+        "--episodes",
+        "1",
+        "--out",
+        &out_s,
+        "--set",
+        "warmup=50",
+        "--set",
+        "batch_size=8",
+        "--set",
+        "final_eval_episodes=1",
+        "--json",
+    ]);
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let text = String::from_utf8_lossy(&t.stdout);
+    let s: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    s["run_dir"].as_str().unwrap().to_string()
+}
+
+#[test]
+fn report_names_the_file_and_line_of_a_damaged_log_and_render_refuses_a_file_as_out() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-damaged-{}", std::process::id()));
+    let dir = tiny_run(&out);
+    // render --out on an existing file: refused with the path, nothing overwritten.
+    let file = out.join("not-a-dir.txt");
+    std::fs::write(&file, "keep").unwrap();
+    let r = roundup(&["render", "--run", &dir, "--out", &file.to_string_lossy()]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("not-a-dir.txt") && err.contains("not a directory"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    // A metrics line damaged in the middle: report names file and line.
+    let metrics = std::path::Path::new(&dir).join("metrics.csv");
+    let text = std::fs::read_to_string(&metrics).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[3] = "\0\0\0\0";
+    std::fs::write(&metrics, lines.join("\n") + "\n").unwrap();
+    let prefix = out.join("report");
+    let r = roundup(&["report", "--runs", &dir, "--out", &prefix.to_string_lossy()]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("metrics.csv:4"), "{err}");
+    let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
+fn calibrate_refuses_zero_episodes() {
+    let r = roundup(&["calibrate", "--episodes", "0"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--episodes"));
+}
+
+#[test]
+fn eval_on_another_scenario_of_other_dimensions_is_a_clear_error() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-evalscn-{}", std::process::id()));
+    let dir = tiny_run(&out);
+    let ok = roundup(&[
+        "eval",
+        "--run",
+        &dir,
+        "--scenario",
+        "s2-complex-v1",
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&ok.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(v["scenario"], "s2-complex-v1");
+    let bad = roundup(&["eval", "--run", &dir, "--scenario", "s3-simple-v1"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("9 UAVs") && err.contains("same dimensions"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(out);
+}
