@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
 
 use crate::config::{Algo, TrainConfig};
-use crate::learner::build;
 use crate::nn::{tensor2, xavier_init, Mlp};
+use crate::registry::build;
 use crate::replay::Batch;
 
 fn randn(noise: &mut NormalStream, len: usize) -> Vec<f32> {

@@ -26,7 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{LearnError, Result};
 use crate::nn::{tensor2, to_vec, with_ids, xavier_init, Mlp};
-use crate::trainer::{EvalResult, EVAL_SEED};
+use crate::run::EvalResult;
+use crate::trainer::EVAL_SEED;
 
 /// Settings of an imitation run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -14,7 +14,8 @@
 //! * [`fused`]: the fused Bi-LSTM recurrence of HCCL's hard attention (a burn backend
 //!   extension for flex, with its backward).
 //! * [`partition`]: balanced partitions of the UAVs into subtask groups.
-//! * [`learner`]: the interface the training loop drives.
+//! * [`learner`]: the interface the training loop drives; [`registry`]: the one place an
+//!   algorithm is registered; [`persist`]: saving, loading and the checkpoint layout.
 //! * [`imitate`]: behaviour cloning / DAgger of the scripted heuristic from the UAVs'
 //!   observations (does the observation suffice?).
 //! * [`trainer`]: the training loop, evaluation and the run directory.
@@ -31,7 +32,9 @@ pub mod maddpg;
 pub mod metrics;
 pub mod nn;
 pub mod partition;
+pub mod persist;
 pub mod q_learning;
+pub mod registry;
 pub mod replay;
 pub mod run;
 pub mod tensorboard;

@@ -21,15 +21,13 @@ use roundup_env::rng::RngState;
 
 use crate::config::TrainConfig;
 use crate::error::Result;
-use crate::learner::{
-    load_json, load_module, load_optim, load_pack, save_json, save_module, save_optim, save_pack,
-    Learner,
-};
+use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
     clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
     with_ids, xavier_init, Mlp,
 };
+use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
 const A: usize = roundup_env::N_ACTIONS;
@@ -245,24 +243,28 @@ impl Learner for Maddpg {
         Ok(())
     }
     fn save_checkpoint(&self, dir: &Path) -> Result<()> {
-        save_pack(&self.nets, &dir.join("nets.bpk"))?;
-        save_pack(&self.target, &dir.join("target.bpk"))?;
-        save_optim(&self.actor_optim, &dir.join("actor_optim.bpk"))?;
-        save_optim(&self.critic_optim, &dir.join("critic_optim.bpk"))?;
-        save_json(
-            &MaddpgState {
-                updates: self.updates,
-                noise: RngState::capture(&self.noise),
-            },
-            &dir.join("learner.json"),
-        )
+        let state = MaddpgState {
+            updates: self.updates,
+            noise: RngState::capture(&self.noise),
+        };
+        let optims = [
+            ("actor_optim", &self.actor_optim),
+            ("critic_optim", &self.critic_optim),
+        ];
+        save_learner_checkpoint(dir, &self.nets, &self.target, &optims, &state)
     }
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
-        let state: MaddpgState = load_json(&dir.join("learner.json"))?;
-        self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
-        self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
-        self.actor_optim = load_optim(AdamConfig::new().init(), &dir.join("actor_optim.bpk"))?;
-        self.critic_optim = load_optim(AdamConfig::new().init(), &dir.join("critic_optim.bpk"))?;
+        let (nets, target, optims, state): (_, _, _, MaddpgState) = load_learner_checkpoint(
+            dir,
+            &self.nets,
+            &self.target,
+            &["actor_optim", "critic_optim"],
+        )?;
+        self.nets = nets;
+        self.target = target.no_grad();
+        let mut optims = optims;
+        let mut next = || optims.next().expect("one optimiser per name");
+        (self.actor_optim, self.critic_optim) = (next(), next());
         self.acting = self.nets.actor.valid();
         self.updates = state.updates;
         self.noise = state.noise.restore();

@@ -21,12 +21,10 @@ use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
 
 use crate::config::{Algo, TrainConfig};
-use crate::learner::{
-    load_json, load_module, load_optim, load_pack, save_json, save_module, save_optim, save_pack,
-    Learner,
-};
+use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, with_ids, xavier_init, Mlp};
+use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
 /// QMIX mixer (pymarl `QMixer`, `hypernet_layers = 2`): state-conditioned non-negative
@@ -501,22 +499,24 @@ impl Learner for QLearner {
         Ok(())
     }
     fn save_checkpoint(&self, dir: &std::path::Path) -> crate::error::Result<()> {
-        save_pack(&self.nets, &dir.join("nets.bpk"))?;
-        save_pack(&self.target, &dir.join("target.bpk"))?;
-        save_optim(&self.optim, &dir.join("optim.bpk"))?;
-        save_json(
-            &QLearnerState {
-                updates: self.updates,
-                noise: self.noise.capture(),
-            },
-            &dir.join("learner.json"),
+        let state = QLearnerState {
+            updates: self.updates,
+            noise: self.noise.capture(),
+        };
+        save_learner_checkpoint(
+            dir,
+            &self.nets,
+            &self.target,
+            &[("optim", &self.optim)],
+            &state,
         )
     }
     fn load_checkpoint(&mut self, dir: &std::path::Path) -> crate::error::Result<()> {
-        let state: QLearnerState = load_json(&dir.join("learner.json"))?;
-        self.nets = load_pack(&self.nets, &dir.join("nets.bpk"))?;
-        self.target = load_pack(&self.target, &dir.join("target.bpk"))?.no_grad();
-        self.optim = load_optim(AdamConfig::new().init(), &dir.join("optim.bpk"))?;
+        let (nets, target, mut optims, state): (_, _, _, QLearnerState) =
+            load_learner_checkpoint(dir, &self.nets, &self.target, &["optim"])?;
+        self.nets = nets;
+        self.target = target.no_grad();
+        self.optim = optims.next().expect("one optimiser per name");
         self.acting = self.nets.valid();
         self.updates = state.updates;
         self.noise = NormalStream::restore(&state.noise);

@@ -27,29 +27,57 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use roundup_env::ScenarioConfig;
+use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::Metrics;
+pub use crate::persist::write_atomic;
 use crate::tensorboard::{crc32c, EventWriter};
-use crate::trainer::{EvalResult, RunSummary};
+
+/// Result of a greedy evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Episodes played.
+    pub episodes: usize,
+    /// Fraction with every target rounded up.
+    pub success_rate: f64,
+    /// Mean steps over successful episodes (NaN, serialised as null, if none).
+    pub mean_steps: Option<f64>,
+    /// Mean over episodes of the summed mean-per-UAV reward.
+    pub mean_return: f64,
+}
+
+/// What a finished run reports (also written to `summary.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Algorithm name.
+    pub algo: String,
+    /// Scenario id.
+    pub scenario: String,
+    /// Master seed.
+    pub seed: u64,
+    /// Training episodes.
+    pub episodes: usize,
+    /// Final greedy evaluation.
+    pub final_eval: EvalResult,
+    /// Training success rate over the last 100 episodes.
+    pub train_success_last100: f64,
+    /// Environment steps taken in training.
+    pub env_steps: u64,
+    /// Gradient updates taken.
+    pub updates: u64,
+    /// Wall-clock seconds of the whole run (training and evaluations).
+    pub wall_s: f64,
+    /// The run directory.
+    pub run_dir: PathBuf,
+}
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
     move |source| LearnError::Io {
         path: path.display().to_string(),
         source,
     }
-}
-
-/// Writes `bytes` to `path` atomically: a sibling temporary file, fsync, then rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    {
-        let mut f = File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-    }
-    std::fs::rename(&tmp, path).map_err(io(path))
 }
 
 /// How long each log file was when a checkpoint was taken: a resumed run cuts them back to

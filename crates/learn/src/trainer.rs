@@ -13,7 +13,7 @@
 
 use std::collections::VecDeque;
 use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use burn::prelude::*;
@@ -24,55 +24,20 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
-use crate::learner::{build, load_json, save_json, Learner};
+use crate::learner::Learner;
 use crate::metrics::Metrics;
+use crate::persist::{load_json, save_json};
+use crate::registry::{build, build_target_learner};
 use crate::replay::{Batch, ReplayBuffer, TransitionRef};
 use crate::run::{
     checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
     CHECKPOINT_COMPLETE,
 };
+pub use crate::run::{EvalResult, RunSummary};
 
 /// Evaluation episodes use seeds `mix(EVAL_SEED, e)`, the same for every run and algorithm,
 /// and disjoint in practice from training seeds.
 pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
-
-/// Result of a greedy evaluation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EvalResult {
-    /// Episodes played.
-    pub episodes: usize,
-    /// Fraction with every target rounded up.
-    pub success_rate: f64,
-    /// Mean steps over successful episodes (NaN, serialised as null, if none).
-    pub mean_steps: Option<f64>,
-    /// Mean over episodes of the summed mean-per-UAV reward.
-    pub mean_return: f64,
-}
-
-/// What a finished run reports (also written to `summary.json`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunSummary {
-    /// Algorithm name.
-    pub algo: String,
-    /// Scenario id.
-    pub scenario: String,
-    /// Master seed.
-    pub seed: u64,
-    /// Training episodes.
-    pub episodes: usize,
-    /// Final greedy evaluation.
-    pub final_eval: EvalResult,
-    /// Training success rate over the last 100 episodes.
-    pub train_success_last100: f64,
-    /// Environment steps taken in training.
-    pub env_steps: u64,
-    /// Gradient updates taken.
-    pub updates: u64,
-    /// Wall-clock seconds of the whole run (training and evaluations).
-    pub wall_s: f64,
-    /// The run directory.
-    pub run_dir: PathBuf,
-}
 
 /// Progress reported after every training episode (for a progress bar; the library prints
 /// nothing itself).
@@ -184,30 +149,6 @@ struct TargetSide {
     no_comm: Vec<u8>,
     state: Vec<f32>,
     batch: Batch,
-}
-
-/// The training config of the target learner: MADDPG with the run's common settings.
-fn target_config(cfg: &TrainConfig) -> TrainConfig {
-    TrainConfig {
-        algo: crate::config::Algo::Maddpg,
-        ..cfg.clone()
-    }
-}
-
-/// The MADDPG learner of the K targets (observations `target_obs`, the global state).
-pub fn build_target_learner(
-    cfg: &TrainConfig,
-    env: &RoundupEnv,
-    device: &Device,
-) -> Box<dyn Learner> {
-    Box::new(crate::maddpg::Maddpg::new(
-        &target_config(cfg),
-        env.n_targets(),
-        env.target_obs_dim(),
-        env.state_dim(),
-        device,
-        stream(mix_seed(cfg.seed, 6), Stream::Policy),
-    ))
 }
 
 impl TargetSide {
@@ -397,14 +338,21 @@ pub fn resume(
         path: run_dir.display().to_string(),
         detail,
     };
+    if !run_dir.is_dir() {
+        return Err(bad("no such directory".into()));
+    }
+    // Nothing on disk changes until the checkpoint is loaded and verified: the lock first
+    // (its pid is written only by RunDir::reopen), then checksums, then the loads.
     if !run_dir.join("config.resolved.toml").is_file() {
+        // A directory another process is still creating holds its lock already.
+        if run_dir.join("lock").exists() {
+            drop(RunLock::acquire(run_dir)?);
+        }
         return Err(bad(
             "not a run directory (no config.resolved.toml); pass a directory made by `roundup train`"
                 .into(),
         ));
     }
-    // Nothing on disk changes until the checkpoint is loaded and verified: the lock first
-    // (its pid is written only by RunDir::reopen), then checksums, then the loads.
     let lock = RunLock::acquire(run_dir)?;
     let ck = checkpoint_dir(run_dir).ok_or_else(|| {
         let every = read_run(run_dir)

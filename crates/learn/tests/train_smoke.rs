@@ -2,7 +2,7 @@
 //! metrics use the stable names, and reloaded weights reproduce the final evaluation.
 
 use roundup_env::registry::roundup_scenario;
-use roundup_learn::learner::build;
+use roundup_learn::registry::build;
 use roundup_learn::run::read_run;
 use roundup_learn::trainer::{evaluate, train};
 use roundup_learn::{cpu_device, Algo, TrainConfig};

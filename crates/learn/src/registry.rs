@@ -1,0 +1,52 @@
+//! The one place an algorithm is registered (as `roundup_env::registry` is for scenarios):
+//! the learner of each [`Algo`] and the learner of co-trained targets. See docs/learn.md,
+//! "Adding an algorithm".
+
+use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::{mix_seed, stream, Stream};
+use roundup_env::RoundupEnv;
+
+use crate::config::{Algo, TrainConfig};
+use crate::learner::Learner;
+use crate::maddpg::Maddpg;
+use crate::q_learning::QLearner;
+use crate::Device;
+
+/// Builds the learner of `cfg.algo` for the environment's sizes.
+pub fn build(
+    cfg: &TrainConfig,
+    env: &RoundupEnv,
+    device: &Device,
+    init_rng: ChaCha8Rng,
+) -> Box<dyn Learner> {
+    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    match cfg.algo {
+        Algo::Maddpg => Box::new(Maddpg::new(cfg, n, od, sd, device, init_rng)),
+        Algo::Hccl => Box::new(crate::hccl::Hccl::new(cfg, env, device, init_rng)),
+        _ => Box::new(QLearner::new(cfg, n, od, sd, device, init_rng)),
+    }
+}
+
+/// The training config of the target learner: MADDPG with the run's common settings.
+fn target_config(cfg: &TrainConfig) -> TrainConfig {
+    TrainConfig {
+        algo: Algo::Maddpg,
+        ..cfg.clone()
+    }
+}
+
+/// The MADDPG learner of the K targets (observations `target_obs`, the global state).
+pub fn build_target_learner(
+    cfg: &TrainConfig,
+    env: &RoundupEnv,
+    device: &Device,
+) -> Box<dyn Learner> {
+    Box::new(Maddpg::new(
+        &target_config(cfg),
+        env.n_targets(),
+        env.target_obs_dim(),
+        env.state_dim(),
+        device,
+        stream(mix_seed(cfg.seed, 6), Stream::Policy),
+    ))
+}
