@@ -13,8 +13,6 @@ use roundup_env::rng::{mix_seed, stream, Stream};
 use roundup_env::BatchEnv;
 use std::time::Instant;
 
-use crate::simulate::apply_overrides;
-
 /// Benchmarks.
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -131,7 +129,7 @@ fn time_loop(seconds: f64, mut step: impl FnMut(usize) -> Result<()>) -> Result<
 
 fn bench_env(a: &EnvBench) -> Result<()> {
     check(a.envs, a.seconds)?;
-    let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
+    let cfg = registry::roundup_scenario(&a.scenario)?.with_overrides(&a.overrides)?;
     let pool = action_pool(a.envs * cfg.uavs);
     let mut rates = vec![];
     for parallel in [false, true] {

@@ -6,7 +6,7 @@ use clap::builder::TypedValueParser;
 use clap::Args;
 use roundup_env::registry;
 
-use crate::simulate::{apply_overrides, play, stats};
+use crate::simulate::{play, stats};
 
 /// Arguments of `roundup calibrate`.
 #[derive(Args, Debug)]
@@ -27,7 +27,7 @@ fn row(
     a: &CalibrateArgs,
 ) -> Result<String> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let cfg = apply_overrides(registry::roundup_scenario(scenario)?, &sets)?;
+    let cfg = registry::roundup_scenario(scenario)?.with_overrides(&sets)?;
     let s = stats(&play(&cfg, policy, a.episodes, a.seed)?);
     let steps = if s.mean_steps.is_nan() {
         "–".to_string()

@@ -40,10 +40,8 @@ pub struct ImitateArgs {
 
 /// Runs `roundup imitate`.
 pub fn run(a: &ImitateArgs) -> Result<()> {
-    let scenario = crate::simulate::apply_overrides(
-        registry::roundup_scenario(&a.scenario)?,
-        &a.scenario_overrides,
-    )?;
+    let scenario =
+        registry::roundup_scenario(&a.scenario)?.with_overrides(&a.scenario_overrides)?;
     let cfg = ImitateConfig {
         seed: a.seed,
         dagger_iters: a.dagger_iters,

@@ -3,7 +3,6 @@
 use anyhow::{bail, Result};
 use clap::Args;
 use rayon::prelude::*;
-use roundup_env::config::apply_toml_overrides;
 use roundup_env::record::EpisodeRecord;
 use roundup_env::registry::{self, Scenario, SCENARIOS};
 use roundup_env::rng::mix_seed;
@@ -34,15 +33,6 @@ pub struct SimulateArgs {
     /// Finish with one JSON line: scenario, policy, episodes, success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
-}
-
-/// Applies `key=value` overrides (dotted keys) to a scenario, re-validating the result.
-pub fn apply_overrides(cfg: ScenarioConfig, overrides: &[String]) -> Result<ScenarioConfig> {
-    if overrides.is_empty() {
-        return Ok(cfg);
-    }
-    let text = apply_toml_overrides(&cfg.to_toml_string(), overrides)?;
-    Ok(ScenarioConfig::from_toml_str(&text)?)
 }
 
 /// Summary statistics of a set of episodes.
@@ -101,7 +91,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be >= 1");
     }
-    let cfg = apply_overrides(registry::roundup_scenario(&a.scenario)?, &a.overrides)?;
+    let cfg = registry::roundup_scenario(&a.scenario)?.with_overrides(&a.overrides)?;
     let t0 = std::time::Instant::now();
     let eps = play(&cfg, &a.policy, a.episodes, a.seed)?;
     let s = stats(&eps);

@@ -138,10 +138,8 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         };
     }
     let cfg = cfg.with_overrides(&a.overrides)?;
-    let scenario = crate::simulate::apply_overrides(
-        registry::roundup_scenario(&cfg.scenario)?,
-        &a.scenario_overrides,
-    )?;
+    let scenario =
+        registry::roundup_scenario(&cfg.scenario)?.with_overrides(&a.scenario_overrides)?;
     let command_line = std::env::args().collect::<Vec<_>>().join(" ");
     let bar = progress_bar(cfg.episodes);
     let summary = train(
@@ -197,7 +195,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if targets.is_some() {
         scenario.target.strategy = roundup_env::TargetStrategy::External;
     }
-    let scenario = crate::simulate::apply_overrides(scenario, &a.scenario_overrides)?;
+    let scenario = scenario.with_overrides(&a.scenario_overrides)?;
     let dims = |s: &roundup_env::ScenarioConfig| (s.uavs, s.targets, s.obstacles);
     if dims(&scenario) != dims(&trained_on) {
         bail!(

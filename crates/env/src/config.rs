@@ -389,6 +389,15 @@ impl ScenarioConfig {
         Ok(cfg)
     }
 
+    /// A copy with `key=value` overrides applied (dotted keys reach nested sections, e.g.
+    /// `target.perception_range=0.6`), validated; unknown keys are named in the error.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Self> {
+        if overrides.is_empty() {
+            return Ok(self.clone());
+        }
+        Self::from_toml_str(&apply_toml_overrides(&self.to_toml_string(), overrides)?)
+    }
+
     /// The scenario as TOML text (round-trips through [`Self::from_toml_str`]).
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a ScenarioConfig always serialises")

@@ -239,9 +239,20 @@ pub struct QNets {
     pub mixer: Option<QMixer>,
 }
 
+/// How the agents' chosen values make the value that is trained (EPyMARL's mixer slot).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mixer {
+    /// No mixer: one TD error per agent on its own reward (IDQN, CommNet).
+    None,
+    /// VDN: `Q_tot = Σ_i Q_i` on the team reward `Σ_i R_i` (VDN, NCC-VDN).
+    Sum,
+    /// QMIX: the monotonic hypernetwork mixer on the global state, team reward.
+    Qmix,
+}
+
 /// The value-based learner (see the module doc).
 pub struct QLearner {
-    algo: Algo,
+    mixer: Mixer,
     cfg: TrainConfig,
     n: usize,
     obs_dim: usize,
@@ -264,9 +275,11 @@ fn comm_tensor(comm: &[f32], b: usize, n: usize, device: &Device) -> Tensor<3> {
 }
 
 impl QLearner {
-    /// A learner for `n` agents; weights are Xavier-initialised from `init_rng`.
+    /// A learner for `n` agents with the given mixer (the agent network follows `cfg.algo`:
+    /// CommNet, NCC or the MLP); weights are Xavier-initialised from `init_rng`.
     pub fn new(
         cfg: &TrainConfig,
+        mixer_kind: Mixer,
         n: usize,
         obs_dim: usize,
         state_dim: usize,
@@ -274,7 +287,7 @@ impl QLearner {
         init_rng: ChaCha8Rng,
     ) -> Self {
         let h = cfg.hidden;
-        let mixer = (cfg.algo == Algo::Qmix)
+        let mixer = (mixer_kind == Mixer::Qmix)
             .then(|| QMixer::new(n, state_dim, cfg.qmix_embed, cfg.qmix_hyper, device));
         let agent = match cfg.algo {
             Algo::CommNet => {
@@ -299,7 +312,7 @@ impl QLearner {
         let nets = xavier_init(nets, init_rng);
         let target = soft_update(nets.clone(), &nets, 1.0);
         Self {
-            algo: cfg.algo,
+            mixer: mixer_kind,
             cfg: cfg.clone(),
             n,
             obs_dim,
@@ -399,22 +412,19 @@ impl QLearner {
         );
         let rewards = tensor2(&batch.rewards, b, n, d);
         let gamma = self.cfg.gamma;
-        let (pred, target): (Tensor<2>, Tensor<2>) = match self.algo {
-            Algo::Idqn | Algo::CommNet => (
+        let (pred, target): (Tensor<2>, Tensor<2>) = match self.mixer {
+            Mixer::None => (
                 q_taken.clone(),
                 rewards + q_next.mul(not_done).mul_scalar(gamma),
             ),
-            Algo::Vdn | Algo::NccVdn => {
+            Mixer::Sum => {
                 let r_team = rewards.sum_dim(1);
                 (
                     q_taken.clone().sum_dim(1),
                     r_team + q_next.sum_dim(1).mul(not_done).mul_scalar(gamma),
                 )
             }
-            Algo::Maddpg | Algo::Hccl => {
-                unreachable!("MADDPG and HCCL have their own learners (maddpg.rs, hccl.rs)")
-            }
-            Algo::Qmix => {
+            Mixer::Qmix => {
                 let s = tensor2(&batch.state, b, batch.state.len() / b, d);
                 let s_next = tensor2(&batch.next_state, b, batch.next_state.len() / b, d);
                 let mixer = self.nets.mixer.as_ref().expect("qmix has a mixer");

@@ -9,7 +9,7 @@ use roundup_env::RoundupEnv;
 use crate::config::{Algo, TrainConfig};
 use crate::learner::Learner;
 use crate::maddpg::Maddpg;
-use crate::q_learning::QLearner;
+use crate::q_learning::{Mixer, QLearner};
 use crate::Device;
 
 /// Builds the learner of `cfg.algo` for the environment's sizes.
@@ -20,10 +20,23 @@ pub fn build(
     init_rng: ChaCha8Rng,
 ) -> Box<dyn Learner> {
     let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+    let value = |mixer| -> Box<dyn Learner> {
+        Box::new(QLearner::new(
+            cfg,
+            mixer,
+            n,
+            od,
+            sd,
+            device,
+            init_rng.clone(),
+        ))
+    };
     match cfg.algo {
+        Algo::Idqn | Algo::CommNet => value(Mixer::None),
+        Algo::Vdn | Algo::NccVdn => value(Mixer::Sum),
+        Algo::Qmix => value(Mixer::Qmix),
         Algo::Maddpg => Box::new(Maddpg::new(cfg, n, od, sd, device, init_rng)),
         Algo::Hccl => Box::new(crate::hccl::Hccl::new(cfg, env, device, init_rng)),
-        _ => Box::new(QLearner::new(cfg, n, od, sd, device, init_rng)),
     }
 }
 

@@ -1,8 +1,8 @@
-//! The training loop shared by the value-based algorithms (spec §4.5, A40), and greedy
-//! evaluation.
+//! The one training loop of every algorithm (spec §4.5, A40), and greedy evaluation.
 //!
-//! rollout (ε-greedy) → replay → one update every `train_every` steps after `warmup` →
-//! hard target copy every `target_update_episodes` → greedy evaluation every `eval_every`
+//! rollout (ε-greedy, or the teacher's episode) → replay → one update every `train_every`
+//! steps after `warmup` → the learner's end-of-episode work (hard target copies every
+//! `target_update_episodes`) → greedy evaluation every `eval_every`
 //! episodes on fixed evaluation seeds → a final greedy evaluation. Metrics go to the run
 //! directory (`metrics.csv`, `eval.jsonl`, `summary.json`); weights to `model.safetensors`.
 //!

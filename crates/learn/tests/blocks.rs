@@ -109,18 +109,27 @@ fn toy_batch(b: usize, n: usize, od: usize, sd: usize) -> Batch {
 
 #[test]
 fn every_value_learner_takes_finite_steps_that_lower_the_loss() {
-    for algo in [
-        Algo::Idqn,
-        Algo::Vdn,
-        Algo::Qmix,
-        Algo::CommNet,
-        Algo::NccVdn,
+    use roundup_learn::q_learning::Mixer;
+    for (algo, mixer) in [
+        (Algo::Idqn, Mixer::None),
+        (Algo::Vdn, Mixer::Sum),
+        (Algo::Qmix, Mixer::Qmix),
+        (Algo::CommNet, Mixer::None),
+        (Algo::NccVdn, Mixer::Sum),
     ] {
         let cfg = TrainConfig {
             algo,
             ..Default::default()
         };
-        let mut l = QLearner::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0));
+        let mut l = QLearner::new(
+            &cfg,
+            mixer,
+            6,
+            47,
+            41,
+            &device(),
+            ChaCha8Rng::seed_from_u64(0),
+        );
         let batch = toy_batch(32, 6, 47, 41);
         let first = l.update(&batch).get("losses/td").unwrap();
         let mut last = first;
@@ -252,7 +261,16 @@ fn ncc_vdn_really_uses_the_ncc_agent() {
             algo,
             ..Default::default()
         };
-        QLearner::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0)).update(&batch)
+        QLearner::new(
+            &cfg,
+            roundup_learn::q_learning::Mixer::Sum,
+            6,
+            47,
+            41,
+            &device(),
+            ChaCha8Rng::seed_from_u64(0),
+        )
+        .update(&batch)
     };
     let ncc = run(Algo::NccVdn);
     assert!(ncc.get("losses/ncc_kl").is_some() && ncc.get("losses/recon").is_some());
