@@ -7,7 +7,7 @@
 # Then:  roundup report --runs runs/learnability/*/* --out results/learnability_runs
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q -p roundup
+cargo build --release -q -p roundup || [ -x "${OUT:-runs/learnability}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 algo=${ALGO:-vdn}
 episodes=${EPISODES:-2000}
 seeds=${SEEDS:-"0 1"}

@@ -5,7 +5,8 @@
 # interruption; at the end it regenerates results/table3.{md,json,png} and the other tables.
 #
 #   scripts/reproduce.sh                 # everything below, in this order
-#   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios regime
+#   PARTS="table3" scripts/reproduce.sh  # only some parts: long table3 v0 scenarios regime
+#                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/bin/roundup, REFRESH_BIN=1
@@ -14,9 +15,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=${OUT:-runs/campaign}
 episodes=${EPISODES:-2000}
-parts=${PARTS:-"table3 v0 scenarios regime"}
+parts=${PARTS:-"long table3 v0 scenarios regime"}
 scenario=${SCENARIO:-s2-simple-v1}
-cargo build --release -q -p roundup
+cargo build --release -q -p roundup || [ -x "${OUT:-runs/campaign}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 mkdir -p "$root/bin"
 [ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
 # The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
@@ -29,9 +30,11 @@ regime() {
   esac
 }
 jobs=()
-add() { jobs+=("$*"); }  # OUT_DIR ALGO SEED ARGS...
+add() { jobs+=("$* --episodes $episodes"); }  # OUT_DIR ALGO SEED ARGS...
 for part in $parts; do
   case $part in
+    long)
+      jobs+=("$root/long/vdn vdn 0 --scenario $scenario --episodes ${EPISODES_LONG:-10000}") ;;
     table3)
       for seed in 0 1 2 3 4; do
         for algo in vdn hccl idqn qmix commnet ncc_vdn maddpg; do
@@ -55,14 +58,14 @@ for part in $parts; do
     regime)
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
       for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done ;;
-    *) echo "unknown part $part (table3 v0 scenarios regime)"; exit 2 ;;
+    *) echo "unknown part $part (long table3 v0 scenarios regime)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
-  scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" --episodes '"$episodes"' "$@"
+  scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | awk -v total="${#jobs[@]}" '/^(done|skip|FAILED)/ {k++} {printf "[%d/%d] %s\n", k, total, $0; fflush()}'
 bin=$root/bin/roundup
 report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
@@ -72,3 +75,4 @@ report "$root/v0" results/table3_v0
 report "$root/s2-complex-v1" results/table3_s2_complex
 report "$root/s3-simple-v1" results/table3_s3
 report "$root/regime" results/regime
+report "$root/long" results/long_run

@@ -17,7 +17,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "vdn")]
     pub algo: String,
     /// Scenario id or `.toml` path.
-    #[arg(long, default_value = "s2-simple-v0")]
+    #[arg(long, default_value = "s2-simple-v1")]
     pub scenario: String,
     /// Training episodes (overrides the config).
     #[arg(long)]

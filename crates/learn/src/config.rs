@@ -89,7 +89,8 @@ impl Algo {
 pub struct TrainConfig {
     /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet`, `ncc_vdn`, `maddpg` or `hccl`.
     pub algo: Algo,
-    /// Scenario id or TOML path (default the paper's main scenario).
+    /// Scenario id or TOML path (default `s2-simple-v1`: the paper's main scenario with R_succ
+    /// paid at each capture; `s2-simple-v0` is the paper-literal reward).
     pub scenario: String,
     /// Training episodes (paper Table 2: 2000).
     pub episodes: usize,
@@ -192,7 +193,8 @@ pub struct TrainConfig {
     /// Refuse a run whose estimated memory (replay at capacity, networks, optimiser) exceeds
     /// this many MiB (0 = the memory the machine has available, `MemAvailable`).
     pub max_memory_mib: u64,
-    /// Curriculum (not in the paper; 0 = off): over the first this many training episodes
+    /// Curriculum (not in the paper; 0 = off, default 1000 — a documented deviation, see
+    /// results/learnability.md): over the first this many training episodes
     /// the targets' perception range rises linearly from `curriculum_perception_start` to the
     /// scenario's value (then stays there). Evaluations always use the full scenario.
     pub curriculum_episodes: usize,
@@ -205,7 +207,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             algo: Algo::Vdn,
-            scenario: "s2-simple-v0".into(),
+            scenario: "s2-simple-v1".into(),
             episodes: 2000,
             targets: TargetMode::Scripted,
             seed: 0,
@@ -252,7 +254,7 @@ impl Default for TrainConfig {
             teacher_every: 0,
             teacher_until: 0,
             max_memory_mib: 0,
-            curriculum_episodes: 0,
+            curriculum_episodes: 1000,
             curriculum_perception_start: 0.01,
         }
     }
