@@ -12,18 +12,23 @@ algo=${ALGO:-vdn}
 episodes=${EPISODES:-2000}
 seeds=${SEEDS:-"0 1"}
 root=${OUT:-runs/learnability}
+# The study's variants are measured against the old defaults (no curriculum) unless they
+# name it; configs/algo/vdn.toml now turns the curriculum on.
+base="--set curriculum_episodes=0"
 static="--scenario-set target.max_speed=0.01 --scenario-set target.accel=0.01"
 wander="--scenario-set target.perception_range=0.01"
 variants=(
-  "v0|--scenario s2-simple-v0"
-  "v1|--scenario s2-simple-v1"
-  "v0_static|--scenario s2-simple-v0 $static --scenario-set id=s2-simple-v0-static"
-  "v1_static|--scenario s2-simple-v1 $static --scenario-set id=s2-simple-v1-static"
-  "v0_wander|--scenario s2-simple-v0 $wander --scenario-set id=s2-simple-v0-wander"
-  "v1_wander|--scenario s2-simple-v1 $wander --scenario-set id=s2-simple-v1-wander"
-  "v1_enclose10|--scenario s2-simple-v1 --scenario-set reward.enclose_weight=10 --scenario-set id=s2-simple-v1-enclose10"
+  "v0|--scenario s2-simple-v0 $base"
+  "v1|--scenario s2-simple-v1 $base"
+  "v0_static|--scenario s2-simple-v0 $static --scenario-set id=s2-simple-v0-static $base"
+  "v1_static|--scenario s2-simple-v1 $static --scenario-set id=s2-simple-v1-static $base"
+  "v0_wander|--scenario s2-simple-v0 $wander --scenario-set id=s2-simple-v0-wander $base"
+  "v1_wander|--scenario s2-simple-v1 $wander --scenario-set id=s2-simple-v1-wander $base"
+  "v1_enclose10|--scenario s2-simple-v1 --scenario-set reward.enclose_weight=10 --scenario-set id=s2-simple-v1-enclose10 $base"
   "v1_curriculum1000|--scenario s2-simple-v1 --set curriculum_episodes=1000"
-  "v1_gamma99|--scenario s2-simple-v1 --set gamma=0.99"
+  "v1_gamma99|--scenario s2-simple-v1 --set gamma=0.99 $base"
+  "v1_teacher4|--scenario s2-simple-v1 --set teacher_every=4 $base"
+  "v1_noround|--scenario s2-simple-v1 --scenario-set reward.w_round=0 --scenario-set id=s2-simple-v1-noround $base"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.
 if [ -n "${EXTRA:-}" ]; then IFS=';' read -r -a extra <<< "$EXTRA"; variants+=("${extra[@]}"); fi
