@@ -61,53 +61,92 @@ fn diverging(v: f64) -> RGBColor {
     }
 }
 
+/// The heat maps side by side, one per step, cells centred on integer UAV indices (1-based
+/// ticks, UAV i's row from the top), each cell labelled with its value, and a colour bar of
+/// the diverging scale from −1 to 1 at the right.
 fn draw_heatmaps(path: &std::path::Path, maps: &[(usize, Vec<f64>)], n: usize) -> Result<()> {
+    let fail = |e: &dyn std::fmt::Debug| anyhow::anyhow!("drawing failed: {e:?}");
     ensure_font();
-    let w = 300 * maps.len() as u32;
-    let root = BitMapBackend::new(path, (w.max(300), 330)).into_drawing_area();
-    root.fill(&WHITE)
-        .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
-    let panels = root.split_evenly((1, maps.len().max(1)));
+    let panel_w = 300u32;
+    let bar_w = 100u32;
+    let w = panel_w * maps.len().max(1) as u32 + bar_w;
+    let root = BitMapBackend::new(path, (w, 340)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let (maps_area, bar_area) = root.split_horizontally(w - bar_w);
+    let panels = maps_area.split_evenly((1, maps.len().max(1)));
+    let hi = n as f64 - 0.5;
     for (area, (step, s)) in panels.iter().zip(maps) {
         let mut chart = ChartBuilder::on(area)
             .caption(format!("step {step}"), ("sans-serif", 16))
             .margin(10)
-            .x_label_area_size(24)
-            .y_label_area_size(24)
-            .build_cartesian_2d(0..n, 0..n)
-            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+            .x_label_area_size(34)
+            .y_label_area_size(34)
+            .build_cartesian_2d(-0.5..hi, -0.5..hi)
+            .map_err(|e| fail(&e))?;
+        // Ticks at the cell centres 0..n-1, labelled with 1-based UAV numbers; the y axis
+        // counts from the top so that the matrix reads as printed.
         chart
             .configure_mesh()
             .disable_mesh()
             .x_labels(n)
             .y_labels(n)
+            .x_label_formatter(&|x| format!("{}", x.round() as i64 + 1))
+            .y_label_formatter(&|y| format!("{}", n as i64 - y.round() as i64))
+            .x_desc("UAV j")
+            .y_desc("UAV i")
             .label_style(("sans-serif", 11))
             .draw()
-            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+            .map_err(|e| fail(&e))?;
         chart
             .draw_series((0..n).flat_map(|i| {
                 (0..n).map(move |j| {
+                    let (x, y) = (j as f64, (n - 1 - i) as f64);
                     Rectangle::new(
-                        [(j, n - 1 - i), (j + 1, n - i)],
+                        [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)],
                         diverging(s[i * n + j]).filled(),
                     )
                 })
             }))
-            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+            .map_err(|e| fail(&e))?;
         chart
             .draw_series((0..n).flat_map(|i| {
                 (0..n).map(move |j| {
+                    let (x, y) = (j as f64, (n - 1 - i) as f64);
                     Text::new(
                         format!("{:.2}", s[i * n + j]),
-                        (j, n - i),
+                        (x - 0.3, y + 0.15),
                         ("sans-serif", 10).into_font(),
                     )
                 })
             }))
-            .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+            .map_err(|e| fail(&e))?;
     }
-    root.present()
-        .map_err(|e| anyhow::anyhow!("drawing failed: {e:?}"))?;
+    // The colour bar: cos similarity from -1 (bottom) to 1 (top).
+    let mut bar = ChartBuilder::on(&bar_area)
+        .caption("cos", ("sans-serif", 14))
+        .margin_top(30)
+        .margin_bottom(44)
+        .margin_left(10)
+        .margin_right(6)
+        .right_y_label_area_size(40)
+        .build_cartesian_2d(0.0..1.0, -1.0..1.0)
+        .map_err(|e| fail(&e))?;
+    bar.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(5)
+        .y_label_formatter(&|v| format!("{v:.1}"))
+        .label_style(("sans-serif", 11))
+        .draw()
+        .map_err(|e| fail(&e))?;
+    let steps = 100;
+    bar.draw_series((0..steps).map(|k| {
+        let lo = -1.0 + 2.0 * k as f64 / steps as f64;
+        let up = lo + 2.0 / steps as f64;
+        Rectangle::new([(0.0, lo), (1.0, up)], diverging(0.5 * (lo + up)).filled())
+    }))
+    .map_err(|e| fail(&e))?;
+    root.present().map_err(|e| fail(&e))?;
     Ok(())
 }
 
