@@ -172,7 +172,9 @@ pub fn run(a: &RenderArgs) -> Result<()> {
                 maps.push((step, cosine_matrix(&mu, n)));
             }
         }
-        learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+        if env.t() % cfg.action_repeat.max(1) == 0 {
+            learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+        }
         let out = match &targets {
             Some(t) => {
                 let no_comm = vec![0u8; env.n_targets() * env.n_targets()];

@@ -5,7 +5,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate_with, load_trained, resume, train, Progress, RunSummary};
+use roundup_learn::trainer::{evaluate_repeat, load_trained, resume, train, Progress, RunSummary};
 use roundup_learn::{Algo, TrainConfig};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -187,7 +187,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be >= 1");
     }
-    let (_, trained_on, learner, targets) = load_trained(&a.run, &device())?;
+    let (run_cfg, trained_on, learner, targets) = load_trained(&a.run, &device())?;
     let mut scenario = match &a.scenario {
         Some(id) => registry::roundup_scenario(id)?,
         None => trained_on.clone(),
@@ -210,7 +210,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             trained_on.obstacles
         );
     }
-    let ev = evaluate_with(learner.as_ref(), targets.as_deref(), &scenario, a.episodes)?;
+    let ev = evaluate_repeat(
+        learner.as_ref(),
+        targets.as_deref(),
+        &scenario,
+        a.episodes,
+        run_cfg.action_repeat,
+    )?;
     println!("run           {}", a.run.display());
     println!("scenario      {}", scenario.id);
     println!("success_rate  {:.3}", ev.success_rate);

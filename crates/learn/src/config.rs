@@ -182,6 +182,10 @@ pub struct TrainConfig {
     pub hard_attention: bool,
     /// HCCL: soft attention on (false: uniform weights over the kept links).
     pub soft_attention: bool,
+    /// Decisions every this many steps (not in the paper; 1 = every step, the paper): a UAV's
+    /// action is held for `action_repeat` steps, a transition spans them (rewards summed with
+    /// γ, bootstrapping with γ^k), in training and evaluation alike. Scripted targets only.
+    pub action_repeat: usize,
     /// Teacher episodes (not in the paper; 0 = off): every this many training episodes one
     /// is played by the scripted heuristic team instead of the learner; its transitions go
     /// to the replay like any other (the learners are off-policy), so successful roundups
@@ -251,6 +255,7 @@ impl Default for TrainConfig {
             assignment: Assignment::Cognition,
             hard_attention: true,
             soft_attention: true,
+            action_repeat: 1,
             teacher_every: 0,
             teacher_until: 0,
             max_memory_mib: 0,
@@ -362,6 +367,20 @@ impl TrainConfig {
                 "curriculum_perception_start",
                 self.curriculum_perception_start,
                 "a finite number > 0",
+            ));
+        }
+        if !(1..=50).contains(&self.action_repeat) {
+            return Err(bad(
+                "action_repeat",
+                self.action_repeat,
+                "an integer in [1, 50]",
+            ));
+        }
+        if self.action_repeat > 1 && self.targets == TargetMode::Learned {
+            return Err(bad(
+                "action_repeat",
+                self.action_repeat,
+                "1 with learned targets (they decide every step)",
             ));
         }
         if self.teacher_every > 0 && self.targets == TargetMode::Learned {

@@ -69,6 +69,18 @@ pub fn evaluate_with(
     scenario: &ScenarioConfig,
     episodes: usize,
 ) -> Result<EvalResult> {
+    evaluate_repeat(learner, targets, scenario, episodes, 1)
+}
+
+/// Greedy evaluation of a learner that decides every `action_repeat` steps (the run's
+/// `action_repeat`; 1 = every step).
+pub fn evaluate_repeat(
+    learner: &dyn Learner,
+    targets: Option<&dyn Learner>,
+    scenario: &ScenarioConfig,
+    episodes: usize,
+    action_repeat: usize,
+) -> Result<EvalResult> {
     let mut env = RoundupEnv::new(scenario.clone())?;
     let (n, k) = (env.n_uavs(), env.n_targets());
     let mut actions = vec![0u8; n];
@@ -80,7 +92,9 @@ pub fn evaluate_with(
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
-            learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+            if env.t() % action_repeat.max(1) == 0 {
+                learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+            }
             let out = match targets {
                 Some(t) => {
                     t.act(
@@ -196,7 +210,12 @@ pub fn load_trained(
     }
     let (cfg, scenario) = read_run(run_dir)?;
     let env = RoundupEnv::new(scenario.clone())?;
-    let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
+    let mut learner = build(
+        &learner_config(&cfg),
+        &env,
+        device,
+        stream(0, Stream::Policy),
+    );
     learner.load(&run_dir.join("model.safetensors"))?;
     let targets = if cfg.targets == TargetMode::Learned {
         let mut t = build_target_learner(&cfg, &env, device);
@@ -279,6 +298,16 @@ pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> 
     Ok(())
 }
 
+/// The config the learner is built with: with `action_repeat = k` a transition spans k steps,
+/// so it bootstraps with γ^k.
+fn learner_config(cfg: &TrainConfig) -> TrainConfig {
+    let mut c = cfg.clone();
+    if cfg.action_repeat > 1 {
+        c.gamma = cfg.gamma.powi(cfg.action_repeat as i32);
+    }
+    c
+}
+
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
 ///
 /// `progress` is called after every episode; returning `ControlFlow::Break` stops the run
@@ -298,7 +327,7 @@ pub fn train(
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let learner = build(
-        cfg,
+        &learner_config(cfg),
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
@@ -380,7 +409,7 @@ pub fn resume(
     }
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
-        &cfg,
+        &learner_config(&cfg),
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
@@ -485,6 +514,7 @@ fn run_loop(
     let steps_before = state.env_steps;
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
+    let mut macro_rewards = vec![0f32; n];
     for episode in state.episodes_done..cfg.episodes {
         if cfg.curriculum_episodes > 0 {
             env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
@@ -525,6 +555,55 @@ fn run_loop(
                         terminal: out.terminal,
                     });
                     out
+                }
+                None if cfg.action_repeat > 1 => {
+                    // One decision held for up to `action_repeat` steps: a macro-transition
+                    // with the discounted sum of its rewards (the learner bootstraps with
+                    // γ^action_repeat, see `learner_config`).
+                    macro_rewards.iter_mut().for_each(|r| *r = 0.0);
+                    let mut discount = 1.0f64;
+                    let mut taken = 0;
+                    let out = loop {
+                        let out = env.step(&actions)?;
+                        taken += 1;
+                        for (m, &r) in macro_rewards.iter_mut().zip(env.rewards()) {
+                            *m += (discount * r as f64) as f32;
+                        }
+                        discount *= cfg.gamma;
+                        ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+                        for c in env.components() {
+                            for (s, v) in comps.iter_mut().zip(c.to_array()) {
+                                *s += v / n as f64;
+                            }
+                        }
+                        if out.done() || taken == cfg.action_repeat {
+                            break out;
+                        }
+                    };
+                    buffer.push(&TransitionRef {
+                        obs: &obs,
+                        state: &st,
+                        comm: &comm,
+                        actions: &actions,
+                        rewards: &macro_rewards,
+                        next_obs: env.obs(),
+                        next_state: env.state(),
+                        next_comm: env.comm(),
+                        terminal: out.terminal,
+                    });
+                    for _ in 0..taken {
+                        state.env_steps += 1;
+                        if buffer.len() >= cfg.warmup
+                            && state.env_steps % cfg.train_every as u64 == 0
+                        {
+                            buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
+                            state.last_update = learner.update(&batch);
+                        }
+                    }
+                    if out.done() {
+                        break out.terminal;
+                    }
+                    continue;
                 }
                 None => env.step(&actions)?,
             };
@@ -598,11 +677,12 @@ fn run_loop(
         }
         run.log(state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
-            let ev = evaluate_with(
+            let ev = evaluate_repeat(
                 learner.as_ref(),
                 targets.as_ref().map(|t| t.learner.as_ref()),
                 scenario,
                 cfg.eval_episodes,
+                cfg.action_repeat,
             )?;
             run.log_eval(state.env_steps, episode + 1, &ev)?;
         }
@@ -634,11 +714,12 @@ fn run_loop(
             });
         }
     }
-    let final_eval = evaluate_with(
+    let final_eval = evaluate_repeat(
         learner.as_ref(),
         targets.as_ref().map(|t| t.learner.as_ref()),
         scenario,
         cfg.final_eval_episodes,
+        cfg.action_repeat,
     )?;
     run.log_eval(state.env_steps, cfg.episodes, &final_eval)?;
     let summary = RunSummary {

@@ -205,3 +205,34 @@ fn learned_targets_train_resume_and_reload() {
     assert_eq!(ev, straight.final_eval);
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn action_repeat_runs_resume_exactly_and_decide_every_k_steps() {
+    let root = root("repeat");
+    let d = cpu_device();
+    let (mut cfg, scenario) = tiny(Algo::Vdn, 6);
+    cfg.action_repeat = 3;
+    let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
+    assert_eq!(straight.env_steps, 6 * 25, "every step is still simulated");
+    let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
+        if p.episode == 3 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })
+    .unwrap_err();
+    let LearnError::Interrupted { run_dir, .. } = err else {
+        panic!("expected Interrupted, got {err}")
+    };
+    let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+    assert_same_run(&straight, &resumed, "action_repeat = 3");
+    // A repeat of 1 is the plain loop: the same run as the default config.
+    let (plain, _) = tiny(Algo::Vdn, 6);
+    let mut one = plain.clone();
+    one.action_repeat = 1;
+    let a = train(&plain, &scenario, &root, "test", &d, &mut go).unwrap();
+    let b = train(&one, &scenario, &root, "test", &d, &mut go).unwrap();
+    assert_same_run(&a, &b, "action_repeat = 1");
+    let _ = std::fs::remove_dir_all(root);
+}
