@@ -28,6 +28,8 @@ variants=(
   "v1_curriculum1000|--scenario s2-simple-v1 --set curriculum_episodes=1000"
   "v1_gamma99|--scenario s2-simple-v1 --set gamma=0.99 $base"
   "v1_teacher4|--scenario s2-simple-v1 --set teacher_every=4 $base"
+  "v1c_repeat4|--scenario s2-simple-v1 --set action_repeat=4"
+  "v1c_repeat2|--scenario s2-simple-v1 --set action_repeat=2"
   "v1_noround|--scenario s2-simple-v1 --scenario-set reward.w_round=0 --scenario-set id=s2-simple-v1-noround $base"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.

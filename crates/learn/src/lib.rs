@@ -18,17 +18,20 @@
 //!   algorithm is registered; [`persist`]: saving, loading and the checkpoint layout.
 //! * [`imitate`]: behaviour cloning / DAgger of the scripted heuristic from the UAVs'
 //!   observations (does the observation suffice?).
-//! * [`trainer`]: the training loop, evaluation and the run directory.
+//! * [`trainer`]: the training loop; [`eval`]: greedy evaluation; [`run`]: the run
+//!   directory; [`memory`]: the memory estimate a run is admitted by.
 #![warn(missing_docs)]
 
 pub mod bench;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod fused;
 pub mod hccl;
 pub mod imitate;
 pub mod learner;
 pub mod maddpg;
+pub mod memory;
 pub mod metrics;
 pub mod nn;
 pub mod partition;

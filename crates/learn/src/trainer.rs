@@ -24,7 +24,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
+pub use crate::eval::{evaluate, evaluate_repeat, evaluate_with, EVAL_SEED};
 use crate::learner::Learner;
+use crate::memory::check_memory;
 use crate::metrics::Metrics;
 use crate::persist::{load_json, save_json};
 use crate::registry::{build, build_target_learner};
@@ -34,10 +36,6 @@ use crate::run::{
     CHECKPOINT_COMPLETE,
 };
 pub use crate::run::{EvalResult, RunSummary};
-
-/// Evaluation episodes use seeds `mix(EVAL_SEED, e)`, the same for every run and algorithm,
-/// and disjoint in practice from training seeds.
-pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
 
 /// Progress reported after every training episode (for a progress bar; the library prints
 /// nothing itself).
@@ -51,79 +49,6 @@ pub struct Progress {
     pub success_rate: f64,
     /// Environment steps per second so far.
     pub sps: f64,
-}
-
-/// Greedy evaluation of `learner` on `episodes` fixed-seed episodes.
-pub fn evaluate(
-    learner: &dyn Learner,
-    scenario: &ScenarioConfig,
-    episodes: usize,
-) -> Result<EvalResult> {
-    evaluate_with(learner, None, scenario, episodes)
-}
-
-/// Greedy evaluation with learned targets (greedy too) when `targets` is given.
-pub fn evaluate_with(
-    learner: &dyn Learner,
-    targets: Option<&dyn Learner>,
-    scenario: &ScenarioConfig,
-    episodes: usize,
-) -> Result<EvalResult> {
-    evaluate_repeat(learner, targets, scenario, episodes, 1)
-}
-
-/// Greedy evaluation of a learner that decides every `action_repeat` steps (the run's
-/// `action_repeat`; 1 = every step).
-pub fn evaluate_repeat(
-    learner: &dyn Learner,
-    targets: Option<&dyn Learner>,
-    scenario: &ScenarioConfig,
-    episodes: usize,
-    action_repeat: usize,
-) -> Result<EvalResult> {
-    let mut env = RoundupEnv::new(scenario.clone())?;
-    let (n, k) = (env.n_uavs(), env.n_targets());
-    let mut actions = vec![0u8; n];
-    let mut target_actions = vec![0u8; k];
-    let no_comm = vec![0u8; k * k];
-    // ε = 0: the exploration stream is drawn but never used.
-    let mut rng = stream(EVAL_SEED, Stream::Policy);
-    let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
-    for e in 0..episodes {
-        env.reset(mix_seed(EVAL_SEED, e as u64))?;
-        loop {
-            if env.t() % action_repeat.max(1) == 0 {
-                learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
-            }
-            let out = match targets {
-                Some(t) => {
-                    t.act(
-                        env.target_obs(),
-                        &no_comm,
-                        0.0,
-                        &mut rng,
-                        &mut target_actions,
-                    );
-                    env.step_with_targets(&actions, &target_actions)?
-                }
-                None => env.step(&actions)?,
-            };
-            ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-            if out.done() {
-                if out.terminal {
-                    wins += 1;
-                    steps += env.t();
-                }
-                break;
-            }
-        }
-    }
-    Ok(EvalResult {
-        episodes,
-        success_rate: wins as f64 / episodes.max(1) as f64,
-        mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
-        mean_return: ret / episodes.max(1) as f64,
-    })
 }
 
 /// The training loop's own state; a checkpoint stores it as `trainer.json`.
@@ -225,77 +150,6 @@ pub fn load_trained(
         None
     };
     Ok((cfg, scenario, learner, targets))
-}
-
-/// The memory a run of `cfg` on `env` is estimated to need, in bytes: the replay buffers at
-/// capacity (UAVs, and targets when learned) and a generous bound for the networks, their
-/// target copies, gradients, Adam moments and a minibatch's activations.
-pub fn estimated_memory(cfg: &TrainConfig, env: &RoundupEnv) -> u128 {
-    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
-    let mut replay = cfg.buffer_size as u128 * ReplayBuffer::bytes_per_row(n, od, sd);
-    if cfg.targets == TargetMode::Learned {
-        replay += cfg.buffer_size as u128
-            * ReplayBuffer::bytes_per_row(env.n_targets(), env.target_obs_dim(), sd);
-    }
-    let h = [
-        cfg.hidden,
-        cfg.critic_hidden,
-        cfg.qmix_hyper,
-        cfg.qmix_embed,
-        cfg.ncc_cognition_dim,
-        cfg.hccl_attention_dim,
-        cfg.hccl_lstm_hidden * 2,
-        cfg.hccl_gat_dim,
-    ]
-    .into_iter()
-    .max()
-    .unwrap_or(1) as u128;
-    // The widest input any network reads: the state with every agent's observation and action.
-    let width = (sd + n * (od + roundup_env::N_ACTIONS) + 4 * h as usize) as u128;
-    let params = 8 * (width * h + h * h);
-    // Parameters, target copy, gradient, two Adam moments, spares for autodiff: 8 copies.
-    let nets = 8 * 4 * params;
-    let activations = 16 * 4 * cfg.batch_size as u128 * n as u128 * (width + h);
-    replay + nets + activations
-}
-
-/// Bytes of memory available to a new run: `max_memory_mib`, or `MemAvailable` of
-/// /proc/meminfo (`None` where neither is known: no check).
-fn memory_limit(cfg: &TrainConfig) -> Option<u128> {
-    if cfg.max_memory_mib > 0 {
-        return Some(cfg.max_memory_mib as u128 * 1024 * 1024);
-    }
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
-
-/// Refuses, before anything is allocated, a run that cannot fit in memory.
-pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
-    let env = RoundupEnv::new(scenario.clone())?;
-    let need = estimated_memory(cfg, &env);
-    if let Some(limit) = memory_limit(cfg) {
-        if need > limit {
-            let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
-            return Err(LearnError::InvalidConfig {
-                field: "buffer_size / hidden / scenario size".into(),
-                value: format!(
-                    "an estimated {:.1} GiB (replay of {} transitions of {} bytes, networks of width up to {})",
-                    gib(need),
-                    cfg.buffer_size,
-                    ReplayBuffer::bytes_per_row(env.n_uavs(), env.obs_dim(), env.state_dim()),
-                    [cfg.hidden, cfg.critic_hidden].into_iter().max().unwrap_or(0),
-                ),
-                allowed: format!(
-                    "at most {:.1} GiB ({}); lower buffer_size or hidden, or raise max_memory_mib",
-                    gib(limit),
-                    if cfg.max_memory_mib > 0 { "max_memory_mib" } else { "the memory available on this machine" }
-                ),
-            });
-        }
-    }
-    Ok(())
 }
 
 /// The config the learner is built with: with `action_repeat = k` a transition spans k steps,

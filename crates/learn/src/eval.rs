@@ -1,0 +1,86 @@
+//! Greedy evaluation on fixed evaluation seeds (spec A40), the same for every run and
+//! algorithm.
+
+use roundup_env::rng::{mix_seed, stream, Stream};
+use roundup_env::{RoundupEnv, ScenarioConfig};
+
+use crate::error::Result;
+use crate::learner::Learner;
+use crate::run::EvalResult;
+
+/// Evaluation episodes use seeds `mix(EVAL_SEED, e)`, the same for every run and algorithm,
+/// and disjoint in practice from training seeds.
+pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
+
+/// Greedy evaluation of `learner` on `episodes` fixed-seed episodes.
+pub fn evaluate(
+    learner: &dyn Learner,
+    scenario: &ScenarioConfig,
+    episodes: usize,
+) -> Result<EvalResult> {
+    evaluate_with(learner, None, scenario, episodes)
+}
+
+/// Greedy evaluation with learned targets (greedy too) when `targets` is given.
+pub fn evaluate_with(
+    learner: &dyn Learner,
+    targets: Option<&dyn Learner>,
+    scenario: &ScenarioConfig,
+    episodes: usize,
+) -> Result<EvalResult> {
+    evaluate_repeat(learner, targets, scenario, episodes, 1)
+}
+
+/// Greedy evaluation of a learner that decides every `action_repeat` steps (the run's
+/// `action_repeat`; 1 = every step).
+pub fn evaluate_repeat(
+    learner: &dyn Learner,
+    targets: Option<&dyn Learner>,
+    scenario: &ScenarioConfig,
+    episodes: usize,
+    action_repeat: usize,
+) -> Result<EvalResult> {
+    let mut env = RoundupEnv::new(scenario.clone())?;
+    let (n, k) = (env.n_uavs(), env.n_targets());
+    let mut actions = vec![0u8; n];
+    let mut target_actions = vec![0u8; k];
+    let no_comm = vec![0u8; k * k];
+    // ε = 0: the exploration stream is drawn but never used.
+    let mut rng = stream(EVAL_SEED, Stream::Policy);
+    let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
+    for e in 0..episodes {
+        env.reset(mix_seed(EVAL_SEED, e as u64))?;
+        loop {
+            if env.t() % action_repeat.max(1) == 0 {
+                learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
+            }
+            let out = match targets {
+                Some(t) => {
+                    t.act(
+                        env.target_obs(),
+                        &no_comm,
+                        0.0,
+                        &mut rng,
+                        &mut target_actions,
+                    );
+                    env.step_with_targets(&actions, &target_actions)?
+                }
+                None => env.step(&actions)?,
+            };
+            ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+            if out.done() {
+                if out.terminal {
+                    wins += 1;
+                    steps += env.t();
+                }
+                break;
+            }
+        }
+    }
+    Ok(EvalResult {
+        episodes,
+        success_rate: wins as f64 / episodes.max(1) as f64,
+        mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
+        mean_return: ret / episodes.max(1) as f64,
+    })
+}

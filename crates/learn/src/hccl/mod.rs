@@ -1,0 +1,743 @@
+//! HCCL: hierarchical cognition consistency learning (the paper's §4, eqs. 7–34; spec
+//! §4.3–4.5). A MADDPG-style actor–critic whose actor talks to its comm neighbours, holds a
+//! local cognition, and reads an opponent predictor:
+//!
+//! * **Dynamic communication (eqs. 7–12).** `h_i = ReLU(W_e [o_i; id_i])`. Hard attention: a
+//!   Bi-LSTM runs, for each UAV i, over the sequence `[h_i; c_ij·h_j]` for j ≠ i in index
+//!   order; each output gives two logits and a straight-through Gumbel-softmax keeps or drops
+//!   the link (`W_h^{ij} = c_ij·y_ij`; argmax at evaluation and in the target actor). Soft
+//!   attention: `e_ij = W_h^{ij}·(q_i·k_j)/√d` over linked j (eq. 10), message
+//!   `m_i = Σ_j W_h^{ij} W_s^{ij} v_j` (eq. 11), policy `π(h_i, m_i, C^L_i, P_i)` (eq. 12).
+//!   Out-of-range UAVs enter as zeros, so an action depends only on the UAV's own observation
+//!   and its comm neighbours' (tested). The Bi-LSTM's input projection is computed once per
+//!   agent (`W_a h_i + c_ij·W_b h_j`), not once per pair; [`pair_bilstm`] is tested against
+//!   burn's `BiLstm` on the explicit pair sequence.
+//! * **Hierarchical cognitive consistency (eqs. 13–27).** Local cognition
+//!   `q(C^L_i | h_i, m_i)` (a Gaussian, decoded back to o_i) in the actor; global cognition
+//!   `q(C^G_i | o^g, a^g)` over i's group in the critic (decoded to [o_i; a_i]). Groups: the
+//!   balanced partition of the local cognition means into as many groups as active targets
+//!   ([`crate::partition`]), or nearest-target groups (ablation). SCD = KL(q^L_i ‖ sg q^G_i)
+//!   moves the actor only; TCD = KL between linked same-group local cognitions (actor); GCD
+//!   = KL between same-group global cognitions (critic only).
+//! * **Opponent graph reasoning (eqs. 28–34).** Per UAV k, from o_k alone: graph attention
+//!   from each visible target over {self, visible UAVs, visible targets}, an LSTM over the
+//!   visible targets in index order (invisible ones are skipped by carrying the state), and a
+//!   head that predicts each visible target's next relative position and velocity. Trained on
+//!   its own MSE; its error before the step is the intrinsic term `±λ_in·R_in` of eq. 34, and
+//!   its (detached) predictions feed the policy.
+//!
+//! Update order (spec §4.4): predictor → critic (TD + λ_GCD·GCD + λ_rec·rec + λ_prior·KL(q^G‖N(0,I)))
+//! → actor (PG + λ_SCD·SCD + λ_TCD·TCD + λ_rec·rec + λ_prior·KL(q^L‖N(0,I)) + 1e−3·ℓ²) →
+//! polyak targets (τ). The prior terms are this implementation's addition (a VAE's ELBO has
+//! them; without them σ collapsed and the cognition KLs exploded, docs/hccl.md).
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::module::{Module, Param};
+use burn::nn::{
+    BiLstm, BiLstmConfig, GateController, Linear, LinearConfig, Lstm, LstmConfig, LstmState,
+};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax};
+use burn::tensor::{s, Int, TensorData};
+use rand_chacha::ChaCha8Rng;
+use roundup_env::rng::RngState;
+use roundup_env::RoundupEnv;
+
+use crate::config::{Assignment, TrainConfig};
+use crate::error::Result;
+use crate::learner::Learner;
+use crate::metrics::Metrics;
+use crate::nn::{
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
+    with_ids, xavier_init, Mlp,
+};
+use crate::partition::{nearest_groups, Partitioner};
+use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
+use crate::replay::Batch;
+use crate::Device;
+
+const A: usize = roundup_env::N_ACTIONS;
+
+mod actor;
+mod critic;
+mod learner_impl;
+mod losses;
+mod pair_bilstm;
+mod predictor;
+pub use actor::*;
+pub use critic::*;
+pub use losses::*;
+pub use pair_bilstm::*;
+pub use predictor::*;
+
+/// Actor, critic and predictor, for checkpoints.
+#[derive(Module, Debug)]
+pub struct HcclNets {
+    /// The actor θ.
+    pub actor: HcclActor,
+    /// The critic w.
+    pub critic: HcclCritic,
+    /// The opponent predictor φ.
+    pub predictor: Predictor,
+}
+
+/// The target networks θ', w'.
+#[derive(Module, Debug)]
+pub struct HcclTargets {
+    /// Target actor.
+    pub actor: HcclActor,
+    /// Target critic.
+    pub critic: HcclCritic,
+}
+
+/// The HCCL learner (see the module doc).
+pub struct Hccl {
+    cfg: TrainConfig,
+    n: usize,
+    k: usize,
+    od: usize,
+    sd: usize,
+    l_over_rdet: f32,
+    device: Device,
+    nets: HcclNets,
+    target: HcclTargets,
+    acting: HcclNets,
+    actor_optim: ModuleOptimizer,
+    critic_optim: ModuleOptimizer,
+    pred_optim: ModuleOptimizer,
+    noise: ChaCha8Rng,
+    partitioner: Partitioner,
+    updates: u64,
+    /// Cumulative seconds per update phase ([`PHASES`]).
+    phase_s: [f64; 5],
+}
+
+/// Names of the phases timed by [`Hccl::phase_seconds`].
+pub const PHASES: [&str; 5] = [
+    "actor+target passes, groups",
+    "predictor",
+    "critic",
+    "actor loss",
+    "targets",
+];
+
+fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+    (0..len)
+        .map(|_| roundup_env::rng::normal(rng) as f32)
+        .collect()
+}
+
+impl Hccl {
+    /// A learner for the environment's sizes.
+    pub fn new(cfg: &TrainConfig, env: &RoundupEnv, device: &Device, init_rng: ChaCha8Rng) -> Self {
+        let (n, k, od, sd) = (
+            env.n_uavs(),
+            env.n_targets(),
+            env.obs_dim(),
+            env.state_dim(),
+        );
+        let sc = env.config();
+        let nets = HcclNets {
+            actor: HcclActor::new(cfg, n, od, k, device),
+            critic: HcclCritic::new(cfg, n, od, sd, device),
+            predictor: Predictor::new(cfg.hccl_gat_dim, device),
+        };
+        let mut noise = init_rng.clone();
+        noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
+        let mut nets = xavier_init(nets, init_rng);
+        nets.actor = nets.actor.with_link_bias().frozen_unless(CommFlags {
+            hard: cfg.hard_attention,
+            soft: cfg.soft_attention,
+        });
+        let target = HcclTargets {
+            actor: nets.actor.clone(),
+            critic: nets.critic.clone(),
+        };
+        let target = soft_update(target.clone(), &target, 1.0);
+        Self {
+            cfg: cfg.clone(),
+            n,
+            k,
+            od,
+            sd,
+            l_over_rdet: (sc.world.half_width / sc.uav.detection_range) as f32,
+            device: device.clone(),
+            acting: nets.valid(),
+            target,
+            nets,
+            actor_optim: AdamConfig::new().init(),
+            critic_optim: AdamConfig::new().init(),
+            pred_optim: AdamConfig::new().init(),
+            noise,
+            partitioner: Partitioner::new(n, k.max(1)),
+            updates: 0,
+            phase_s: [0.0; 5],
+        }
+    }
+
+    fn flags(&self) -> CommFlags {
+        CommFlags {
+            hard: self.cfg.hard_attention,
+            soft: self.cfg.soft_attention,
+        }
+    }
+
+    /// Cumulative seconds spent in each update phase ([`PHASES`]).
+    pub fn phase_seconds(&self) -> [f64; 5] {
+        self.phase_s
+    }
+
+    /// The policy inputs from the predictor `[R, 5K]`: predicted next states (0 if not visible)
+    /// and the visibility mask; zeros without opponent reasoning.
+    fn policy_preds(&self, predictor: &Predictor, obs: &[f32]) -> (Tensor<2>, Option<Tensor<3>>) {
+        let (n, k, od) = (self.n, self.k, self.od);
+        let rows = obs.len() / od;
+        if !self.cfg.opponent_reasoning {
+            return (Tensor::zeros([rows, 5 * k], &self.device), None);
+        }
+        let p = pred_inputs(obs, od, n, k);
+        let pred = predictor.forward(&p, n, k, &self.device);
+        let mask = tensor2(&p.target_mask, rows, k, &self.device);
+        let flat = Tensor::cat(vec![pred.clone().detach().reshape([rows, 4 * k]), mask], 1);
+        (flat, Some(pred))
+    }
+
+    /// Action logits of one joint observation `[N, od]` with comm `[N, N]`; `noise_seed`
+    /// `Some` draws the stochastic pass (sampled links and cognition) from that seed.
+    /// For tests of decentralisation and for rendering.
+    pub fn policy_logits(
+        &self,
+        obs: &[f32],
+        comm: &[u8],
+        rng: Option<&mut ChaCha8Rng>,
+    ) -> Vec<f32> {
+        self.policy_pass(obs, comm, rng).0
+    }
+
+    fn policy_pass(
+        &self,
+        obs: &[f32],
+        comm: &[u8],
+        rng: Option<&mut ChaCha8Rng>,
+    ) -> (Vec<f32>, ActorOut) {
+        let (n, od) = (self.n, self.od);
+        let d = &self.device;
+        let x = tensor2(&with_ids(obs, n, n, od), n, od + n, d);
+        let c = Tensor::<3>::from_data(
+            TensorData::new(comm.iter().map(|&v| v as f32).collect(), [1, n, n]),
+            d,
+        );
+        let (preds, _) = self.policy_preds(&self.acting.predictor, obs);
+        let noise = rng.map(|rng| ActorNoise {
+            hard: Tensor::<4>::from_data(
+                TensorData::new(gumbel_noise(rng, n * (n - 1) * 2), [1, n, n - 1, 2]),
+                d,
+            ),
+            cognition: tensor2(
+                &normal_noise(rng, n * self.cfg.hccl_cognition_dim),
+                n,
+                self.cfg.hccl_cognition_dim,
+                d,
+            ),
+        });
+        let out = self
+            .acting
+            .actor
+            .forward(x, c, preds, noise.as_ref(), self.flags());
+        (to_vec(out.logits.clone()), out)
+    }
+
+    /// Local cognition means `[N, d_c]` of the deterministic pass (for heat maps).
+    pub fn local_cognition(&self, obs: &[f32], comm: &[u8]) -> Vec<f32> {
+        to_vec(self.policy_pass(obs, comm, None).1.mu)
+    }
+
+    /// Groups `[B, N, N]` (1 = same group) and the labels, from cognition means `[B·N, d_c]`
+    /// (or, for the nearest-target ablation, from the positions in the states).
+    fn groups(&self, mu: Tensor<2>, state: &[f32], b: usize) -> (Tensor<3>, Vec<u8>) {
+        let (n, k, sd) = (self.n, self.k, self.sd);
+        let labels: Vec<u8> = match self.cfg.assignment {
+            Assignment::Cognition => {
+                let mu = to_vec(mu);
+                let dc = self.cfg.hccl_cognition_dim;
+                (0..b)
+                    .flat_map(|bi| {
+                        let s = &state[bi * sd..(bi + 1) * sd];
+                        let active = (0..k).filter(|&j| s[4 * n + 5 * j] > 0.5).count();
+                        self.partitioner.groups(
+                            &mu[bi * n * dc..(bi + 1) * n * dc],
+                            dc,
+                            active.max(1),
+                        )
+                    })
+                    .collect()
+            }
+            Assignment::Nearest => (0..b)
+                .flat_map(|bi| {
+                    let s = &state[bi * sd..(bi + 1) * sd];
+                    let up: Vec<[f32; 2]> = (0..n).map(|i| [s[4 * i], s[4 * i + 1]]).collect();
+                    let tp: Vec<[f32; 2]> = (0..k)
+                        .map(|j| [s[4 * n + 5 * j + 1], s[4 * n + 5 * j + 2]])
+                        .collect();
+                    let act: Vec<bool> = (0..k).map(|j| s[4 * n + 5 * j] > 0.5).collect();
+                    let act = if act.iter().any(|&a| a) {
+                        act
+                    } else {
+                        vec![true; k]
+                    };
+                    nearest_groups(&up, &tp, &act)
+                })
+                .collect(),
+        };
+        let mut g = vec![0f32; b * n * n];
+        for bi in 0..b {
+            for i in 0..n {
+                for j in 0..n {
+                    if labels[bi * n + i] == labels[bi * n + j] {
+                        g[(bi * n + i) * n + j] = 1.0;
+                    }
+                }
+            }
+        }
+        (
+            Tensor::<3>::from_data(TensorData::new(g, [b, n, n]), &self.device),
+            labels,
+        )
+    }
+
+    /// Every agent row judged on the same joint action `[B, 5N]` → `[B·N, 5N]`.
+    fn same_joint(&self, joint: Tensor<2>) -> Tensor<2> {
+        let b = joint.dims()[0];
+        let n = self.n;
+        joint
+            .reshape([b, 1, A * n])
+            .repeat_dim(1, n)
+            .reshape([b * n, A * n])
+    }
+
+    fn actor_noise(&mut self, b: usize) -> ActorNoise {
+        let (n, c, d) = (self.n, self.cfg.hccl_cognition_dim, self.device.clone());
+        ActorNoise {
+            hard: Tensor::<4>::from_data(
+                TensorData::new(
+                    gumbel_noise(&mut self.noise, b * n * (n - 1) * 2),
+                    [b, n, n - 1, 2],
+                ),
+                &d,
+            ),
+            cognition: tensor2(&normal_noise(&mut self.noise, b * n * c), b * n, c, &d),
+        }
+    }
+
+    /// Group diagnostics: mean smallest and largest group size over the batch.
+    fn group_sizes(&self, labels: &[u8], b: usize, m: &mut Metrics) {
+        let n = self.n;
+        let (mut smin, mut smax) = (0.0, 0.0);
+        let mut sizes = vec![0usize; n];
+        for bi in 0..b {
+            sizes.iter_mut().for_each(|s| *s = 0);
+            for i in 0..n {
+                sizes[labels[bi * n + i] as usize] += 1;
+            }
+            let used: Vec<usize> = sizes.iter().copied().filter(|&s| s > 0).collect();
+            smin += *used.iter().min().unwrap_or(&0) as f64;
+            smax += *used.iter().max().unwrap_or(&0) as f64;
+        }
+        m.set("diag/group_size_min", smin / b as f64);
+        m.set("diag/group_size_max", smax / b as f64);
+    }
+
+    /// The predictor's loss on `batch` and, from the same pass (so before its step), the
+    /// intrinsic signal R_in per agent row (eq. 33–34) and the policy's prediction inputs at
+    /// t (as [`Self::policy_preds`], detached). `None` without opponent reasoning.
+    fn predictor_loss(&self, batch: &Batch) -> Option<(Tensor<1>, Vec<f32>, Tensor<2>)> {
+        if !self.cfg.opponent_reasoning {
+            return None;
+        }
+        let (n, k, od, sd) = (self.n, self.k, self.od, self.sd);
+        let rows = batch.size * n;
+        let d = &self.device;
+        let p = pred_inputs(&batch.obs, od, n, k);
+        let pred = self.nets.predictor.forward(&p, n, k, d);
+        let labels = Tensor::<3>::from_data(
+            TensorData::new(
+                pred_labels(&batch.state, &batch.next_state, sd, n, k, self.l_over_rdet),
+                [rows, k, 4],
+            ),
+            d,
+        );
+        let vis = tensor2(&p.target_mask, rows, k, d);
+        let policy_input = Tensor::cat(
+            vec![pred.clone().detach().reshape([rows, 4 * k]), vis.clone()],
+            1,
+        );
+        let err: Tensor<2> = ((pred - labels) * vis.clone().reshape([rows, k, 1]))
+            .powf_scalar(2.0)
+            .sum_dim(2)
+            .reshape([rows, k]);
+        let r_in = to_vec(
+            err.clone()
+                .detach()
+                .sum_dim(1)
+                .div(vis.clone().sum_dim(1).clamp_min(1.0)),
+        );
+        let loss = err.sum().div(vis.sum().clamp_min(1.0)).reshape([1]);
+        Some((loss, r_in, policy_input))
+    }
+
+    /// Tensors shared by the critic and actor losses, and the actor's stochastic pass at t
+    /// (its graph is kept for the actor loss after the critic step). Groups at t come from
+    /// that pass's cognition means and groups at t+1 from the target actor's deterministic
+    /// pass at t+1, which also gives the bootstrap actions `a'`: one actor pass per side.
+    fn context(
+        &mut self,
+        batch: &Batch,
+        r_in: &[f32],
+        preds: Option<Tensor<2>>,
+        m: &mut Metrics,
+    ) -> (Ctx, ActorOut) {
+        let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
+        let rows = b * n;
+        let d = self.device.clone();
+        let acting_pred = self.nets.predictor.valid();
+        // Predictions at t come from the predictor pass of this update (before its step).
+        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs).0);
+        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs);
+        let t3 = |v: &[f32], c: usize| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
+        };
+        let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
+        let comm = t3(&batch.comm, n);
+        let comm_next = t3(&batch.next_comm, n);
+        let noise = self.actor_noise(b);
+        let ao = self.nets.actor.forward(
+            x,
+            comm.clone(),
+            preds.clone().detach(),
+            Some(&noise),
+            self.flags(),
+        );
+        let next =
+            self.target
+                .actor
+                .forward(x_next, comm_next, preds_next.detach(), None, self.flags());
+        let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
+        let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
+        self.group_sizes(&labels, b, m);
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_next = gumbel_softmax_st(next.logits, g_next, 1.0)
+            .detach()
+            .reshape([b, A * n]);
+        let sign = (self.cfg.intrinsic_sign * self.cfg.lambda_in) as f32;
+        let r: Vec<f32> = if r_in.is_empty() {
+            batch.rewards.clone()
+        } else {
+            batch
+                .rewards
+                .iter()
+                .zip(r_in)
+                .map(|(&re, &ri)| re + sign * ri)
+                .collect()
+        };
+        let ctx = Ctx {
+            b,
+            obs: t3(&batch.obs, od),
+            obs_next: t3(&batch.next_obs, od),
+            comm,
+            state: tensor2(&batch.state, b, sd, &d),
+            state_next: tensor2(&batch.next_state, b, sd, &d),
+            actions: tensor2(&one_hot(&batch.actions), b, A * n, &d),
+            actions_next: a_next,
+            groups,
+            groups_next,
+            rewards: tensor2(&r, b, n, &d),
+            not_done: tensor2(
+                &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
+                b,
+                1,
+                &d,
+            ),
+        };
+        (ctx, ao)
+    }
+
+    /// L_TD (eq. 21–22), GCD (eq. 19/23) and the global reconstruction, on the current critic.
+    fn critic_terms(&mut self, c: &Ctx) -> CriticTerms {
+        let (b, n) = (c.b, self.n);
+        let rows = b * n;
+        let d = self.device.clone();
+        let dc = self.cfg.hccl_cognition_dim;
+        let q_next: Tensor<2> = self
+            .target
+            .critic
+            .forward(
+                c.state_next.clone(),
+                self.same_joint(c.actions_next.clone()),
+                c.obs_next.clone(),
+                c.groups_next.clone(),
+                None,
+            )
+            .q
+            .detach()
+            .reshape([b, n]);
+        let y = c.rewards.clone() + q_next.mul(c.not_done.clone()).mul_scalar(self.cfg.gamma);
+        let eps = tensor2(&normal_noise(&mut self.noise, rows * dc), rows, dc, &d);
+        let co = self.nets.critic.forward(
+            c.state.clone(),
+            self.same_joint(c.actions.clone()),
+            c.obs.clone(),
+            c.groups.clone(),
+            Some(eps),
+        );
+        let q: Tensor<2> = co.q.clone().reshape([b, n]);
+        let td = (q.clone() - y.detach()).powf_scalar(2.0).mean();
+        let eye: Tensor<3> = Tensor::<2>::eye(n, &d).reshape([1, n, n]);
+        let gcd = masked_mean_kl(
+            pairwise_kl(co.mu.clone(), co.logstd.clone(), b, n),
+            c.groups.clone() - eye,
+        );
+        let rec = (co.recon - co.recon_target)
+            .powf_scalar(2.0)
+            .sum_dim(1)
+            .mean();
+        let prior = prior_kl(co.mu.clone(), co.logstd.clone());
+        CriticTerms {
+            td,
+            gcd,
+            rec,
+            prior,
+            q,
+            mu: co.mu,
+            logstd: co.logstd,
+        }
+    }
+
+    /// L_PG (eq. 26), SCD (eq. 17/24), TCD (eq. 18/25), the local reconstruction and the
+    /// logit regulariser, on the current actor and critic.
+    fn actor_terms(
+        &mut self,
+        c: &Ctx,
+        out: ActorOut,
+        global_mu: Tensor<2>,
+        global_logstd: Tensor<2>,
+    ) -> ActorTerms {
+        let (b, n, od) = (c.b, self.n, self.od);
+        let rows = b * n;
+        let d = self.device.clone();
+        let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_pi: Tensor<3> = gumbel_softmax_st(out.logits.clone(), g, 1.0).reshape([b, n, A]);
+        // Agent i's row: the buffer joint action with block i replaced by its own sample.
+        let eye4: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
+        let buf: Tensor<4> = c.actions.clone().reshape([b, 1, n, A]);
+        let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
+        let joint: Tensor<2> =
+            (buf.clone() - buf * eye4.clone() + mine * eye4).reshape([rows, n * A]);
+        // Frozen copy: L_PG moves θ only, so the critic's weight gradients are not computed.
+        let q_pi = self
+            .nets
+            .critic
+            .clone()
+            .no_grad()
+            .forward(
+                c.state.clone(),
+                joint,
+                c.obs.clone(),
+                c.groups.clone(),
+                None,
+            )
+            .q;
+        let pg = q_pi.mean().neg();
+        let scd = crate::nn::gaussian_kl(
+            out.mu.clone(),
+            out.logstd.clone(),
+            global_mu.detach(),
+            global_logstd.detach(),
+        )
+        .mean();
+        let eye: Tensor<3> = Tensor::<2>::eye(n, &d).reshape([1, n, n]);
+        let linked_same_group = (c.groups.clone() - eye) * c.comm.clone();
+        let tcd = masked_mean_kl(
+            pairwise_kl(out.mu.clone(), out.logstd.clone(), b, n),
+            linked_same_group,
+        );
+        let rec = (out.recon.clone() - c.obs.clone().reshape([rows, od]))
+            .powf_scalar(2.0)
+            .sum_dim(1)
+            .mean();
+        let reg = out.logits.clone().powf_scalar(2.0).mean().mul_scalar(1e-3);
+        let prior = prior_kl(out.mu.clone(), out.logstd.clone());
+        ActorTerms {
+            pg,
+            scd,
+            tcd,
+            rec,
+            prior,
+            reg,
+            out,
+        }
+    }
+
+    /// Every loss term on `batch` with the current networks, nothing stepped (for the
+    /// gradient-routing tests).
+    pub fn loss_terms(&mut self, batch: &Batch) -> LossTerms {
+        let mut m = Metrics::default();
+        let pred = self.predictor_loss(batch);
+        let r_in = pred.as_ref().map(|p| p.1.clone()).unwrap_or_default();
+        let preds = pred.as_ref().map(|p| p.2.clone());
+        let (ctx, ao) = self.context(batch, &r_in, preds, &mut m);
+        let ct = self.critic_terms(&ctx);
+        let at = self.actor_terms(&ctx, ao, ct.mu.clone(), ct.logstd.clone());
+        LossTerms {
+            pred: pred.map(|p| p.0),
+            td: ct.td,
+            gcd: ct.gcd,
+            recon_global: ct.rec,
+            prior_global: ct.prior,
+            pg: at.pg,
+            scd: at.scd,
+            tcd: at.tcd,
+            recon_local: at.rec,
+            prior_local: at.prior,
+        }
+    }
+
+    /// One HCCL update (spec §4.4); returns its metrics.
+    pub fn update(&mut self, batch: &Batch) -> Metrics {
+        let (b, n, dc) = (batch.size, self.n, self.cfg.hccl_cognition_dim);
+        let d = self.device.clone();
+        let mut m = Metrics::default();
+        // 1. Predictor φ (its error before the step is the intrinsic signal).
+        let t = Instant::now();
+        let mut r_in = vec![];
+        let mut preds = None;
+        if let Some((loss, ri, policy_input)) = self.predictor_loss(batch) {
+            preds = Some(policy_input);
+            m.set("losses/pred", loss.clone().into_scalar::<f32>() as f64);
+            m.set(
+                "diag/intrinsic",
+                ri.iter().map(|&x| x as f64).sum::<f64>() / ri.len().max(1) as f64,
+            );
+            let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets.predictor);
+            clip_grad_norm(&self.nets.predictor, &mut grads, self.cfg.grad_clip);
+            self.nets.predictor =
+                self.pred_optim
+                    .step(self.cfg.lr, self.nets.predictor.clone(), grads);
+            r_in = ri;
+        }
+        self.phase_s[1] += t.elapsed().as_secs_f64();
+        // 0. Groups and the shared tensors.
+        let t = Instant::now();
+        let (ctx, ao) = self.context(batch, &r_in, preds, &mut m);
+        self.phase_s[0] += t.elapsed().as_secs_f64();
+        // 2.–3. Critic: TD on r = R_ex ± λ_in R_in, GCD, global reconstruction.
+        let t = Instant::now();
+        let ct = self.critic_terms(&ctx);
+        let critic_loss = ct.td.clone()
+            + ct.gcd.clone().mul_scalar(self.cfg.lambda_gcd)
+            + ct.rec.clone().mul_scalar(self.cfg.lambda_rec)
+            + ct.prior.clone().mul_scalar(self.cfg.lambda_prior);
+        m.set(
+            "losses/prior_global",
+            ct.prior.clone().into_scalar::<f32>() as f64,
+        );
+        m.set("losses/td", ct.td.clone().into_scalar::<f32>() as f64);
+        m.set("losses/gcd", ct.gcd.clone().into_scalar::<f32>() as f64);
+        m.set(
+            "losses/recon_global",
+            ct.rec.clone().into_scalar::<f32>() as f64,
+        );
+        m.set(
+            "diag/q_taken",
+            ct.q.clone().detach().mean().into_scalar::<f32>() as f64,
+        );
+        m.set(
+            "diag/sigma_global",
+            ct.logstd.clone().detach().exp().mean().into_scalar::<f32>() as f64,
+        );
+        let (global_mu, global_logstd) = (ct.mu.clone().detach(), ct.logstd.clone().detach());
+        let mut grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
+        let critic_norm = clip_grad_norm(&self.nets.critic, &mut grads, self.cfg.grad_clip);
+        self.nets.critic = self
+            .critic_optim
+            .step(self.cfg.lr, self.nets.critic.clone(), grads);
+        m.set("diag/grad_norm", critic_norm);
+        self.phase_s[2] += t.elapsed().as_secs_f64();
+        // 4. Actor, through the updated critic.
+        let t = Instant::now();
+        let at = self.actor_terms(&ctx, ao, global_mu, global_logstd);
+        let actor_loss = at.pg.clone()
+            + at.scd.clone().mul_scalar(self.cfg.lambda_scd)
+            + at.tcd.clone().mul_scalar(self.cfg.lambda_tcd)
+            + at.rec.clone().mul_scalar(self.cfg.lambda_rec)
+            + at.prior.clone().mul_scalar(self.cfg.lambda_prior)
+            + at.reg.clone();
+        m.set(
+            "losses/prior_local",
+            at.prior.clone().into_scalar::<f32>() as f64,
+        );
+        m.set("losses/actor", at.pg.clone().into_scalar::<f32>() as f64);
+        m.set("losses/scd", at.scd.clone().into_scalar::<f32>() as f64);
+        m.set("losses/tcd", at.tcd.clone().into_scalar::<f32>() as f64);
+        m.set(
+            "losses/recon_local",
+            at.rec.clone().into_scalar::<f32>() as f64,
+        );
+        // Diagnostics of the communication and the cognition (spec §4.9).
+        let c_off = off_diagonal(ctx.comm.clone(), &others(n, &d).1);
+        let n_links: f32 = c_off.clone().sum().into_scalar();
+        if n_links > 0.0 {
+            let on: f32 = at.out.links.clone().detach().sum().into_scalar();
+            m.set("diag/hard_links_on", (on / n_links) as f64);
+            let w = at.out.soft.clone().detach();
+            let ent: f32 = (w.clone() * w.clamp_min(1e-12).log())
+                .neg()
+                .sum()
+                .into_scalar();
+            let rows_with_link: f32 = c_off
+                .sum_dim(2)
+                .greater_elem(0.5)
+                .float()
+                .sum()
+                .into_scalar();
+            m.set("diag/soft_entropy", (ent / rows_with_link.max(1.0)) as f64);
+        }
+        let mu3: Tensor<3> = at.out.mu.clone().detach().reshape([b, n, dc]);
+        let spread: f32 = mu3.var(1).sqrt().mean().into_scalar();
+        m.set("diag/cognition_spread", spread as f64);
+        m.set(
+            "diag/sigma_local",
+            at.out
+                .logstd
+                .clone()
+                .detach()
+                .exp()
+                .mean()
+                .into_scalar::<f32>() as f64,
+        );
+        let mut grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
+        let actor_norm = clip_grad_norm(&self.nets.actor, &mut grads, self.cfg.grad_clip);
+        self.nets.actor = self
+            .actor_optim
+            .step(self.cfg.lr, self.nets.actor.clone(), grads);
+        m.set("diag/actor_grad_norm", actor_norm);
+        self.phase_s[3] += t.elapsed().as_secs_f64();
+        // 5. Polyak targets.
+        let t = Instant::now();
+        self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, self.cfg.tau);
+        self.target.critic =
+            soft_update(self.target.critic.clone(), &self.nets.critic, self.cfg.tau);
+        self.acting = self.nets.valid();
+        self.updates += 1;
+        self.phase_s[4] += t.elapsed().as_secs_f64();
+        m
+    }
+
+    /// The networks (tests and checkpoints).
+    pub fn nets(&self) -> &HcclNets {
+        &self.nets
+    }
+}
