@@ -15,7 +15,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=${OUT:-runs/campaign}
 episodes=${EPISODES:-2000}
-parts=${PARTS:-"long table3 v0 scenarios regime"}
+parts=${PARTS:-"table3 v0 scenarios regime long"}
 scenario=${SCENARIO:-s2-simple-v1}
 cargo build --release -q -p roundup || [ -x "${OUT:-runs/campaign}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 mkdir -p "$root/bin"
