@@ -16,7 +16,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value = "s2-simple-v1")]
     pub scenario: String,
     /// Scripted team: `random` or `heuristic`.
-    #[arg(long, default_value = "heuristic")]
+    #[arg(long, default_value = "heuristic", value_parser = roundup_env::scripted::TEAMS)]
     pub policy: String,
     /// Number of episodes.
     #[arg(long, default_value_t = 200)]

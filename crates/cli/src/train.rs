@@ -13,8 +13,9 @@ use std::path::PathBuf;
 /// Arguments of `roundup train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Algorithm: idqn, vdn, qmix, commnet, ncc_vdn or maddpg.
-    #[arg(long, default_value = "vdn")]
+    /// Algorithm: idqn, vdn, qmix, commnet, ncc_vdn, maddpg or hccl.
+    #[arg(long, default_value = "vdn",
+          value_parser = clap::builder::PossibleValuesParser::new(Algo::ALL.map(|a| a.name())))]
     pub algo: String,
     /// Scenario id or `.toml` path.
     #[arg(long, default_value = "s2-simple-v1")]
@@ -29,7 +30,8 @@ pub struct TrainArgs {
     /// target actors, spec 4.1.4; overrides the config's `targets`).
     #[arg(long, value_parser = ["scripted", "learned"])]
     pub targets: Option<String>,
-    /// Training config file (default: configs/algo/<algo>.toml when present, else built-in defaults).
+    /// Training config file (default: configs/algo/<algo>.toml of the working directory when
+    /// present, else the copy of that file built into the binary).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Parent directory of the run directory.
@@ -71,6 +73,19 @@ pub struct EvalArgs {
     /// Finish with one JSON line: success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `configs/algo/<algo>.toml` as built into the binary.
+fn builtin_algo_config(algo: Algo) -> &'static str {
+    match algo {
+        Algo::Idqn => include_str!("../../../configs/algo/idqn.toml"),
+        Algo::Vdn => include_str!("../../../configs/algo/vdn.toml"),
+        Algo::Qmix => include_str!("../../../configs/algo/qmix.toml"),
+        Algo::CommNet => include_str!("../../../configs/algo/commnet.toml"),
+        Algo::NccVdn => include_str!("../../../configs/algo/ncc_vdn.toml"),
+        Algo::Maddpg => include_str!("../../../configs/algo/maddpg.toml"),
+        Algo::Hccl => include_str!("../../../configs/algo/hccl.toml"),
+    }
 }
 
 fn algo_of(name: &str) -> Result<Algo> {
@@ -119,8 +134,12 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         (Some(p), _) => TrainConfig::from_toml_str(
             &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
         )?,
-        (None, true) => TrainConfig::from_toml_str(&std::fs::read_to_string(&default_file)?)?,
-        (None, false) => TrainConfig::default(),
+        (None, true) => TrainConfig::from_toml_str(
+            &std::fs::read_to_string(&default_file)
+                .with_context(|| format!("reading {}", default_file.display()))?,
+        )?,
+        // Run outside the repository: the same file, as it was when the binary was built.
+        (None, false) => TrainConfig::from_toml_str(builtin_algo_config(algo))?,
     };
     cfg.algo = algo;
     cfg.scenario = a.scenario.clone();
