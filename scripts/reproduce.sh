@@ -66,7 +66,7 @@ if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
   scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
-' | awk -v total="${#jobs[@]}" '/^(done|skip|FAILED)/ {k++} {printf "[%d/%d] %s\n", k, total, $0; fflush()}'
+' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
 bin=$root/bin/roundup
 report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
 mkdir -p results
