@@ -70,6 +70,10 @@ pub struct EvalArgs {
     /// (repeatable).
     #[arg(long = "scenario-set", value_name = "KEY=VALUE")]
     pub scenario_overrides: Vec<String>,
+    /// Also measure the discounted returns (the run's γ) of the learner and of the scripted
+    /// heuristic on the same episodes: does the reward prefer what the learner does?
+    #[arg(long)]
+    pub against_heuristic: bool,
     /// Finish with one JSON line: success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
@@ -246,10 +250,65 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             .unwrap_or("–".into())
     );
     println!("mean_return   {:.2}", ev.mean_return);
+    let mut compare = serde_json::Value::Null;
+    if a.against_heuristic {
+        if targets.is_some() {
+            bail!("--against-heuristic needs scripted targets");
+        }
+        let k = run_cfg.action_repeat.max(1);
+        let mut rng = roundup_env::rng::stream(0, roundup_env::rng::Stream::Policy);
+        let learned = roundup_learn::eval::discounted_returns(
+            &scenario,
+            a.episodes,
+            run_cfg.gamma,
+            &mut |env, _, out| {
+                if env.t() % k == 0 {
+                    learner.act(env.obs(), env.comm(), 0.0, &mut rng, out);
+                }
+            },
+        )?;
+        let mut team = roundup_env::scripted::HeuristicTeam::new();
+        let heuristic = roundup_learn::eval::discounted_returns(
+            &scenario,
+            a.episodes,
+            run_cfg.gamma,
+            &mut |env, first, out| {
+                if first {
+                    roundup_env::scripted::Team::reset(&mut team, env);
+                }
+                roundup_env::scripted::Team::act(&mut team, env, out);
+            },
+        )?;
+        println!(
+            "\ndiscounted returns per UAV, gamma = {} (same {} episodes)",
+            run_cfg.gamma, a.episodes
+        );
+        println!("                    learner    heuristic");
+        println!(
+            "success_rate        {:<10.3} {:.3}",
+            learned.success_rate, heuristic.success_rate
+        );
+        println!(
+            "return from start   {:<10.2} {:.2}",
+            learned.return_from_start, heuristic.return_from_start
+        );
+        println!(
+            "return to go (mean) {:<10.2} {:.2}",
+            learned.return_to_go, heuristic.return_to_go
+        );
+        for ((name, l), (_, h)) in learned
+            .components_per_step
+            .iter()
+            .zip(&heuristic.components_per_step)
+        {
+            println!("  {name:<6} per step  {l:<10.3} {h:.3}");
+        }
+        compare = serde_json::json!({"learner": learned, "heuristic": heuristic});
+    }
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "against_heuristic": compare})
         );
     }
     Ok(())

@@ -4,6 +4,8 @@
 use roundup_env::rng::{mix_seed, stream, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::Result;
 use crate::learner::Learner;
 use crate::run::EvalResult;
@@ -82,5 +84,81 @@ pub fn evaluate_repeat(
         success_rate: wins as f64 / episodes.max(1) as f64,
         mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
         mean_return: ret / episodes.max(1) as f64,
+    })
+}
+
+/// Discounted returns of a team on the evaluation episodes: what the learners optimise,
+/// measured for any policy (a trained learner or a scripted team) on the same episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReturnStats {
+    /// Episodes played.
+    pub episodes: usize,
+    /// Fraction with every target rounded up.
+    pub success_rate: f64,
+    /// γ of the returns.
+    pub gamma: f64,
+    /// Mean over episodes of the discounted return from the first step, per UAV.
+    pub return_from_start: f64,
+    /// Mean over every step of every episode of the discounted return-to-go, per UAV.
+    pub return_to_go: f64,
+    /// Mean per step and UAV of each reward component ([`roundup_env::reward::COMPONENT_NAMES`]),
+    /// weighted as in the reward.
+    pub components_per_step: Vec<(String, f64)>,
+}
+
+/// Plays `episodes` evaluation episodes with `act(env, first_step, actions)` and measures the
+/// discounted per-UAV returns with `gamma`.
+pub fn discounted_returns(
+    scenario: &ScenarioConfig,
+    episodes: usize,
+    gamma: f64,
+    act: &mut dyn FnMut(&RoundupEnv, bool, &mut [u8]),
+) -> Result<ReturnStats> {
+    let mut env = RoundupEnv::new(scenario.clone())?;
+    let n = env.n_uavs();
+    let r = scenario.reward.clone();
+    let mut actions = vec![0u8; n];
+    let (mut wins, mut g0, mut gsum, mut steps) = (0usize, 0.0, 0.0, 0usize);
+    let mut comps = [0.0f64; roundup_env::reward::N_COMPONENTS];
+    let mut rewards: Vec<f64> = Vec::new();
+    for e in 0..episodes {
+        env.reset(mix_seed(EVAL_SEED, e as u64))?;
+        rewards.clear();
+        let mut first = true;
+        loop {
+            act(&env, first, &mut actions);
+            first = false;
+            let out = env.step(&actions)?;
+            rewards.push(env.rewards().iter().map(|&x| x as f64).sum::<f64>() / n as f64);
+            for c in env.components() {
+                let w = [1.0, 1.0, 1.0, r.w_round, r.w_succ, 1.0];
+                for ((s, v), w) in comps.iter_mut().zip(c.to_array()).zip(w) {
+                    *s += w * v / n as f64;
+                }
+            }
+            if out.done() {
+                wins += out.terminal as usize;
+                break;
+            }
+        }
+        let mut g = 0.0;
+        for &x in rewards.iter().rev() {
+            g = x + gamma * g;
+            gsum += g;
+        }
+        g0 += g;
+        steps += rewards.len();
+    }
+    Ok(ReturnStats {
+        episodes,
+        success_rate: wins as f64 / episodes.max(1) as f64,
+        gamma,
+        return_from_start: g0 / episodes.max(1) as f64,
+        return_to_go: gsum / steps.max(1) as f64,
+        components_per_step: roundup_env::reward::COMPONENT_NAMES
+            .iter()
+            .zip(comps)
+            .map(|(k, v)| (k.to_string(), v / steps.max(1) as f64))
+            .collect(),
     })
 }
