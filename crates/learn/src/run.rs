@@ -222,7 +222,20 @@ impl RunLock {
             .truncate(false)
             .open(&p)
             .map_err(io(&p))?;
-        match f.try_lock() {
+        // A lock can outlive its holder for a moment: a process that forks (e.g. to run
+        // `git`) lends the descriptor to the child until it execs. So a busy lock is tried
+        // again for up to 2 s before the directory is called in use.
+        let mut tries = 0;
+        let outcome = loop {
+            match f.try_lock() {
+                Err(std::fs::TryLockError::WouldBlock) if tries < 20 => {
+                    tries += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+                other => break other,
+            }
+        };
+        match outcome {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
                 let holder = std::fs::read_to_string(&p).unwrap_or_default();

@@ -224,3 +224,25 @@ fn the_memory_estimate_refuses_before_allocating() {
         .to_string();
     assert!(msg.contains("max_memory_mib"), "{msg}");
 }
+
+/// Regression (CI, resume.rs under load): a lock released a moment later — as when a forked
+/// child (`git rev-parse`) briefly holds the inherited descriptor — was refused at once.
+#[test]
+fn a_lock_released_a_moment_later_is_waited_for_not_refused() {
+    let dir = root("brief");
+    std::fs::create_dir_all(&dir).unwrap();
+    let held = RunLock::acquire(&dir).unwrap();
+    let releaser = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        drop(held);
+    });
+    let started = std::time::Instant::now();
+    let again = RunLock::acquire(&dir);
+    releaser.join().unwrap();
+    assert!(again.is_ok(), "{:?}", again.err().map(|e| e.to_string()));
+    assert!(
+        started.elapsed().as_millis() >= 200,
+        "it did wait for the holder"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
