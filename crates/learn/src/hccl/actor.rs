@@ -1,7 +1,6 @@
 //! The actor θ (eqs. 7–15): encoder, Bi-LSTM hard attention with straight-through Gumbel,
 //! soft attention and message, local cognition, policy.
 
-#![allow(unused_imports)]
 use super::*;
 
 /// Which parts of the communication are on (ablation switches).

@@ -1,6 +1,5 @@
 //! The centralised critic w (eqs. 16–20) with the global cognition of a UAV's group.
 
-#![allow(unused_imports)]
 use super::*;
 
 /// The centralised critic w with the global (group) cognition.

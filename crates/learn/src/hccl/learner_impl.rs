@@ -1,6 +1,5 @@
 //! HCCL as the training loop drives it: acting, updates, saving and checkpoints.
 
-#![allow(unused_imports)]
 use super::*;
 
 impl Learner for Hccl {

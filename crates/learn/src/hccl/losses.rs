@@ -1,7 +1,6 @@
 //! The divergences of the hierarchical cognitive consistency (SCD, TCD, GCD: eqs. 21–27),
 //! the VAE prior term, and the terms an update assembles.
 
-#![allow(unused_imports)]
 use super::*;
 
 /// Pairwise Gaussian KL `[B, N, N]`: entry (i, j) = KL(q_i ‖ q_j), summed over the latent.

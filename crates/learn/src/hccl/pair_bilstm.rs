@@ -2,7 +2,6 @@
 //! the per-agent input projection, the fused recurrence of [`crate::fused`] on flex and the
 //! op-by-op composition elsewhere (tested against burn's `BiLstm` in tests/hccl.rs).
 
-#![allow(unused_imports)]
 use super::*;
 
 /// Indices `j ≠ i` in index order for every i, flattened `[N·(N−1)]`, and the matching

@@ -1,7 +1,6 @@
 //! Opponent graph reasoning φ (eqs. 28–33): graph attention over what a UAV sees, an LSTM
 //! over the visible targets, and the head predicting their next relative motion.
 
-#![allow(unused_imports)]
 use super::*;
 
 /// The opponent predictor φ (graph attention + LSTM over visible targets + head).
