@@ -36,6 +36,19 @@ pub struct ActorNoise {
     pub cognition: Tensor<2>,
 }
 
+impl ActorNoise {
+    /// Draws the noise of a pass over `b` joint observations of `n` UAVs: the Gumbel noise
+    /// first, then the cognition ε (one stream, this order, everywhere).
+    pub fn draw(rng: &mut ChaCha8Rng, b: usize, n: usize, d_c: usize, device: &Device) -> Self {
+        let hard = Tensor::<4>::from_data(
+            TensorData::new(gumbel_noise(rng, b * n * (n - 1) * 2), [b, n, n - 1, 2]),
+            device,
+        );
+        let cognition = tensor2(&normal_noise(rng, b * n * d_c), b * n, d_c, device);
+        Self { hard, cognition }
+    }
+}
+
 /// What an actor pass returns.
 pub struct ActorOut {
     /// Action logits `[B·N, 5]`.

@@ -111,18 +111,46 @@ pub struct Hccl {
     noise: ChaCha8Rng,
     partitioner: Partitioner,
     updates: u64,
-    /// Cumulative seconds per update phase ([`PHASES`]).
-    phase_s: [f64; 5],
+    /// Cumulative seconds per update phase.
+    phase_s: PhaseTimes,
 }
 
-/// Names of the phases timed by [`Hccl::phase_seconds`].
+/// Names of the phases timed by [`Hccl::phase_seconds`], in execution order.
 pub const PHASES: [&str; 5] = [
-    "actor+target passes, groups",
     "predictor",
+    "actor+target passes, groups",
     "critic",
     "actor loss",
     "targets",
 ];
+
+/// Cumulative seconds of each update phase, in execution order (spec §4.4).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// The opponent predictor's step and the intrinsic reward.
+    pub predictor: f64,
+    /// Actor and target passes, the groups and the shared tensors.
+    pub passes: f64,
+    /// The critic's loss and step.
+    pub critic: f64,
+    /// The actor's loss and step.
+    pub actor: f64,
+    /// The polyak target updates.
+    pub targets: f64,
+}
+
+impl PhaseTimes {
+    /// The times in the order of [`PHASES`].
+    pub fn as_array(&self) -> [f64; 5] {
+        [
+            self.predictor,
+            self.passes,
+            self.critic,
+            self.actor,
+            self.targets,
+        ]
+    }
+}
 
 fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
     (0..len)
@@ -174,7 +202,7 @@ impl Hccl {
             noise,
             partitioner: Partitioner::new(n, k.max(1)),
             updates: 0,
-            phase_s: [0.0; 5],
+            phase_s: PhaseTimes::default(),
         }
     }
 
@@ -187,7 +215,7 @@ impl Hccl {
 
     /// Cumulative seconds spent in each update phase ([`PHASES`]).
     pub fn phase_seconds(&self) -> [f64; 5] {
-        self.phase_s
+        self.phase_s.as_array()
     }
 
     /// The policy inputs from the predictor `[R, 5K]`: predicted next states (0 if not visible)
@@ -231,18 +259,7 @@ impl Hccl {
             d,
         );
         let (preds, _) = self.policy_preds(&self.acting.predictor, obs);
-        let noise = rng.map(|rng| ActorNoise {
-            hard: Tensor::<4>::from_data(
-                TensorData::new(gumbel_noise(rng, n * (n - 1) * 2), [1, n, n - 1, 2]),
-                d,
-            ),
-            cognition: tensor2(
-                &normal_noise(rng, n * self.cfg.hccl_cognition_dim),
-                n,
-                self.cfg.hccl_cognition_dim,
-                d,
-            ),
-        });
+        let noise = rng.map(|rng| ActorNoise::draw(rng, 1, n, self.cfg.hccl_cognition_dim, d));
         let out = self
             .acting
             .actor
@@ -319,17 +336,8 @@ impl Hccl {
     }
 
     fn actor_noise(&mut self, b: usize) -> ActorNoise {
-        let (n, c, d) = (self.n, self.cfg.hccl_cognition_dim, self.device.clone());
-        ActorNoise {
-            hard: Tensor::<4>::from_data(
-                TensorData::new(
-                    gumbel_noise(&mut self.noise, b * n * (n - 1) * 2),
-                    [b, n, n - 1, 2],
-                ),
-                &d,
-            ),
-            cognition: tensor2(&normal_noise(&mut self.noise, b * n * c), b * n, c, &d),
-        }
+        let (n, c) = (self.n, self.cfg.hccl_cognition_dim);
+        ActorNoise::draw(&mut self.noise, b, n, c, &self.device)
     }
 
     /// Group diagnostics: mean smallest and largest group size over the batch.
@@ -628,11 +636,11 @@ impl Hccl {
                     .step(self.cfg.lr, self.nets.predictor.clone(), grads);
             r_in = ri;
         }
-        self.phase_s[1] += t.elapsed().as_secs_f64();
+        self.phase_s.predictor += t.elapsed().as_secs_f64();
         // 0. Groups and the shared tensors.
         let t = Instant::now();
         let (ctx, ao) = self.context(batch, &r_in, preds, &mut m);
-        self.phase_s[0] += t.elapsed().as_secs_f64();
+        self.phase_s.passes += t.elapsed().as_secs_f64();
         // 2.–3. Critic: TD on r = R_ex ± λ_in R_in, GCD, global reconstruction.
         let t = Instant::now();
         let ct = self.critic_terms(&ctx);
@@ -665,7 +673,7 @@ impl Hccl {
             .critic_optim
             .step(self.cfg.lr, self.nets.critic.clone(), grads);
         m.set("diag/grad_norm", critic_norm);
-        self.phase_s[2] += t.elapsed().as_secs_f64();
+        self.phase_s.critic += t.elapsed().as_secs_f64();
         // 4. Actor, through the updated critic.
         let t = Instant::now();
         let at = self.actor_terms(&ctx, ao, global_mu, global_logstd);
@@ -724,7 +732,7 @@ impl Hccl {
             .actor_optim
             .step(self.cfg.lr, self.nets.actor.clone(), grads);
         m.set("diag/actor_grad_norm", actor_norm);
-        self.phase_s[3] += t.elapsed().as_secs_f64();
+        self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
         let t = Instant::now();
         self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, self.cfg.tau);
@@ -732,7 +740,7 @@ impl Hccl {
             soft_update(self.target.critic.clone(), &self.nets.critic, self.cfg.tau);
         self.acting = self.nets.valid();
         self.updates += 1;
-        self.phase_s[4] += t.elapsed().as_secs_f64();
+        self.phase_s.targets += t.elapsed().as_secs_f64();
         m
     }
 
