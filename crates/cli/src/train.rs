@@ -126,8 +126,9 @@ fn on_progress(bar: &ProgressBar) -> impl FnMut(Progress) -> ControlFlow<()> + '
 /// `roundup train`.
 pub fn run_train(a: &TrainArgs) -> Result<()> {
     if let Some(dir) = &a.resume {
-        let (cfg, _) = read_run(dir)?;
-        let bar = progress_bar(a.episodes.unwrap_or(cfg.episodes));
+        // The bar's length only; `resume` itself checks the directory (lock first).
+        let total = read_run(dir).map(|(c, _)| c.episodes).unwrap_or(0);
+        let bar = progress_bar(a.episodes.unwrap_or(total));
         let summary = resume(dir, a.episodes, &device(), &mut on_progress(&bar))?;
         bar.finish_and_clear();
         return report(&summary, a.json);

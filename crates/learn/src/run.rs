@@ -314,7 +314,6 @@ impl RunDir {
         }
         std::fs::create_dir_all(&path).map_err(io(&path))?;
         let mut lock = RunLock::acquire(&path)?;
-        lock.claim()?;
         write_atomic(
             &path.join("config.resolved.toml"),
             cfg.to_toml_string().as_bytes(),
@@ -355,6 +354,8 @@ impl RunDir {
         let metrics = open("metrics.csv", Some("env_step,episode,name,value"))?;
         let eval = open("eval.jsonl", None)?;
         let events = EventWriter::create(&path).map_err(io(&path))?;
+        // The pid goes in once the directory is a complete run directory.
+        lock.claim()?;
         Ok(Self {
             path,
             _lock: lock,
