@@ -31,6 +31,7 @@ variants=(
   "v1c_repeat4|--scenario s2-simple-v1 --set action_repeat=4"
   "v1c_repeat2|--scenario s2-simple-v1 --set action_repeat=2"
   "v1c_succ100|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100"
+  "v1c_round3|--scenario s2-simple-v1 --scenario-set reward.round_min_uavs=3 --scenario-set id=s2-simple-v1-round3"
   "v1_noround|--scenario s2-simple-v1 --scenario-set reward.w_round=0 --scenario-set id=s2-simple-v1-noround $base"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.

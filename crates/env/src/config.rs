@@ -221,6 +221,9 @@ pub struct RewardConfig {
     /// The discount γ of that shaping; set it to the learner's γ (0.9) for the
     /// policy-invariance guarantee.
     pub shaping_gamma: f64,
+    /// R_round only for a UAV near a target that at least this many UAVs are near (not in the
+    /// paper; 0 or 1 = eq. 41 as written: any UAV within r_round of an active target).
+    pub round_min_uavs: usize,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -245,6 +248,7 @@ impl Default for RewardConfig {
             success_on: SuccessOn::All,
             enclose_weight: 0.0,
             shaping_gamma: 0.9,
+            round_min_uavs: 0,
         }
     }
 }
@@ -503,6 +507,13 @@ impl ScenarioConfig {
             non_negative(f, v)?;
         }
         in_range("reward.shaping_gamma", r.shaping_gamma, 0.0, 1.0)?;
+        if r.round_min_uavs > self.uavs {
+            return Err(invalid(
+                "reward.round_min_uavs",
+                r.round_min_uavs,
+                &format!("an integer in [0, uavs = {}]", self.uavs),
+            ));
+        }
         let s = &self.spawn;
         positive("spawn.half", s.half)?;
         if s.half > w.half_width {

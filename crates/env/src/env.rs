@@ -90,6 +90,10 @@ pub struct RoundupEnv {
     uav_scratch: Vec<[f64; 2]>,
     angle_scratch: Vec<f64>,
     dist_scratch: Vec<(f64, usize)>,
+    /// UAVs within r_round of each target (for `reward.round_min_uavs`).
+    round_count: Vec<usize>,
+    /// Whether each UAV is near a target that enough UAVs are near.
+    round_ok: Vec<bool>,
     /// Φ of the enclosure shaping at the current state (0 when shaping is off).
     potential: f64,
 }
@@ -142,6 +146,8 @@ impl RoundupEnv {
             uav_scratch: Vec::with_capacity(n),
             angle_scratch: Vec::with_capacity(n),
             dist_scratch: Vec::with_capacity(n),
+            round_count: vec![0; k],
+            round_ok: vec![true; n],
             potential: 0.0,
             cfg,
         })
@@ -464,6 +470,22 @@ impl RoundupEnv {
             let d = &mut self.nearest2[i as usize];
             *d = d.min(d2);
         }
+        // With `round_min_uavs`, R_round needs company: enough UAVs near the same target.
+        let min_near = r.round_min_uavs;
+        if min_near > 1 {
+            self.round_count.iter_mut().for_each(|c| *c = 0);
+            self.round_ok.iter_mut().for_each(|o| *o = false);
+            for &(_, j, d2) in self.near.uav_target() {
+                if d2 <= round_r2 {
+                    self.round_count[j as usize] += 1;
+                }
+            }
+            for &(i, j, d2) in self.near.uav_target() {
+                if d2 <= round_r2 && self.round_count[j as usize] >= min_near {
+                    self.round_ok[i as usize] = true;
+                }
+            }
+        }
         for i in 0..n {
             let p = pos[i];
             if self.nearest2[i].is_infinite() {
@@ -492,7 +514,7 @@ impl RoundupEnv {
                 },
                 coll,
                 cross: -(boundary(p[0].abs()) + boundary(p[1].abs())),
-                round: if nearest2 <= round_r2 {
+                round: if nearest2 <= round_r2 && (min_near <= 1 || self.round_ok[i]) {
                     r.round_bonus
                 } else {
                     0.0

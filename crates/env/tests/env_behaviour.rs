@@ -417,3 +417,51 @@ fn physical_values_beyond_their_bounds_are_rejected_by_name() {
         assert!(msg.contains(field) && msg.contains("<="), "{field}: {msg}");
     }
 }
+
+#[test]
+fn round_min_uavs_pays_the_proximity_bonus_only_in_company() {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    c.roundup.min_uavs = 4; // keep target 0 active: three UAVs are near it, four would capture
+    let mut env = RoundupEnv::new(c.clone()).unwrap();
+    env.reset(1).unwrap();
+    let q0 = [0.5, 0.5];
+    let q1 = [-1.2, 1.2];
+    let mut uavs: Vec<[f64; 2]> = (0..3)
+        .map(|m| {
+            let a = std::f64::consts::TAU * m as f64 / 3.0;
+            [q0[0] + 0.3 * a.cos(), q0[1] + 0.3 * a.sin()]
+        })
+        .collect();
+    uavs.extend([[q1[0] + 0.3, q1[1]], [-1.5, -1.5], [-1.0, -1.5]]);
+    let place = |env: &mut RoundupEnv| {
+        env.set_kinematics(
+            &uavs,
+            &[[0.0; 2]; 6],
+            &[q0, q1],
+            &[[0.0; 2]; 2],
+            &[[1.5, -0.5], [-0.3, -0.2]],
+        )
+        .unwrap();
+    };
+    place(&mut env);
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let plain: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    assert_eq!(
+        plain,
+        [10.0, 10.0, 10.0, 10.0, 0.0, 0.0],
+        "eq. 41: any UAV near a target"
+    );
+    c.reward.round_min_uavs = 3;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    place(&mut env);
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let company: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    assert_eq!(
+        company,
+        [10.0, 10.0, 10.0, 0.0, 0.0, 0.0],
+        "the lone UAV near target 1 gets nothing"
+    );
+}
