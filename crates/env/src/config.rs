@@ -412,6 +412,11 @@ impl ScenarioConfig {
         4 + 5 * (self.uavs - 1) + 5 * self.targets + 4 * self.obstacles
     }
 
+    /// Observation length of an external (learned) target: 4 + 3N + 2M.
+    pub fn target_obs_dim(&self) -> usize {
+        4 + 3 * self.uavs + 2 * self.obstacles
+    }
+
     /// Global state length: 4N + 5K + 3M + 1 (spec §4.2).
     pub fn state_dim(&self) -> usize {
         4 * self.uavs + 5 * self.targets + 3 * self.obstacles + 1

@@ -115,7 +115,7 @@ impl RoundupEnv {
         }
         let obs_dim = cfg.obs_dim();
         let state_dim = cfg.state_dim();
-        let target_obs_dim = 4 + 3 * n + 2 * m;
+        let target_obs_dim = cfg.target_obs_dim();
         Ok(Self {
             n,
             k,
@@ -749,7 +749,7 @@ impl RoundupEnv {
     }
     /// Target observation length (external/learned targets): 4 + 3N + 2M.
     pub fn target_obs_dim(&self) -> usize {
-        4 + 3 * self.n + 2 * self.m
+        self.cfg.target_obs_dim()
     }
     /// All UAV observations, row-major `[N, obs_dim]`.
     pub fn obs(&self) -> &[f32] {

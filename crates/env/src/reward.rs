@@ -32,7 +32,18 @@ pub struct Components {
 impl Components {
     /// Eq. 36 with weights `w_round` (α) and `w_succ` (β).
     pub fn total(&self, w_round: f64, w_succ: f64) -> f64 {
-        self.dist + self.coll + self.cross + w_round * self.round + w_succ * self.succ + self.shape
+        let w = self.weighted(w_round, w_succ);
+        // Summed left to right, as the terms of eq. 36 are written.
+        w[1..].iter().fold(w[0], |sum, x| sum + x)
+    }
+
+    /// The components as they enter eq. 36 (R_round and R_succ weighted), in
+    /// [`COMPONENT_NAMES`] order.
+    pub fn weighted(&self, w_round: f64, w_succ: f64) -> [f64; N_COMPONENTS] {
+        let mut a = self.to_array();
+        a[3] *= w_round;
+        a[4] *= w_succ;
+        a
     }
 
     /// The components as an array in [`COMPONENT_NAMES`] order.

@@ -131,9 +131,8 @@ pub fn discounted_returns(
             let out = env.step(&actions)?;
             rewards.push(env.rewards().iter().map(|&x| x as f64).sum::<f64>() / n as f64);
             for c in env.components() {
-                let w = [1.0, 1.0, 1.0, r.w_round, r.w_succ, 1.0];
-                for ((s, v), w) in comps.iter_mut().zip(c.to_array()).zip(w) {
-                    *s += w * v / n as f64;
+                for (s, v) in comps.iter_mut().zip(c.weighted(r.w_round, r.w_succ)) {
+                    *s += v / n as f64;
                 }
             }
             if out.done() {

@@ -122,6 +122,9 @@ pub struct IterReport {
 
 struct Policy {
     net: Mlp,
+    /// `net` without autodiff, refreshed after each training phase (acting and evaluation
+    /// read it every step).
+    acting: Mlp,
     n: usize,
     od: usize,
     device: Device,
@@ -135,7 +138,7 @@ impl Policy {
             self.od + self.n,
             &self.device,
         );
-        let logits = to_vec(self.net.valid().forward(x));
+        let logits = to_vec(self.acting.forward(x));
         for (i, a) in out.iter_mut().enumerate() {
             let row = &logits[i * N_ACTIONS..(i + 1) * N_ACTIONS];
             *a = (0..N_ACTIONS)
@@ -190,6 +193,7 @@ pub fn imitate(
         stream(mix_seed(cfg.seed, 11), Stream::Policy),
     );
     let mut policy = Policy {
+        acting: net.valid(),
         net,
         n,
         od,
@@ -242,10 +246,11 @@ pub fn imitate(
             let grads = GradientsParams::from_grads(loss.backward(), &policy.net);
             policy.net = optim.step(cfg.lr, policy.net, grads);
         }
+        policy.acting = policy.net.valid();
         // Agreement on the aggregate, in chunks.
         let mut agree = 0usize;
         let chunk = 8192;
-        let valid = policy.net.valid();
+        let valid = &policy.acting;
         for start in (0..rows).step_by(chunk) {
             let end = (start + chunk).min(rows);
             let x = tensor2(&xs[start * width..end * width], end - start, width, device);

@@ -1,21 +1,21 @@
 //! Admission of a run: the memory it is estimated to need, checked before anything is
 //! allocated (a run that cannot fit is refused with the estimate, never aborted later).
 
-use roundup_env::{RoundupEnv, ScenarioConfig};
+use roundup_env::ScenarioConfig;
 
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::replay::ReplayBuffer;
 
-/// The memory a run of `cfg` on `env` is estimated to need, in bytes: the replay buffers at
+/// The memory a run of `cfg` on `scenario` is estimated to need, in bytes: the replay buffers at
 /// capacity (UAVs, and targets when learned) and a generous bound for the networks, their
 /// target copies, gradients, Adam moments and a minibatch's activations.
-pub fn estimated_memory(cfg: &TrainConfig, env: &RoundupEnv) -> u128 {
-    let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+pub fn estimated_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> u128 {
+    let (n, od, sd) = (scenario.uavs, scenario.obs_dim(), scenario.state_dim());
     let mut replay = cfg.buffer_size as u128 * ReplayBuffer::bytes_per_row(n, od, sd);
     if cfg.targets == TargetMode::Learned {
         replay += cfg.buffer_size as u128
-            * ReplayBuffer::bytes_per_row(env.n_targets(), env.target_obs_dim(), sd);
+            * ReplayBuffer::bytes_per_row(scenario.targets, scenario.target_obs_dim(), sd);
     }
     let h = [
         cfg.hidden,
@@ -53,8 +53,9 @@ fn memory_limit(cfg: &TrainConfig) -> Option<u128> {
 
 /// Refuses, before anything is allocated, a run that cannot fit in memory.
 pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
-    let env = RoundupEnv::new(scenario.clone())?;
-    let need = estimated_memory(cfg, &env);
+    // From the sizes alone: building the environment would allocate before the check.
+    scenario.validate()?;
+    let need = estimated_memory(cfg, scenario);
     if let Some(limit) = memory_limit(cfg) {
         if need > limit {
             let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
@@ -64,7 +65,7 @@ pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> 
                     "an estimated {:.1} GiB (replay of {} transitions of {} bytes, networks of width up to {})",
                     gib(need),
                     cfg.buffer_size,
-                    ReplayBuffer::bytes_per_row(env.n_uavs(), env.obs_dim(), env.state_dim()),
+                    ReplayBuffer::bytes_per_row(scenario.uavs, scenario.obs_dim(), scenario.state_dim()),
                     [cfg.hidden, cfg.critic_hidden].into_iter().max().unwrap_or(0),
                 ),
                 allowed: format!(

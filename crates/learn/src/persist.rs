@@ -12,7 +12,8 @@ use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 
 use crate::error::{LearnError, Result};
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
+/// The error of a failed read or write of `path`.
+pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
     move |source| LearnError::Io {
         path: path.display().to_string(),
         source,
@@ -30,7 +31,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
-fn bad(path: &Path, detail: String) -> LearnError {
+/// The error of a run-directory file that is not what it should be.
+pub(crate) fn bad_run(path: &Path, detail: String) -> LearnError {
     LearnError::BadRun {
         path: path.display().to_string(),
         detail,
@@ -44,18 +46,18 @@ pub fn save_pack<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
         .auto_extension(false)
         .overwrite(true);
     m.save_into(&mut store)
-        .map_err(|e| bad(path, format!("cannot save module: {e:?}")))
+        .map_err(|e| bad_run(path, format!("cannot save module: {e:?}")))
 }
 
 /// Loads a module saved by [`save_pack`] into a copy of `m` (parameter ids included).
 pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Result<M> {
     if !path.exists() {
-        return Err(bad(path, "missing from the checkpoint".into()));
+        return Err(bad_run(path, "missing from the checkpoint".into()));
     }
     let mut store = BurnpackStore::from_file(path).auto_extension(false);
     let mut out = m.clone();
     out.load_from(&mut store)
-        .map_err(|e| bad(path, format!("cannot load module: {e:?}")))?;
+        .map_err(|e| bad_run(path, format!("cannot load module: {e:?}")))?;
     Ok(out)
 }
 
@@ -63,26 +65,26 @@ pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Resu
 pub fn save_optim(o: &ModuleOptimizer, path: &Path) -> Result<()> {
     o.to_record()
         .save(path)
-        .map_err(|e| bad(path, format!("cannot save optimiser state: {e:?}")))
+        .map_err(|e| bad_run(path, format!("cannot save optimiser state: {e:?}")))
 }
 
 /// Restores an optimiser's state saved by [`save_optim`].
 pub fn load_optim(o: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer> {
     let record = OptimizerRecord::load(path)
-        .map_err(|e| bad(path, format!("cannot load optimiser state: {e:?}")))?;
+        .map_err(|e| bad_run(path, format!("cannot load optimiser state: {e:?}")))?;
     Ok(o.load_record(record))
 }
 
 /// Writes a small JSON state file.
 pub fn save_json<T: serde::Serialize>(v: &T, path: &Path) -> Result<()> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| bad(path, e.to_string()))?;
+    let text = serde_json::to_string_pretty(v).map_err(|e| bad_run(path, e.to_string()))?;
     write_atomic(path, text.as_bytes())
 }
 
 /// Reads a JSON state file written by [`save_json`].
 pub fn load_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| bad(path, e.to_string()))?;
-    serde_json::from_str(&text).map_err(|e| bad(path, e.to_string()))
+    let text = std::fs::read_to_string(path).map_err(|e| bad_run(path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| bad_run(path, e.to_string()))
 }
 
 /// Saves a module atomically with burn's safetensors store.

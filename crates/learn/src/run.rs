@@ -33,6 +33,7 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::metrics::Metrics;
 pub use crate::persist::write_atomic;
+use crate::persist::{bad_run, io};
 use crate::tensorboard::{crc32c, EventWriter};
 
 /// Result of a greedy evaluation.
@@ -71,13 +72,6 @@ pub struct RunSummary {
     pub wall_s: f64,
     /// The run directory.
     pub run_dir: PathBuf,
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
-    move |source| LearnError::Io {
-        path: path.display().to_string(),
-        source,
-    }
 }
 
 /// How long each log file was when a checkpoint was taken: a resumed run cuts them back to
@@ -140,13 +134,6 @@ fn file_sum(path: &Path) -> Result<FileSum> {
         len: bytes.len() as u64,
         crc32c: crc32c(&bytes),
     })
-}
-
-fn bad_run(path: &Path, detail: String) -> LearnError {
-    LearnError::BadRun {
-        path: path.display().to_string(),
-        detail,
-    }
 }
 
 impl Manifest {
