@@ -2,37 +2,13 @@
 //! and weights of a run that was never stopped (issue 3: "resume gives the same next updates").
 
 use std::collections::BTreeMap;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use roundup_env::registry::roundup_scenario;
-use roundup_env::ScenarioConfig;
-use roundup_learn::error::LearnError;
 use roundup_learn::trainer::{resume, train, RunSummary};
-use roundup_learn::{cpu_device, Algo, TrainConfig};
+use roundup_learn::{cpu_device, Algo};
 
-fn tiny(algo: Algo, episodes: usize) -> (TrainConfig, ScenarioConfig) {
-    let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
-    scenario.max_steps = 25;
-    let cfg = TrainConfig {
-        algo,
-        episodes,
-        warmup: 30,
-        batch_size: 8,
-        buffer_size: 60, // smaller than the run, so the ring wraps before the checkpoint
-        eval_every: 2,
-        eval_episodes: 1,
-        final_eval_episodes: 2,
-        checkpoint_every: 2,
-        target_update_episodes: 2,
-        ..Default::default()
-    };
-    (cfg, scenario)
-}
-
-fn go(_: roundup_learn::trainer::Progress) -> ControlFlow<()> {
-    ControlFlow::Continue(())
-}
+mod common;
+use common::{go, tiny, train_stopped_after};
 
 /// The metrics log without the wall-clock column (`charts/sps`), which no run repeats.
 fn metrics_without_time(dir: &Path) -> Vec<String> {
@@ -102,19 +78,9 @@ fn interrupted_then_resumed_equals_uninterrupted_for_every_algorithm() {
         let (cfg, scenario) = tiny(algo, 6);
         let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
         // Stop after episode 3: the last checkpoint is episode 2, so episode 3 is redone.
-        let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
-            if p.episode == 3 {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        })
-        .unwrap_err();
-        let LearnError::Interrupted { run_dir, episode } = err else {
-            panic!("{algo:?}: expected Interrupted, got {err}")
-        };
+        let (run_dir, episode) = train_stopped_after(&cfg, &scenario, &root, 3);
         assert_eq!(episode, 3);
-        let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+        let resumed = resume(&run_dir, None, &d, &mut go).unwrap();
         assert_same_run(&straight, &resumed, algo.name());
     }
     let _ = std::fs::remove_dir_all(root);
@@ -142,14 +108,9 @@ fn extending_a_finished_run_equals_training_longer_from_the_start() {
 fn resuming_without_a_checkpoint_says_so() {
     let root = root("none");
     let (cfg, scenario) = tiny(Algo::Idqn, 6);
-    let err = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        ControlFlow::Break(())
-    })
-    .unwrap_err();
-    let LearnError::Interrupted { run_dir, .. } = err else {
-        panic!("expected Interrupted, got {err}")
-    };
-    let msg = resume(Path::new(&run_dir), None, &cpu_device(), &mut go)
+    // Stopped after episode 1, before the first checkpoint (episode 2).
+    let (run_dir, _) = train_stopped_after(&cfg, &scenario, &root, 1);
+    let msg = resume(&run_dir, None, &cpu_device(), &mut go)
         .unwrap_err()
         .to_string();
     assert!(msg.contains("no checkpoint to resume from"), "{msg}");
@@ -174,18 +135,8 @@ fn learned_targets_train_resume_and_reload() {
         "the target learner trains"
     );
     // Interrupted and resumed: the UAV and target sides both continue exactly.
-    let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
-        if p.episode == 3 {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })
-    .unwrap_err();
-    let LearnError::Interrupted { run_dir, .. } = err else {
-        panic!("expected Interrupted, got {err}")
-    };
-    let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+    let (run_dir, _) = train_stopped_after(&cfg, &scenario, &root, 3);
+    let resumed = resume(&run_dir, None, &d, &mut go).unwrap();
     assert_same_run(&straight, &resumed, "learned targets");
     assert_eq!(
         tensors(&straight.run_dir.join("model_targets.safetensors")),
@@ -214,18 +165,8 @@ fn action_repeat_runs_resume_exactly_and_decide_every_k_steps() {
     cfg.action_repeat = 3;
     let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
     assert_eq!(straight.env_steps, 6 * 25, "every step is still simulated");
-    let err = train(&cfg, &scenario, &root, "test", &d, &mut |p| {
-        if p.episode == 3 {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })
-    .unwrap_err();
-    let LearnError::Interrupted { run_dir, .. } = err else {
-        panic!("expected Interrupted, got {err}")
-    };
-    let resumed = resume(Path::new(&run_dir), None, &d, &mut go).unwrap();
+    let (run_dir, _) = train_stopped_after(&cfg, &scenario, &root, 3);
+    let resumed = resume(&run_dir, None, &d, &mut go).unwrap();
     assert_same_run(&straight, &resumed, "action_repeat = 3");
     // A repeat of 1 is the plain loop: the same run as the default config.
     let (plain, _) = tiny(Algo::Vdn, 6);

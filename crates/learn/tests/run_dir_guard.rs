@@ -3,38 +3,14 @@
 //! and runs too big for memory refused before anything is allocated.
 
 use std::collections::BTreeMap;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use roundup_env::registry::roundup_scenario;
-use roundup_env::ScenarioConfig;
-use roundup_learn::error::LearnError;
 use roundup_learn::run::{Manifest, RunLock};
 use roundup_learn::trainer::{load_trained, resume, train};
-use roundup_learn::{cpu_device, Algo, TrainConfig};
+use roundup_learn::{cpu_device, Algo};
 
-fn tiny(algo: Algo, episodes: usize) -> (TrainConfig, ScenarioConfig) {
-    let mut scenario = roundup_scenario("s2-simple-v0").unwrap();
-    scenario.max_steps = 25;
-    let cfg = TrainConfig {
-        algo,
-        episodes,
-        warmup: 30,
-        batch_size: 8,
-        buffer_size: 60,
-        eval_every: 2,
-        eval_episodes: 1,
-        final_eval_episodes: 2,
-        checkpoint_every: 2,
-        target_update_episodes: 2,
-        ..Default::default()
-    };
-    (cfg, scenario)
-}
-
-fn go(_: roundup_learn::trainer::Progress) -> ControlFlow<()> {
-    ControlFlow::Continue(())
-}
+mod common;
+use common::{go, tiny, train_stopped_after};
 
 fn root(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("roundup-guard-{name}-{}", std::process::id()))
@@ -43,18 +19,7 @@ fn root(name: &str) -> PathBuf {
 /// A VDN run stopped after episode 3 (its last checkpoint is episode 2).
 fn interrupted_run(root: &Path) -> PathBuf {
     let (cfg, scenario) = tiny(Algo::Vdn, 6);
-    let err = train(&cfg, &scenario, root, "test", &cpu_device(), &mut |p| {
-        if p.episode == 3 {
-            ControlFlow::Break(())
-        } else {
-            ControlFlow::Continue(())
-        }
-    })
-    .unwrap_err();
-    let LearnError::Interrupted { run_dir, .. } = err else {
-        panic!("expected Interrupted, got {err}")
-    };
-    PathBuf::from(run_dir)
+    train_stopped_after(&cfg, &scenario, root, 3).0
 }
 
 /// Every file of a directory tree, by relative path.
