@@ -1,6 +1,7 @@
 //! Greedy evaluation on fixed evaluation seeds (spec A40), the same for every run and
 //! algorithm.
 
+use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::{mix_seed, stream, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 
@@ -42,20 +43,33 @@ pub fn evaluate_repeat(
     episodes: usize,
     action_repeat: usize,
 ) -> Result<EvalResult> {
+    evaluate_policy(scenario, episodes, targets, &mut |env, rng, actions| {
+        if env.t() % action_repeat.max(1) == 0 {
+            learner.act(env.obs(), env.comm(), 0.0, rng, actions);
+        }
+    })
+}
+
+/// Greedy evaluation of any UAV policy `act(env, rng, actions)` on the fixed evaluation
+/// episodes, against the scenario's targets or greedy learned ones. `rng` is the one
+/// evaluation stream, shared with the learned targets (drawn, never used at ε = 0).
+pub fn evaluate_policy(
+    scenario: &ScenarioConfig,
+    episodes: usize,
+    targets: Option<&dyn Learner>,
+    act: &mut dyn FnMut(&RoundupEnv, &mut ChaCha8Rng, &mut [u8]),
+) -> Result<EvalResult> {
     let mut env = RoundupEnv::new(scenario.clone())?;
     let (n, k) = (env.n_uavs(), env.n_targets());
     let mut actions = vec![0u8; n];
     let mut target_actions = vec![0u8; k];
     let no_comm = vec![0u8; k * k];
-    // ε = 0: the exploration stream is drawn but never used.
     let mut rng = stream(EVAL_SEED, Stream::Policy);
     let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
-            if env.t() % action_repeat.max(1) == 0 {
-                learner.act(env.obs(), env.comm(), 0.0, &mut rng, &mut actions);
-            }
+            act(&env, &mut rng, &mut actions);
             let out = match targets {
                 Some(t) => {
                     t.act(

@@ -25,9 +25,9 @@ use roundup_env::{RoundupEnv, ScenarioConfig, N_ACTIONS};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{LearnError, Result};
+use crate::eval::evaluate_policy;
 use crate::nn::{tensor2, to_vec, with_ids, xavier_init, Mlp};
 use crate::run::EvalResult;
-use crate::trainer::EVAL_SEED;
 
 /// Settings of an imitation run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,34 +148,6 @@ impl Policy {
     }
 }
 
-fn evaluate(policy: &Policy, scenario: &ScenarioConfig, episodes: usize) -> Result<EvalResult> {
-    let mut env = RoundupEnv::new(scenario.clone())?;
-    let n = env.n_uavs();
-    let mut actions = vec![0u8; n];
-    let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
-    for e in 0..episodes {
-        env.reset(mix_seed(EVAL_SEED, e as u64))?;
-        loop {
-            policy.greedy(env.obs(), &mut actions);
-            let out = env.step(&actions)?;
-            ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-            if out.done() {
-                if out.terminal {
-                    wins += 1;
-                    steps += env.t();
-                }
-                break;
-            }
-        }
-    }
-    Ok(EvalResult {
-        episodes,
-        success_rate: wins as f64 / episodes as f64,
-        mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
-        mean_return: ret / episodes as f64,
-    })
-}
-
 /// Runs behaviour cloning then `dagger_iters` DAgger iterations on `scenario` (scripted
 /// targets); `report` is called after each iteration.
 pub fn imitate(
@@ -268,7 +240,9 @@ pub fn imitate(
             rows,
             train_accuracy: agree as f64 / rows as f64,
             collect_success: wins as f64 / cfg.episodes as f64,
-            eval: evaluate(&policy, scenario, cfg.eval_episodes)?,
+            eval: evaluate_policy(scenario, cfg.eval_episodes, None, &mut |env, _, out| {
+                policy.greedy(env.obs(), out)
+            })?,
         };
         report(&rep);
         reports.push(rep);
