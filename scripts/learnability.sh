@@ -4,7 +4,9 @@
 # thread each, into runs/learnability/<variant>/<algo>/. Finished runs are skipped, killed
 # ones resumed (scripts/run_job.sh). ONLY="v1 v1_enclose10" picks variants by name;
 # EXTRA="name|train args;..." adds variants.
-# Then:  roundup report --runs runs/learnability/*/* --out results/learnability_runs
+# Each finished run's record (no weights) goes to results/learnability/<variant>/<algo>/
+# (scripts/run_job.sh, ARCHIVE), so a fresh machine skips what is committed there.
+# Then:  roundup report --runs results/learnability/*/* --out results/learnability_runs
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p roundup || [ -x "${OUT:-runs/learnability}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
@@ -33,6 +35,10 @@ variants=(
   "v1c_succ100|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100"
   "v1c_round3|--scenario s2-simple-v1 --scenario-set reward.round_min_uavs=3 --scenario-set id=s2-simple-v1-round3"
   "v1_noround|--scenario s2-simple-v1 --scenario-set reward.w_round=0 --scenario-set id=s2-simple-v1-noround $base"
+  "v1c_nstep5|--scenario s2-simple-v1 --set n_step=5"
+  "v1c_nstep10|--scenario s2-simple-v1 --set n_step=10"
+  "v1c_g99_nstep10|--scenario s2-simple-v1 --set gamma=0.99 --set n_step=10"
+  "v1c_succ100_nstep10|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100 --set n_step=10"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.
 if [ -n "${EXTRA:-}" ]; then IFS=';' read -r -a extra <<< "$EXTRA"; variants+=("${extra[@]}"); fi
@@ -47,5 +53,5 @@ for v in "${variants[@]}"; do
 done
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-1}" -L 1 bash -c '
   name=$0 seed=$1; shift 1
-  scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" --episodes '"$episodes"' "$@"
+  ARCHIVE=results/learnability/"$name"/'"$algo"' scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" --episodes '"$episodes"' "$@"
 '

@@ -11,12 +11,18 @@
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/bin/roundup, REFRESH_BIN=1
 # to replace it), so a rebuild while it goes does not mix builds.
+#
+# Every finished run's record (config, summary, evaluations, charts; no weights) is copied
+# to results/campaign/<part>/<algo>/ (RECORDS to change it); commit it, and a later session
+# on a fresh machine skips what is recorded there and runs only the rest. The tables are
+# made from the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=${OUT:-runs/campaign}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios regime long"}
 scenario=${SCENARIO:-s2-simple-v1}
+records=${RECORDS:-results/campaign}
 cargo build --release -q -p roundup || [ -x "${OUT:-runs/campaign}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 mkdir -p "$root/bin"
 [ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
@@ -65,14 +71,14 @@ echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
-  scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
+  ARCHIVE='"$records"'/${out#'"$root"'/} scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
 bin=$root/bin/roundup
 report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
 mkdir -p results
-report "$root/table3" results/table3
-report "$root/v0" results/table3_v0
-report "$root/s2-complex-v1" results/table3_s2_complex
-report "$root/s3-simple-v1" results/table3_s3
-report "$root/regime" results/regime
-report "$root/long" results/long_run
+report "$records/table3" results/table3
+report "$records/v0" results/table3_v0
+report "$records/s2-complex-v1" results/table3_s2_complex
+report "$records/s3-simple-v1" results/table3_s3
+report "$records/regime" results/regime
+report "$records/long" results/long_run

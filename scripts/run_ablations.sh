@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The paper's HCCL ablations on s2-simple-v0, 2000 episodes, train_every = 8 like
 # scripts/run_hccl.sh, one thread per run, two runs at a time, into runs/ablations/<name>/:
-#   no_opponent   opponent_reasoning = false (no predictor, no prediction inputs, no R_in)
+#   no_opponent   hccl.opponent_reasoning = false (no predictor, no prediction inputs, no R_in)
 #   nearest       assignment = "nearest" (groups by nearest target: "with neighborhoods")
 #   w_round_08    Table 4's reward weights w_round 0.8 / w_succ 0.2 (scenario override)
 #   learned       targets co-trained by MADDPG (--targets learned, Fig. 16)
-#   no_hard       hard_attention = false (every comm link kept)
+#   no_hard       hccl.hard_attention = false (every comm link kept)
 # ONLY="no_opponent nearest" picks some; SEED=1 another seed. Then:
 #   roundup report --runs runs/hccl_v2 runs/ablations --out results/hccl_ablations
 set -euo pipefail
@@ -18,11 +18,11 @@ chmod +x "$bin"
 seed=${SEED:-0}
 episodes=${EPISODES:-2000}
 declare -A args=(
-  [no_opponent]="--set opponent_reasoning=false"
-  [nearest]="--set assignment=nearest"
+  [no_opponent]="--set hccl.opponent_reasoning=false"
+  [nearest]="--set hccl.assignment=nearest"
   [w_round_08]="--scenario-set reward.w_round=0.8 --scenario-set reward.w_succ=0.2 --scenario-set id=s2-simple-w08-v0"
   [learned]="--targets learned"
-  [no_hard]="--set hard_attention=false"
+  [no_hard]="--set hccl.hard_attention=false"
 )
 names=${ONLY:-"no_opponent nearest w_round_08 learned"}
 running=0

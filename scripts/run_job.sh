@@ -2,13 +2,33 @@
 # One training job of a campaign, idempotent: run_job.sh BIN OUT ALGO SEED [train args...]
 # A finished run in OUT (summary.json present) is skipped; a killed one is resumed from its
 # checkpoint; one killed before its first checkpoint is started again. One thread per job.
+#
+# With ARCHIVE=DIR a finished run's record is also copied to DIR/<run name>/ (config and
+# scenario, summary.json, eval.jsonl, and the metrics.csv rows of charts/success_rate,
+# episode_return, episode_steps, targets_captured and eval/*: what `roundup report` reads,
+# without weights or checkpoints), and a job whose record is already
+# in DIR is skipped. Commit DIR, and a campaign goes on across machines that keep nothing
+# of runs/ (scripts/reproduce.sh keeps its records under results/campaign/).
 set -uo pipefail
 bin=$1 out=$2 algo=$3 seed=$4; shift 4
 mkdir -p "$out"
+archive=${ARCHIVE:-}
+if [ -n "$archive" ] && [ -n "$(ls -d "$archive"/*__"$algo"__"$seed"__*/summary.json 2>/dev/null | head -1)" ]; then
+  echo "skip   $out $algo seed $seed (recorded in $archive)"; exit 0
+fi
 dir=$(ls -d "$out"/*__"$algo"__"$seed"__* 2>/dev/null | head -1)
 log="$out/${algo}_s$seed.log"
+record() {  # copy the run's record into the archive, summary.json last (it marks it complete)
+  [ -n "$archive" ] || return 0
+  local d=$1 dst="$archive/$(basename "$1")" tmp
+  tmp="$archive/.tmp.$(basename "$1").$$"
+  rm -rf "$tmp" && mkdir -p "$tmp" || return 1
+  cp "$d/config.resolved.toml" "$d/scenario.resolved.toml" "$d/eval.jsonl" "$tmp/" || return 1
+  { head -1 "$d/metrics.csv"; grep -E '^[0-9]+,[0-9]+,(charts/(success_rate|episode_return|episode_steps|targets_captured)|eval/)' "$d/metrics.csv"; } > "$tmp/metrics.csv" || return 1
+  cp "$d/summary.json" "$tmp/" && rm -rf "$dst" && mv "$tmp" "$dst" && echo "record $dst"
+}
 if [ -n "$dir" ] && [ -f "$dir/summary.json" ]; then
-  echo "skip   $out $algo seed $seed (finished)"; exit 0
+  echo "skip   $out $algo seed $seed (finished)"; record "$dir"; exit 0
 fi
 if [ -n "$dir" ] && [ -d "$dir/checkpoint" ]; then
   echo "resume $out $algo seed $seed"
@@ -21,6 +41,8 @@ fi
 rc=$?
 if [ $rc -eq 0 ]; then
   echo "done   $out $algo seed $seed: $(tail -1 "$log" | grep -o '"success_rate":[0-9.]*' | head -1)"
+  dir=$(ls -d "$out"/*__"$algo"__"$seed"__* 2>/dev/null | head -1)
+  record "$dir" || echo "UNRECORDED $dir (copy to $archive failed)"
 else
   echo "FAILED $out $algo seed $seed (exit $rc, see $log)"
 fi

@@ -155,10 +155,24 @@ fn variant(cfg: &roundup_learn::TrainConfig) -> String {
         Ok(toml::Value::Table(t)) => t,
         _ => toml::map::Map::new(),
     };
-    let (run, defaults) = (table(cfg), table(&roundup_learn::TrainConfig::default()));
+    // Sections (`[hccl]`, …) as dotted keys, the way `--set` names them.
+    fn flatten(prefix: &str, t: &toml::map::Map<String, toml::Value>, out: &mut Vec<(String, toml::Value)>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            match v {
+                toml::Value::Table(sub) => flatten(&key, sub, out),
+                other => out.push((key, other.clone())),
+            }
+        }
+    }
+    let (mut run, mut defaults) = (vec![], vec![]);
+    flatten("", &table(cfg), &mut run);
+    flatten("", &table(&roundup_learn::TrainConfig::default()), &mut defaults);
     let mut diff: Vec<String> = run
         .iter()
-        .filter(|(k, v)| !BOOKKEEPING.contains(&k.as_str()) && defaults.get(*k) != Some(*v))
+        .filter(|(k, v)| {
+            !BOOKKEEPING.contains(&k.as_str()) && !defaults.iter().any(|(dk, dv)| dk == k && dv == v)
+        })
         .map(|(k, v)| match v {
             toml::Value::String(s) => format!("{k}={s}"),
             other => format!("{k}={other}"),
@@ -422,19 +436,19 @@ mod tests {
             "",
             "algo, seed and episodes are bookkeeping"
         );
-        let ablation = TrainConfig {
-            opponent_reasoning: false,
-            assignment: Assignment::Nearest,
+        let mut ablation = TrainConfig {
             train_every: 8,
             ..base
         };
+        ablation.hccl.opponent_reasoning = false;
+        ablation.hccl.assignment = Assignment::Nearest;
         assert_eq!(
             variant(&ablation),
-            "assignment=nearest, opponent_reasoning=false, train_every=8"
+            "hccl.assignment=nearest, hccl.opponent_reasoning=false, train_every=8"
         );
         assert_eq!(
             label("hccl", &variant(&ablation), Some("s2")),
-            "hccl [assignment=nearest, opponent_reasoning=false, train_every=8] on s2"
+            "hccl [hccl.assignment=nearest, hccl.opponent_reasoning=false, train_every=8] on s2"
         );
     }
 }

@@ -1,6 +1,8 @@
 //! Training configuration: one struct, every field documented, defaults from the spec
-//! (A38–A42, §4.5, §4.7). `configs/algo/<algo>.toml` holds one commented file per algorithm;
-//! `--set key=value` overrides single keys. Unknown keys and out-of-range values are
+//! (A38–A42, §4.5, §4.7): the keys every learner reads at the top, each algorithm's own in
+//! its section (`[commnet]`, `[qmix]`, `[ncc]`, `[maddpg]`, `[hccl]`). `configs/algo/<algo>.toml`
+//! holds what an algorithm changes from these defaults; `--set key=value` (`--set
+//! hccl.lambda_scd=0`) overrides single keys. Unknown keys and out-of-range values are
 //! rejected with the field's name.
 
 use serde::{Deserialize, Serialize};
@@ -125,22 +127,6 @@ pub struct TrainConfig {
     pub target_update_episodes: usize,
     /// Double-Q targets (pymarl); false = the NCC demo's plain max.
     pub double_q: bool,
-    /// CommNet: communication rounds (spec §4.7: 2).
-    pub commnet_rounds: usize,
-    /// NCC-VDN: cognition dimension (NCC demo: = hidden 32; spec §4.7: 32).
-    pub ncc_cognition_dim: usize,
-    /// NCC-VDN: weight of the neighbour KL (NCC demo α_KL: 0.1).
-    pub ncc_alpha_kl: f64,
-    /// NCC-VDN: weight of the observation reconstruction (NCC demo α_L2: 0.1).
-    pub ncc_alpha_rec: f64,
-    /// MADDPG: critic hidden width (spec §4.7: 128).
-    pub critic_hidden: usize,
-    /// MADDPG: polyak rate of the target networks (openai maddpg: 0.01).
-    pub tau: f64,
-    /// QMIX: mixing embedding width (pymarl: 32).
-    pub qmix_embed: usize,
-    /// QMIX: hypernetwork hidden width (pymarl: 64).
-    pub qmix_hyper: usize,
     /// Greedy evaluation every this many training episodes (A40: 50).
     pub eval_every: usize,
     /// Episodes per periodic evaluation (A40: 20, fixed seeds).
@@ -150,42 +136,15 @@ pub struct TrainConfig {
     /// Full checkpoint for `--resume` (weights, optimiser, replay, random streams) every this
     /// many episodes (0 = only at the end).
     pub checkpoint_every: usize,
-    /// HCCL: soft-attention (query/key/value) width (spec A31: 32).
-    pub hccl_attention_dim: usize,
-    /// HCCL: Bi-LSTM hidden width per direction of the hard attention (A31: 32).
-    pub hccl_lstm_hidden: usize,
-    /// HCCL: cognition latent dimension d_c, local and global (A31: 16).
-    pub hccl_cognition_dim: usize,
-    /// HCCL: width of the opponent graph-attention predictor (A31: 32).
-    pub hccl_gat_dim: usize,
-    /// HCCL: weight of SCD, local ‖ sg(global) cognition, in the actor loss (eq. 27, A26: 1).
-    pub lambda_scd: f64,
-    /// HCCL: weight of TCD, local ‖ same-group comm neighbours, in the actor loss (eq. 27: 1).
-    pub lambda_tcd: f64,
-    /// HCCL: weight of GCD, global ‖ same-group agents, in the critic loss (eq. 20, A16: 0.2).
-    pub lambda_gcd: f64,
-    /// HCCL: weight of each cognition reconstruction term (A27: 0.1).
-    pub lambda_rec: f64,
-    /// HCCL: weight of each cognition's VAE prior KL(q ‖ N(0, I)) (not in the paper or spec:
-    /// without it σ collapsed and SCD exploded, see docs/hccl.md; 0 = the spec's losses).
-    pub lambda_prior: f64,
-    /// HCCL: weight λ_in of the opponent-prediction error in the reward (eq. 34, A16: 0.2).
-    pub lambda_in: f64,
-    /// HCCL: sign of that term: -1 = penalty as eq. 34 (A17), +1 = curiosity bonus.
-    pub intrinsic_sign: f64,
-    /// HCCL: opponent graph reasoning on (false = the "w/o opponent reasoning" ablation:
-    /// no predictor, no prediction inputs, no intrinsic reward).
-    pub opponent_reasoning: bool,
-    /// HCCL: groups by `cognition` (balanced partition, A28) or `nearest` target (A30).
-    pub assignment: Assignment,
-    /// HCCL: Bi-LSTM hard attention on (false: every comm link is kept, W_h = c_ij).
-    pub hard_attention: bool,
-    /// HCCL: soft attention on (false: uniform weights over the kept links).
-    pub soft_attention: bool,
     /// Decisions every this many steps (not in the paper; 1 = every step, the paper): a UAV's
     /// action is held for `action_repeat` steps, a transition spans them (rewards summed with
     /// γ, bootstrapping with γ^k), in training and evaluation alike. Scripted targets only.
     pub action_repeat: usize,
+    /// n-step returns (not in the paper; 1 = one-step TD, the paper): a replay row holds the
+    /// γ-discounted rewards of the next `n_step` decisions and bootstraps from the state
+    /// after them with γ^n (fewer at an episode's end; none at a terminal state). Scripted
+    /// targets only.
+    pub n_step: usize,
     /// Teacher episodes (not in the paper; 0 = off): every this many training episodes one
     /// is played by the scripted heuristic team instead of the learner; its transitions go
     /// to the replay like any other (the learners are off-policy), so successful roundups
@@ -205,6 +164,16 @@ pub struct TrainConfig {
     /// Curriculum: the targets' perception range at episode 0 (0.01: they wander and
     /// never flee).
     pub curriculum_perception_start: f64,
+    /// CommNet's own keys (`[commnet]`).
+    pub commnet: CommNetConfig,
+    /// QMIX's own keys (`[qmix]`).
+    pub qmix: QmixConfig,
+    /// NCC-VDN's own keys (`[ncc]`).
+    pub ncc: NccConfig,
+    /// The actor-critic keys of MADDPG, which HCCL shares (`[maddpg]`).
+    pub maddpg: MaddpgConfig,
+    /// HCCL's own keys (`[hccl]`).
+    pub hccl: HcclConfig,
 }
 
 impl Default for TrainConfig {
@@ -228,22 +197,145 @@ impl Default for TrainConfig {
             eps_episodes: 1000,
             target_update_episodes: 20,
             double_q: true,
-            commnet_rounds: 2,
-            ncc_cognition_dim: 32,
-            ncc_alpha_kl: 0.1,
-            ncc_alpha_rec: 0.1,
-            critic_hidden: 128,
-            tau: 0.01,
-            qmix_embed: 32,
-            qmix_hyper: 64,
             eval_every: 50,
             eval_episodes: 20,
             final_eval_episodes: 200,
             checkpoint_every: 100,
-            hccl_attention_dim: 32,
-            hccl_lstm_hidden: 32,
-            hccl_cognition_dim: 16,
-            hccl_gat_dim: 32,
+            action_repeat: 1,
+            n_step: 1,
+            teacher_every: 0,
+            teacher_until: 0,
+            max_memory_mib: 0,
+            curriculum_episodes: 1000,
+            curriculum_perception_start: 0.01,
+            commnet: CommNetConfig::default(),
+            qmix: QmixConfig::default(),
+            ncc: NccConfig::default(),
+            maddpg: MaddpgConfig::default(),
+            hccl: HcclConfig::default(),
+        }
+    }
+}
+
+/// CommNet (`[commnet]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommNetConfig {
+    /// Communication rounds (spec §4.7: 2).
+    pub rounds: usize,
+}
+
+impl Default for CommNetConfig {
+    fn default() -> Self {
+        Self { rounds: 2 }
+    }
+}
+
+/// QMIX (`[qmix]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QmixConfig {
+    /// Mixing embedding width (pymarl: 32).
+    pub embed: usize,
+    /// Hypernetwork hidden width (pymarl: 64).
+    pub hyper: usize,
+}
+
+impl Default for QmixConfig {
+    fn default() -> Self {
+        Self {
+            embed: 32,
+            hyper: 64,
+        }
+    }
+}
+
+/// NCC-VDN (`[ncc]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NccConfig {
+    /// Cognition dimension (NCC demo: = hidden 32; spec §4.7: 32).
+    pub cognition_dim: usize,
+    /// Weight of the neighbour KL (NCC demo α_KL: 0.1).
+    pub alpha_kl: f64,
+    /// Weight of the observation reconstruction (NCC demo α_L2: 0.1).
+    pub alpha_rec: f64,
+}
+
+impl Default for NccConfig {
+    fn default() -> Self {
+        Self {
+            cognition_dim: 32,
+            alpha_kl: 0.1,
+            alpha_rec: 0.1,
+        }
+    }
+}
+
+/// MADDPG's actor-critic keys, shared by HCCL (`[maddpg]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MaddpgConfig {
+    /// Critic hidden width (spec §4.7: 128).
+    pub critic_hidden: usize,
+    /// Polyak rate of the target networks (openai maddpg: 0.01).
+    pub tau: f64,
+}
+
+impl Default for MaddpgConfig {
+    fn default() -> Self {
+        Self {
+            critic_hidden: 128,
+            tau: 0.01,
+        }
+    }
+}
+
+/// HCCL (`[hccl]`): sizes, loss weights and the switches of the paper's ablations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HcclConfig {
+    /// soft-attention (query/key/value) width (spec A31: 32).
+    pub attention_dim: usize,
+    /// Bi-LSTM hidden width per direction of the hard attention (A31: 32).
+    pub lstm_hidden: usize,
+    /// cognition latent dimension d_c, local and global (A31: 16).
+    pub cognition_dim: usize,
+    /// width of the opponent graph-attention predictor (A31: 32).
+    pub gat_dim: usize,
+    /// weight of SCD, local ‖ sg(global) cognition, in the actor loss (eq. 27, A26: 1).
+    pub lambda_scd: f64,
+    /// weight of TCD, local ‖ same-group comm neighbours, in the actor loss (eq. 27: 1).
+    pub lambda_tcd: f64,
+    /// weight of GCD, global ‖ same-group agents, in the critic loss (eq. 20, A16: 0.2).
+    pub lambda_gcd: f64,
+    /// weight of each cognition reconstruction term (A27: 0.1).
+    pub lambda_rec: f64,
+    /// weight of each cognition's VAE prior KL(q ‖ N(0, I)) (not in the paper or spec:
+    /// without it σ collapsed and SCD exploded, see docs/hccl.md; 0 = the spec's losses).
+    pub lambda_prior: f64,
+    /// weight λ_in of the opponent-prediction error in the reward (eq. 34, A16: 0.2).
+    pub lambda_in: f64,
+    /// sign of that term: -1 = penalty as eq. 34 (A17), +1 = curiosity bonus.
+    pub intrinsic_sign: f64,
+    /// opponent graph reasoning on (false = the "w/o opponent reasoning" ablation:
+    /// no predictor, no prediction inputs, no intrinsic reward).
+    pub opponent_reasoning: bool,
+    /// groups by `cognition` (balanced partition, A28) or `nearest` target (A30).
+    pub assignment: Assignment,
+    /// Bi-LSTM hard attention on (false: every comm link is kept, W_h = c_ij).
+    pub hard_attention: bool,
+    /// soft attention on (false: uniform weights over the kept links).
+    pub soft_attention: bool,
+}
+
+impl Default for HcclConfig {
+    fn default() -> Self {
+        Self {
+            attention_dim: 32,
+            lstm_hidden: 32,
+            cognition_dim: 16,
+            gat_dim: 32,
             lambda_scd: 1.0,
             lambda_tcd: 1.0,
             lambda_gcd: 0.2,
@@ -255,12 +347,49 @@ impl Default for TrainConfig {
             assignment: Assignment::Cognition,
             hard_attention: true,
             soft_attention: true,
-            action_repeat: 1,
-            teacher_every: 0,
-            teacher_until: 0,
-            max_memory_mib: 0,
-            curriculum_episodes: 1000,
-            curriculum_perception_start: 0.01,
+        }
+    }
+}
+
+/// The flat keys of configs written before the per-algorithm sections, and where each went
+/// (`(old key, section, key)`): old run directories and `--set lambda_scd=0` keep working.
+const MOVED_KEYS: [(&str, &str, &str); 23] = [
+    ("commnet_rounds", "commnet", "rounds"),
+    ("qmix_embed", "qmix", "embed"),
+    ("qmix_hyper", "qmix", "hyper"),
+    ("ncc_cognition_dim", "ncc", "cognition_dim"),
+    ("ncc_alpha_kl", "ncc", "alpha_kl"),
+    ("ncc_alpha_rec", "ncc", "alpha_rec"),
+    ("critic_hidden", "maddpg", "critic_hidden"),
+    ("tau", "maddpg", "tau"),
+    ("hccl_attention_dim", "hccl", "attention_dim"),
+    ("hccl_lstm_hidden", "hccl", "lstm_hidden"),
+    ("hccl_cognition_dim", "hccl", "cognition_dim"),
+    ("hccl_gat_dim", "hccl", "gat_dim"),
+    ("lambda_scd", "hccl", "lambda_scd"),
+    ("lambda_tcd", "hccl", "lambda_tcd"),
+    ("lambda_gcd", "hccl", "lambda_gcd"),
+    ("lambda_rec", "hccl", "lambda_rec"),
+    ("lambda_prior", "hccl", "lambda_prior"),
+    ("lambda_in", "hccl", "lambda_in"),
+    ("intrinsic_sign", "hccl", "intrinsic_sign"),
+    ("opponent_reasoning", "hccl", "opponent_reasoning"),
+    ("assignment", "hccl", "assignment"),
+    ("hard_attention", "hccl", "hard_attention"),
+    ("soft_attention", "hccl", "soft_attention"),
+];
+
+/// Moves the old flat keys into their sections (a flat key given beside its section wins:
+/// it is an override).
+fn move_flat_keys(table: &mut toml::Table) {
+    for (old, section, key) in MOVED_KEYS {
+        if let Some(v) = table.remove(old) {
+            let sec = table
+                .entry(section.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()));
+            if let toml::Value::Table(t) = sec {
+                t.insert(key.to_string(), v);
+            }
         }
     }
 }
@@ -276,7 +405,13 @@ fn bad(field: &str, value: impl std::fmt::Display, allowed: &str) -> LearnError 
 impl TrainConfig {
     /// Parses TOML (unknown keys rejected) and validates.
     pub fn from_toml_str(text: &str) -> Result<Self> {
-        let c: TrainConfig = toml::from_str(text).map_err(|e| LearnError::Parse(e.to_string()))?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| LearnError::Parse(e.to_string()))?;
+        move_flat_keys(&mut table);
+        let c: TrainConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| LearnError::Parse(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
@@ -288,7 +423,18 @@ impl TrainConfig {
 
     /// Applies `key=value` overrides, then validates.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self> {
-        let text = roundup_env::config::apply_toml_overrides(&self.to_toml_string(), overrides)?;
+        // An old flat key (`lambda_scd=0`) names its new place (`hccl.lambda_scd=0`).
+        let overrides: Vec<String> = overrides
+            .iter()
+            .map(|o| {
+                let (key, value) = o.split_once('=').unwrap_or((o.as_str(), ""));
+                match MOVED_KEYS.iter().find(|(old, _, _)| *old == key.trim()) {
+                    Some((_, section, new)) => format!("{section}.{new}={value}"),
+                    None => o.clone(),
+                }
+            })
+            .collect();
+        let text = roundup_env::config::apply_toml_overrides(&self.to_toml_string(), &overrides)?;
         Self::from_toml_str(&text)
     }
 
@@ -307,40 +453,40 @@ impl TrainConfig {
         pos("train_every", self.train_every)?;
         pos("hidden", self.hidden)?;
         pos("target_update_episodes", self.target_update_episodes)?;
-        pos("qmix_embed", self.qmix_embed)?;
-        pos("commnet_rounds", self.commnet_rounds)?;
-        pos("critic_hidden", self.critic_hidden)?;
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return Err(bad("tau", self.tau, "a number in (0, 1]"));
+        pos("qmix.embed", self.qmix.embed)?;
+        pos("commnet.rounds", self.commnet.rounds)?;
+        pos("maddpg.critic_hidden", self.maddpg.critic_hidden)?;
+        if !(self.maddpg.tau > 0.0 && self.maddpg.tau <= 1.0) {
+            return Err(bad("maddpg.tau", self.maddpg.tau, "a number in (0, 1]"));
         }
-        pos("ncc_cognition_dim", self.ncc_cognition_dim)?;
+        pos("ncc.cognition_dim", self.ncc.cognition_dim)?;
         for (f, v) in [
-            ("ncc_alpha_kl", self.ncc_alpha_kl),
-            ("ncc_alpha_rec", self.ncc_alpha_rec),
+            ("ncc.alpha_kl", self.ncc.alpha_kl),
+            ("ncc.alpha_rec", self.ncc.alpha_rec),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(f, v, "a finite number >= 0"));
             }
         }
-        pos("qmix_hyper", self.qmix_hyper)?;
-        pos("hccl_attention_dim", self.hccl_attention_dim)?;
-        pos("hccl_lstm_hidden", self.hccl_lstm_hidden)?;
-        pos("hccl_cognition_dim", self.hccl_cognition_dim)?;
-        pos("hccl_gat_dim", self.hccl_gat_dim)?;
+        pos("qmix.hyper", self.qmix.hyper)?;
+        pos("hccl.attention_dim", self.hccl.attention_dim)?;
+        pos("hccl.lstm_hidden", self.hccl.lstm_hidden)?;
+        pos("hccl.cognition_dim", self.hccl.cognition_dim)?;
+        pos("hccl.gat_dim", self.hccl.gat_dim)?;
         for (f, v) in [
-            ("lambda_scd", self.lambda_scd),
-            ("lambda_tcd", self.lambda_tcd),
-            ("lambda_gcd", self.lambda_gcd),
-            ("lambda_rec", self.lambda_rec),
-            ("lambda_prior", self.lambda_prior),
-            ("lambda_in", self.lambda_in),
+            ("hccl.lambda_scd", self.hccl.lambda_scd),
+            ("hccl.lambda_tcd", self.hccl.lambda_tcd),
+            ("hccl.lambda_gcd", self.hccl.lambda_gcd),
+            ("hccl.lambda_rec", self.hccl.lambda_rec),
+            ("hccl.lambda_prior", self.hccl.lambda_prior),
+            ("hccl.lambda_in", self.hccl.lambda_in),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(f, v, "a finite number >= 0"));
             }
         }
-        if self.intrinsic_sign != -1.0 && self.intrinsic_sign != 1.0 {
-            return Err(bad("intrinsic_sign", self.intrinsic_sign, "-1 or 1"));
+        if self.hccl.intrinsic_sign != -1.0 && self.hccl.intrinsic_sign != 1.0 {
+            return Err(bad("hccl.intrinsic_sign", self.hccl.intrinsic_sign, "-1 or 1"));
         }
         pos("eval_every", self.eval_every)?;
         pos("final_eval_episodes", self.final_eval_episodes)?;
@@ -381,6 +527,16 @@ impl TrainConfig {
                 "action_repeat",
                 self.action_repeat,
                 "1 with learned targets (they decide every step)",
+            ));
+        }
+        if !(1..=100).contains(&self.n_step) {
+            return Err(bad("n_step", self.n_step, "an integer in [1, 100]"));
+        }
+        if self.n_step > 1 && self.targets == TargetMode::Learned {
+            return Err(bad(
+                "n_step",
+                self.n_step,
+                "1 with learned targets (their buffer is one-step)",
             ));
         }
         if self.teacher_every > 0 && self.targets == TargetMode::Learned {

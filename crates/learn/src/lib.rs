@@ -43,7 +43,10 @@ pub mod run;
 pub mod tensorboard;
 pub mod trainer;
 
-pub use config::{Algo, Assignment, TargetMode, TrainConfig};
+pub use config::{
+    Algo, Assignment, CommNetConfig, HcclConfig, MaddpgConfig, NccConfig, QmixConfig, TargetMode,
+    TrainConfig,
+};
 pub use error::{LearnError, Result};
 
 pub use burn::prelude::Device;

@@ -3,7 +3,8 @@
 //! Spec §2.3 and §4.7: actor MLP 64-64 on `x_i = [o_i; id_i]`; centralised critic MLP
 //! 128-128 on `[s; A; id_i]` with the one-hot joint action A; individual rewards.
 //!
-//! * Critic: `y_i = r_i + γ(1 − terminal)·Q'_i(s', a')` with `a'_j` hard Gumbel samples of
+//! * Critic: `y_i = r_i + d·Q'_i(s', a')` (d = the row's bootstrap factor, γ^k or 0 at a
+//!   terminal state) with `a'_j` hard Gumbel samples of
 //!   the target actor at `o'_j`; loss `mean (Q_i(s, a_buf) − y_i)²`.
 //! * Actor: `−mean Q_i(s, [a_1^buf … â_i … a_N^buf]) + 1e-3·mean(ℓ²)`, â_i the
 //!   straight-through Gumbel sample of the current actor (other agents' actions from the
@@ -67,7 +68,7 @@ impl Maddpg {
         device: &Device,
         init_rng: ChaCha8Rng,
     ) -> Self {
-        let (h, hc) = (cfg.hidden, cfg.critic_hidden);
+        let (h, hc) = (cfg.hidden, cfg.maddpg.critic_hidden);
         let nets = MaddpgNets {
             actor: Mlp::new(&[od + n, h, h, A], device),
             critic: Mlp::new(&[sd + A * n + n, hc, hc, 1], device),
@@ -172,13 +173,8 @@ impl Learner for Maddpg {
             .forward(self.critic_input(s_next, a_next))
             .detach()
             .reshape([b, n]);
-        let not_done = tensor2(
-            &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
-            b,
-            1,
-            &d,
-        );
-        let y = tensor2(&batch.rewards, b, n, &d) + q_next.mul(not_done).mul_scalar(self.cfg.gamma);
+        let discount = tensor2(&batch.discount, b, 1, &d);
+        let y = tensor2(&batch.rewards, b, n, &d) + q_next.mul(discount);
         let q: Tensor<2> = self
             .nets
             .critic
@@ -211,7 +207,7 @@ impl Learner for Maddpg {
         self.nets.actor = self
             .actor_optim
             .step(self.cfg.lr, self.nets.actor.clone(), grads);
-        self.target = soft_update(self.target.clone(), &self.nets, self.cfg.tau);
+        self.target = soft_update(self.target.clone(), &self.nets, self.cfg.maddpg.tau);
         self.acting = self.nets.actor.valid();
         self.updates += 1;
         let mut m = Metrics::default();

@@ -19,13 +19,13 @@ pub fn estimated_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> u128 {
     }
     let h = [
         cfg.hidden,
-        cfg.critic_hidden,
-        cfg.qmix_hyper,
-        cfg.qmix_embed,
-        cfg.ncc_cognition_dim,
-        cfg.hccl_attention_dim,
-        cfg.hccl_lstm_hidden * 2,
-        cfg.hccl_gat_dim,
+        cfg.maddpg.critic_hidden,
+        cfg.qmix.hyper,
+        cfg.qmix.embed,
+        cfg.ncc.cognition_dim,
+        cfg.hccl.attention_dim,
+        cfg.hccl.lstm_hidden * 2,
+        cfg.hccl.gat_dim,
     ]
     .into_iter()
     .max()
@@ -66,7 +66,7 @@ pub fn check_memory(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> 
                     gib(need),
                     cfg.buffer_size,
                     ReplayBuffer::bytes_per_row(scenario.uavs, scenario.obs_dim(), scenario.state_dim()),
-                    [cfg.hidden, cfg.critic_hidden].into_iter().max().unwrap_or(0),
+                    [cfg.hidden, cfg.maddpg.critic_hidden].into_iter().max().unwrap_or(0),
                 ),
                 allowed: format!(
                     "at most {:.1} GiB ({}); lower buffer_size or hidden, or raise max_memory_mib",

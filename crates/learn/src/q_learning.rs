@@ -7,8 +7,9 @@
 //! * Mixer: none (IDQN: one TD error per agent, individual rewards), VDN (`Q_tot = Σ_i Q_i`,
 //!   team reward `Σ_i R_ex_i`, A42) or QMIX (pymarl hypernetwork mixer on the global state).
 //! * Targets: double-Q (`argmax` from the online net, value from the target net), hard copy
-//!   every `target_update_episodes`; `(1 − terminal)` masks bootstrapping only at true
-//!   terminal states (a time-out still bootstraps).
+//!   every `target_update_episodes`; the target is `r + d·Q'` with the replay row's
+//!   bootstrap factor d (γ^k for a k-step row, 0 only at a true terminal state: a time-out
+//!   still bootstraps).
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
@@ -288,16 +289,16 @@ impl QLearner {
     ) -> Self {
         let h = cfg.hidden;
         let mixer = (mixer_kind == Mixer::Qmix)
-            .then(|| QMixer::new(n, state_dim, cfg.qmix_embed, cfg.qmix_hyper, device));
+            .then(|| QMixer::new(n, state_dim, cfg.qmix.embed, cfg.qmix.hyper, device));
         let agent = match cfg.algo {
             Algo::CommNet => {
-                AgentNet::CommNet(CommNet::new(obs_dim + n, h, cfg.commnet_rounds, device))
+                AgentNet::CommNet(CommNet::new(obs_dim + n, h, cfg.commnet.rounds, device))
             }
             Algo::NccVdn => AgentNet::Ncc(NccNet::new(
                 obs_dim + n,
                 obs_dim,
                 h,
-                cfg.ncc_cognition_dim,
+                cfg.ncc.cognition_dim,
                 device,
             )),
             _ => AgentNet::Mlp(Mlp::new(
@@ -373,7 +374,7 @@ impl QLearner {
         // NCC samples its cognition and adds the consistency and reconstruction terms.
         let (q_all, aux) = match &self.nets.agent {
             AgentNet::Ncc(net) => {
-                let c = self.cfg.ncc_cognition_dim;
+                let c = self.cfg.ncc.cognition_dim;
                 let eps = tensor2(&gaussian(&mut self.noise, rows * c), rows, c, d);
                 let out = net.forward(x, comm(), Some(eps));
                 let obs = tensor2(&batch.obs, rows, od, d);
@@ -404,24 +405,18 @@ impl QLearner {
         } else {
             q_next_target.max_dim(1).reshape([b, n])
         };
-        let not_done = tensor2(
-            &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
-            b,
-            1,
-            d,
-        );
+        let discount = tensor2(&batch.discount, b, 1, d);
         let rewards = tensor2(&batch.rewards, b, n, d);
-        let gamma = self.cfg.gamma;
         let (pred, target): (Tensor<2>, Tensor<2>) = match self.mixer {
             Mixer::None => (
                 q_taken.clone(),
-                rewards + q_next.mul(not_done).mul_scalar(gamma),
+                rewards + q_next.mul(discount.clone()),
             ),
             Mixer::Sum => {
                 let r_team = rewards.sum_dim(1);
                 (
                     q_taken.clone().sum_dim(1),
-                    r_team + q_next.sum_dim(1).mul(not_done).mul_scalar(gamma),
+                    r_team + q_next.sum_dim(1).mul(discount.clone()),
                 )
             }
             Mixer::Qmix => {
@@ -436,7 +431,7 @@ impl QLearner {
                     .reshape([b, 1]);
                 (
                     q_tot,
-                    rewards.sum_dim(1) + q_tot_next.mul(not_done).mul_scalar(gamma),
+                    rewards.sum_dim(1) + q_tot_next.mul(discount),
                 )
             }
         };
@@ -448,8 +443,8 @@ impl QLearner {
             extra.push(("losses/ncc_kl", kl.clone().into_scalar::<f32>() as f64));
             extra.push(("losses/recon", rec.clone().into_scalar::<f32>() as f64));
             loss = loss
-                + kl.mul_scalar(self.cfg.ncc_alpha_kl)
-                + rec.mul_scalar(self.cfg.ncc_alpha_rec);
+                + kl.mul_scalar(self.cfg.ncc.alpha_kl)
+                + rec.mul_scalar(self.cfg.ncc.alpha_rec);
         }
         let q_mean: f32 = q_taken.detach().mean().into_scalar();
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets);

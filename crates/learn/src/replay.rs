@@ -25,8 +25,10 @@ pub struct TransitionRef<'a> {
     pub next_state: &'a [f32],
     /// Communication adjacency at t+1.
     pub next_comm: &'a [u8],
-    /// All targets rounded up (a true terminal state; a time-out is not).
-    pub terminal: bool,
+    /// The factor on the bootstrapped value of the next state: γ^k for a transition
+    /// spanning k steps (k = 1, or `action_repeat`, or `n_step`), 0 when it ends in a true
+    /// terminal state (all targets rounded up; a time-out still bootstraps).
+    pub discount: f32,
 }
 
 /// A sampled minibatch, row-major.
@@ -50,8 +52,8 @@ pub struct Batch {
     pub next_state: Vec<f32>,
     /// `[B, N, N]`.
     pub next_comm: Vec<f32>,
-    /// `[B]`, 1.0 where terminal.
-    pub terminal: Vec<f32>,
+    /// `[B]`, the bootstrap factor of each row (γ^k, 0 where terminal).
+    pub discount: Vec<f32>,
 }
 
 /// The replay buffer (see the module doc).
@@ -71,7 +73,7 @@ pub struct ReplayBuffer {
     next_obs: Vec<f32>,
     next_state: Vec<f32>,
     next_comm: Vec<u8>,
-    terminal: Vec<u8>,
+    discount: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -92,7 +94,7 @@ impl ReplayBuffer {
             next_obs: Vec::new(),
             next_state: Vec::new(),
             next_comm: Vec::new(),
-            terminal: Vec::new(),
+            discount: Vec::new(),
         }
     }
 
@@ -100,7 +102,7 @@ impl ReplayBuffer {
     /// sizes (the buffer holds at most `capacity` of them).
     pub fn bytes_per_row(n: usize, obs_dim: usize, state_dim: usize) -> u128 {
         let (n, od, sd) = (n as u128, obs_dim as u128, state_dim as u128);
-        4 * (2 * n * od + 2 * sd + n) + 2 * n * n + n + 1
+        4 * (2 * n * od + 2 * sd + n + 1) + 2 * n * n + n
     }
 
     /// Number of stored transitions.
@@ -135,7 +137,7 @@ impl ReplayBuffer {
         put(&mut self.next_obs, i, t.next_obs);
         put(&mut self.next_state, i, t.next_state);
         put(&mut self.next_comm, i, t.next_comm);
-        put(&mut self.terminal, i, &[t.terminal as u8]);
+        put(&mut self.discount, i, &[t.discount]);
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -152,7 +154,7 @@ impl ReplayBuffer {
             &mut out.comm,
             &mut out.next_comm,
             &mut out.rewards,
-            &mut out.terminal,
+            &mut out.discount,
         ] {
             v.clear();
         }
@@ -181,12 +183,107 @@ impl ReplayBuffer {
                 .extend_from_slice(&self.actions[i * n..(i + 1) * n]);
             out.rewards
                 .extend_from_slice(&self.rewards[i * n..(i + 1) * n]);
-            out.terminal.push(self.terminal[i] as f32);
+            out.discount.push(self.discount[i]);
         }
     }
 }
 
-const MAGIC: &[u8; 8] = b"RUREPLY1";
+
+/// One decision waiting for the rest of its n-step return.
+#[derive(Debug, Clone, Default)]
+struct Pending {
+    obs: Vec<f32>,
+    state: Vec<f32>,
+    comm: Vec<u8>,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    discount: f32,
+}
+
+/// Assembles n-step transitions (Sutton & Barto 2018, §7.1) from one episode's decisions
+/// before they enter the replay buffer. The row of decision t holds the return
+/// `Σ_{k<m} (Π_{f<k} d_{t+f})·r_{t+k}` and bootstraps from the state after decision
+/// `t+m−1` with the factor `Π_{f<m} d_{t+f}` (d = each decision's own factor, γ or
+/// γ^action_repeat, 0 at a terminal state), m = n or fewer at the episode's end. With
+/// n = 1 every decision goes into the buffer as it comes (bit for bit the one-step rows).
+#[derive(Debug, Clone)]
+pub struct NStep {
+    n: usize,
+    pending: std::collections::VecDeque<Pending>,
+    spare: Vec<Pending>,
+    rewards: Vec<f64>,
+}
+
+impl NStep {
+    /// An assembler of `n`-step rows (n ≥ 1).
+    pub fn new(n: usize) -> Self {
+        Self {
+            n: n.max(1),
+            pending: Default::default(),
+            spare: Vec::new(),
+            rewards: Vec::new(),
+        }
+    }
+
+    /// Takes decision `t` (its own rewards and factor); pushes into `buffer` every row whose
+    /// n steps are now known, and with `episode_end` every row still waiting.
+    pub fn push(&mut self, buffer: &mut ReplayBuffer, t: &TransitionRef<'_>, episode_end: bool) {
+        if self.n == 1 {
+            buffer.push(t);
+            return;
+        }
+        let mut p = self.spare.pop().unwrap_or_default();
+        for (dst, src) in [(&mut p.obs, t.obs), (&mut p.state, t.state), (&mut p.rewards, t.rewards)] {
+            dst.clear();
+            dst.extend_from_slice(src);
+        }
+        for (dst, src) in [(&mut p.comm, t.comm), (&mut p.actions, t.actions)] {
+            dst.clear();
+            dst.extend_from_slice(src);
+        }
+        p.discount = t.discount;
+        self.pending.push_back(p);
+        if self.pending.len() == self.n {
+            self.emit_oldest(buffer, t);
+        }
+        if episode_end {
+            while !self.pending.is_empty() {
+                self.emit_oldest(buffer, t);
+            }
+        }
+    }
+
+    /// The row of the oldest waiting decision, bootstrapping from `last`'s next state.
+    fn emit_oldest(&mut self, buffer: &mut ReplayBuffer, last: &TransitionRef<'_>) {
+        let n_agents = last.rewards.len();
+        self.rewards.clear();
+        self.rewards.resize(n_agents, 0.0);
+        let mut factor = 1.0f64;
+        for p in &self.pending {
+            for (acc, &r) in self.rewards.iter_mut().zip(&p.rewards) {
+                *acc += factor * r as f64;
+            }
+            factor *= p.discount as f64;
+        }
+        let rewards: Vec<f32> = self.rewards.iter().map(|&r| r as f32).collect();
+        let first = self.pending.pop_front().expect("a decision is waiting");
+        buffer.push(&TransitionRef {
+            obs: &first.obs,
+            state: &first.state,
+            comm: &first.comm,
+            actions: &first.actions,
+            rewards: &rewards,
+            next_obs: last.next_obs,
+            next_state: last.next_state,
+            next_comm: last.next_comm,
+            discount: factor as f32,
+        });
+        self.spare.push(first);
+    }
+}
+
+// Version 2: the bootstrap factor per row (version 1 stored a terminal flag).
+const MAGIC: &[u8; 8] = b"RUREPLY2";
 
 impl ReplayBuffer {
     /// The buffer as bytes (header, then the filled rows of every column, little-endian), for
@@ -209,10 +306,10 @@ impl ReplayBuffer {
         f32s(&mut out, &self.rewards, n);
         f32s(&mut out, &self.next_obs, n * od);
         f32s(&mut out, &self.next_state, sd);
+        f32s(&mut out, &self.discount, 1);
         out.extend_from_slice(&self.comm[..rows * n * n]);
         out.extend_from_slice(&self.actions[..rows * n]);
         out.extend_from_slice(&self.next_comm[..rows * n * n]);
-        out.extend_from_slice(&self.terminal[..rows]);
         out
     }
 
@@ -252,6 +349,7 @@ impl ReplayBuffer {
         f32s(&mut rb.rewards, n)?;
         f32s(&mut rb.next_obs, n * od)?;
         f32s(&mut rb.next_state, sd)?;
+        f32s(&mut rb.discount, 1)?;
         let mut u8s = |dst: &mut Vec<u8>, w: usize| -> Option<()> {
             dst.extend_from_slice(take(len.checked_mul(w)?)?);
             Some(())
@@ -259,7 +357,6 @@ impl ReplayBuffer {
         u8s(&mut rb.comm, n * n)?;
         u8s(&mut rb.actions, n)?;
         u8s(&mut rb.next_comm, n * n)?;
-        u8s(&mut rb.terminal, 1)?;
         (at == bytes.len()).then_some(rb)
     }
 }
@@ -283,7 +380,7 @@ mod tests {
                 next_obs: &obs,
                 next_state: &[k as f32],
                 next_comm: &[0, 1, 1, 0],
-                terminal: k == 4,
+                discount: if k == 4 { 0.0 } else { 0.9 },
             };
             rb.push(&t);
         }
@@ -316,7 +413,7 @@ mod tests {
                 next_obs: &obs,
                 next_state: &[1.0, k as f32],
                 next_comm: &[0, 0, 1, 0],
-                terminal: k == 3,
+                discount: if k == 3 { 0.0 } else { 0.81 },
             });
         }
         let back = ReplayBuffer::from_bytes(&rb.to_bytes()).expect("valid bytes");
@@ -326,7 +423,7 @@ mod tests {
         assert_eq!(a.obs, b.obs);
         assert_eq!(a.next_state, b.next_state);
         assert_eq!(a.actions, b.actions);
-        assert_eq!(a.terminal, b.terminal);
+        assert_eq!(a.discount, b.discount);
         assert_eq!(a.next_comm, b.next_comm);
         // The ring position survives: the next push overwrites the same row in both.
         assert_eq!(rb.head, back.head);
@@ -336,5 +433,58 @@ mod tests {
             ReplayBuffer::from_bytes(&bytes).is_none(),
             "truncated bytes are refused"
         );
+    }
+
+    #[test]
+    fn n_step_rows_sum_discounted_rewards_and_bootstrap_from_n_steps_on() {
+        let step = |k: u8, discount: f32, rb: &mut ReplayBuffer, ns: &mut NStep, end: bool| {
+            let (o, o2) = ([k as f32], [k as f32 + 1.0]);
+            ns.push(
+                rb,
+                &TransitionRef {
+                    obs: &o,
+                    state: &o,
+                    comm: &[0],
+                    actions: &[k],
+                    rewards: &[1.0],
+                    next_obs: &o2,
+                    next_state: &o2,
+                    next_comm: &[0],
+                    discount,
+                },
+                end,
+            );
+        };
+        // Five decisions, γ = 0.5, n = 3; the fifth ends the episode in a terminal state.
+        let (mut rb, mut ns) = (ReplayBuffer::new(16, 1, 1, 1), NStep::new(3));
+        for k in 0..4 {
+            step(k, 0.5, &mut rb, &mut ns, false);
+        }
+        assert_eq!(rb.len(), 2, "rows appear once their n steps are known");
+        step(4, 0.0, &mut rb, &mut ns, true);
+        assert_eq!(rb.len(), 5, "the episode's end flushes every waiting decision");
+        let rows: Vec<(f32, f32, f32, f32)> = (0..5)
+            .map(|i| (rb.obs[i], rb.rewards[i], rb.next_obs[i], rb.discount[i]))
+            .collect();
+        assert_eq!(
+            rows,
+            vec![
+                (0.0, 1.75, 3.0, 0.125),
+                (1.0, 1.75, 4.0, 0.125),
+                (2.0, 1.75, 5.0, 0.0),
+                (3.0, 1.5, 5.0, 0.0),
+                (4.0, 1.0, 5.0, 0.0),
+            ]
+        );
+        // A time-out (episode end, not terminal) keeps bootstrapping with the steps taken.
+        let (mut rb, mut ns) = (ReplayBuffer::new(16, 1, 1, 1), NStep::new(3));
+        step(0, 0.5, &mut rb, &mut ns, false);
+        step(1, 0.5, &mut rb, &mut ns, true);
+        assert_eq!((rb.rewards[0], rb.discount[0], rb.next_obs[0]), (1.5, 0.25, 2.0));
+        assert_eq!((rb.rewards[1], rb.discount[1], rb.next_obs[1]), (1.0, 0.5, 2.0));
+        // n = 1 is the plain one-step row.
+        let (mut rb, mut ns) = (ReplayBuffer::new(4, 1, 1, 1), NStep::new(1));
+        step(7, 0.9, &mut rb, &mut ns, false);
+        assert_eq!((rb.len(), rb.rewards[0], rb.discount[0]), (1, 1.0, 0.9));
     }
 }

@@ -30,7 +30,7 @@ use crate::memory::check_memory;
 use crate::metrics::Metrics;
 use crate::persist::{load_json, save_json};
 use crate::registry::{build, build_target_learner};
-use crate::replay::{Batch, ReplayBuffer, TransitionRef};
+use crate::replay::{Batch, NStep, ReplayBuffer, TransitionRef};
 use crate::run::{
     checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
     CHECKPOINT_COMPLETE,
@@ -136,7 +136,7 @@ pub fn load_trained(
     let (cfg, scenario) = read_run(run_dir)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
-        &learner_config(&cfg),
+        &cfg,
         &env,
         device,
         stream(0, Stream::Policy),
@@ -150,16 +150,6 @@ pub fn load_trained(
         None
     };
     Ok((cfg, scenario, learner, targets))
-}
-
-/// The config the learner is built with: with `action_repeat = k` a transition spans k steps,
-/// so it bootstraps with γ^k.
-fn learner_config(cfg: &TrainConfig) -> TrainConfig {
-    let mut c = cfg.clone();
-    if cfg.action_repeat > 1 {
-        c.gamma = cfg.gamma.powi(cfg.action_repeat as i32);
-    }
-    c
 }
 
 /// Trains `cfg` on `scenario`, writing a run directory under `out_root`.
@@ -181,7 +171,7 @@ pub fn train(
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let learner = build(
-        &learner_config(cfg),
+        cfg,
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
@@ -263,7 +253,7 @@ pub fn resume(
     }
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
-        &learner_config(&cfg),
+        &cfg,
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
@@ -369,6 +359,10 @@ fn run_loop(
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
     let mut macro_rewards = vec![0f32; n];
+    // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes end
+    // at episode boundaries, where checkpoints are taken, so it never holds a row then.
+    let mut n_step = NStep::new(cfg.n_step);
+    let one_step = |terminal: bool| if terminal { 0.0 } else { cfg.gamma as f32 };
     for episode in state.episodes_done..cfg.episodes {
         if cfg.curriculum_episodes > 0 {
             env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
@@ -406,14 +400,13 @@ fn run_loop(
                         next_obs: env.target_obs(),
                         next_state: env.state(),
                         next_comm: &t.no_comm,
-                        terminal: out.terminal,
+                        discount: one_step(out.terminal),
                     });
                     out
                 }
                 None if cfg.action_repeat > 1 => {
                     // One decision held for up to `action_repeat` steps: a macro-transition
-                    // with the discounted sum of its rewards (the learner bootstraps with
-                    // γ^action_repeat, see `learner_config`).
+                    // with the discounted sum of its rewards, bootstrapping with γ^taken.
                     macro_rewards.iter_mut().for_each(|r| *r = 0.0);
                     let mut discount = 1.0f64;
                     let mut taken = 0;
@@ -434,7 +427,12 @@ fn run_loop(
                             break out;
                         }
                     };
-                    buffer.push(&TransitionRef {
+                    let discount = if out.terminal {
+                        0.0
+                    } else {
+                        cfg.gamma.powi(taken as i32) as f32
+                    };
+                    let row = TransitionRef {
                         obs: &obs,
                         state: &st,
                         comm: &comm,
@@ -443,8 +441,9 @@ fn run_loop(
                         next_obs: env.obs(),
                         next_state: env.state(),
                         next_comm: env.comm(),
-                        terminal: out.terminal,
-                    });
+                        discount,
+                    };
+                    n_step.push(&mut buffer, &row, out.done());
                     for _ in 0..taken {
                         state.env_steps += 1;
                         if buffer.len() >= cfg.warmup
@@ -468,7 +467,7 @@ fn run_loop(
                     *s += v / n as f64;
                 }
             }
-            buffer.push(&TransitionRef {
+            let row = TransitionRef {
                 obs: &obs,
                 state: &st,
                 comm: &comm,
@@ -477,8 +476,9 @@ fn run_loop(
                 next_obs: env.obs(),
                 next_state: env.state(),
                 next_comm: env.comm(),
-                terminal: out.terminal,
-            });
+                discount: one_step(out.terminal),
+            };
+            n_step.push(&mut buffer, &row, out.done());
             if buffer.len() >= cfg.warmup && state.env_steps % cfg.train_every as u64 == 0 {
                 buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
                 state.last_update = learner.update(&batch);

@@ -103,7 +103,7 @@ fn toy_batch(b: usize, n: usize, od: usize, sd: usize) -> Batch {
         next_obs: f(b * n * od, 3.0),
         next_state: f(b * sd, 4.0),
         next_comm: vec![1.0; b * n * n],
-        terminal: (0..b).map(|i| (i % 7 == 0) as u8 as f32).collect(),
+        discount: (0..b).map(|i| if i % 7 == 0 { 0.0 } else { 0.9 }).collect(),
     }
 }
 

@@ -276,7 +276,7 @@ fn links_and_soft_weights_respect_the_comm_mask() {
     ] {
         let out = actor.forward(x.clone(), comm_t.clone(), preds.clone(), None, flags);
         assert_eq!(out.logits.dims(), [b * n, 5]);
-        assert_eq!(out.mu.dims(), [b * n, cfg.hccl_cognition_dim]);
+        assert_eq!(out.mu.dims(), [b * n, cfg.hccl.cognition_dim]);
         assert_eq!(out.recon.dims(), [b * n, od]);
         let links = roundup_learn::nn::to_vec(out.links);
         let soft = roundup_learn::nn::to_vec(out.soft);
@@ -362,7 +362,7 @@ fn small_batch(env: &mut RoundupEnv, size: usize) -> roundup_learn::replay::Batc
             next_obs: env.obs(),
             next_state: env.state(),
             next_comm: env.comm(),
-            terminal: out.terminal,
+            discount: if out.terminal { 0.0 } else { 0.9 },
         });
         if out.done() {
             env.reset(2).unwrap();
@@ -435,10 +435,8 @@ fn each_loss_moves_only_the_parameters_the_spec_names() {
 
 #[test]
 fn without_opponent_reasoning_there_is_no_predictor_loss() {
-    let cfg = TrainConfig {
-        opponent_reasoning: false,
-        ..hccl_cfg()
-    };
+    let mut cfg = hccl_cfg();
+    cfg.hccl.opponent_reasoning = false;
     let (mut env, mut learner) = env_and_learner(&cfg);
     let batch = small_batch(&mut env, 8);
     assert!(learner.loss_terms(&batch).pred.is_none());
@@ -462,10 +460,8 @@ fn an_update_logs_every_diagnostic_and_stays_finite() {
         roundup_learn::Assignment::Cognition,
         roundup_learn::Assignment::Nearest,
     ] {
-        let cfg = TrainConfig {
-            assignment,
-            ..hccl_cfg()
-        };
+        let mut cfg = hccl_cfg();
+        cfg.hccl.assignment = assignment;
         let (mut env, mut learner) = env_and_learner(&cfg);
         let batch = small_batch(&mut env, 16);
         let m = learner.update(&batch);
@@ -524,11 +520,9 @@ fn switched_off_attention_is_frozen_so_the_autodiff_graph_does_not_grow() {
         "everything trains with both attentions on"
     );
     for (hard, soft) in [(false, true), (true, false), (false, false)] {
-        let cfg = TrainConfig {
-            hard_attention: hard,
-            soft_attention: soft,
-            ..hccl_cfg()
-        };
+        let mut cfg = hccl_cfg();
+        cfg.hccl.hard_attention = hard;
+        cfg.hccl.soft_attention = soft;
         let (mut env, mut l) = env_and_learner(&cfg);
         let (_, before) = count(&l);
         assert!(

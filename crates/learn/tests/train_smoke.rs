@@ -100,9 +100,55 @@ fn shipped_algo_configs_parse() {
                 algo: c.algo,
                 ..Default::default()
             },
-            "{a}.toml must restate the defaults"
+            "{a}.toml changes nothing but the algorithm today"
         );
     }
+}
+
+/// configs/defaults.toml is the reference of every key: it must name each key the config
+/// has (sections included) and give exactly the built-in defaults.
+#[test]
+fn defaults_toml_lists_every_key_with_its_builtin_default() {
+    let p = format!("{}/../../configs/defaults.toml", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&p).unwrap();
+    let parsed = TrainConfig::from_toml_str(&text).unwrap();
+    assert_eq!(parsed, TrainConfig::default(), "defaults.toml differs from the built-in defaults");
+    fn keys(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let key = format!("{prefix}{k}");
+            match v {
+                toml::Value::Table(sub) => keys(&format!("{key}."), sub, out),
+                _ => out.push(key),
+            }
+        }
+    }
+    let (mut listed, mut all) = (vec![], vec![]);
+    keys("", &text.parse::<toml::Table>().unwrap(), &mut listed);
+    keys("", &TrainConfig::default().to_toml_string().parse::<toml::Table>().unwrap(), &mut all);
+    listed.sort();
+    all.sort();
+    assert_eq!(listed, all, "defaults.toml must list every key");
+}
+
+/// Configs written before the per-algorithm sections (flat `lambda_scd`, `critic_hidden`, …)
+/// still load, into the sections, and a flat `--set` key still overrides.
+#[test]
+fn flat_keys_of_older_configs_move_into_their_sections() {
+    let old = "algo = \"hccl\"\nlambda_scd = 0.0\ncritic_hidden = 64\nassignment = \"nearest\"\nqmix_embed = 8\n";
+    let c = TrainConfig::from_toml_str(old).unwrap();
+    assert_eq!(c.hccl.lambda_scd, 0.0);
+    assert_eq!(c.maddpg.critic_hidden, 64);
+    assert_eq!(c.hccl.assignment, roundup_learn::Assignment::Nearest);
+    assert_eq!(c.qmix.embed, 8);
+    let set = TrainConfig::default()
+        .with_overrides(&["lambda_tcd=0.5".into(), "hccl.lambda_gcd=0.3".into()])
+        .unwrap();
+    assert_eq!((set.hccl.lambda_tcd, set.hccl.lambda_gcd), (0.5, 0.3));
+    let err = TrainConfig::default()
+        .with_overrides(&["hccl.lambda_scd=-1".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("hccl.lambda_scd"), "{err}");
 }
 
 /// The value of metric `name` at every episode of a run, in order.

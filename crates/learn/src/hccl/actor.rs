@@ -70,9 +70,9 @@ impl HcclActor {
     pub fn new(cfg: &TrainConfig, n: usize, od: usize, k: usize, device: &Device) -> Self {
         let (h, att, lh, c) = (
             cfg.hidden,
-            cfg.hccl_attention_dim,
-            cfg.hccl_lstm_hidden,
-            cfg.hccl_cognition_dim,
+            cfg.hccl.attention_dim,
+            cfg.hccl.lstm_hidden,
+            cfg.hccl.cognition_dim,
         );
         let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         let nobias = |i: usize, o: usize| LinearConfig::new(i, o).with_bias(false).init(device);

@@ -31,7 +31,7 @@ pub struct CriticOut {
 impl HcclCritic {
     /// A critic for `n` UAVs, observation `od`, state `sd`.
     pub fn new(cfg: &TrainConfig, n: usize, od: usize, sd: usize, device: &Device) -> Self {
-        let (hc, h, c) = (cfg.critic_hidden, cfg.hidden, cfg.hccl_cognition_dim);
+        let (hc, h, c) = (cfg.maddpg.critic_hidden, cfg.hidden, cfg.hccl.cognition_dim);
         let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         Self {
             l1: lin(sd + A * n + n, hc),

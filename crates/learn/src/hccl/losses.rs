@@ -46,7 +46,8 @@ pub(crate) struct Ctx {
     pub(crate) groups: Tensor<3>,
     pub(crate) groups_next: Tensor<3>,
     pub(crate) rewards: Tensor<2>,
-    pub(crate) not_done: Tensor<2>,
+    /// `[B, 1]`: the bootstrap factor of each row (γ^k, 0 at a true terminal state).
+    pub(crate) discount: Tensor<2>,
 }
 
 pub(crate) struct CriticTerms {

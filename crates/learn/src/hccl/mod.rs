@@ -171,14 +171,14 @@ impl Hccl {
         let nets = HcclNets {
             actor: HcclActor::new(cfg, n, od, k, device),
             critic: HcclCritic::new(cfg, n, od, sd, device),
-            predictor: Predictor::new(cfg.hccl_gat_dim, device),
+            predictor: Predictor::new(cfg.hccl.gat_dim, device),
         };
         let mut noise = init_rng.clone();
         noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
         let mut nets = xavier_init(nets, init_rng);
         nets.actor = nets.actor.with_link_bias().frozen_unless(CommFlags {
-            hard: cfg.hard_attention,
-            soft: cfg.soft_attention,
+            hard: cfg.hccl.hard_attention,
+            soft: cfg.hccl.soft_attention,
         });
         let target = HcclTargets {
             actor: nets.actor.clone(),
@@ -208,8 +208,8 @@ impl Hccl {
 
     fn flags(&self) -> CommFlags {
         CommFlags {
-            hard: self.cfg.hard_attention,
-            soft: self.cfg.soft_attention,
+            hard: self.cfg.hccl.hard_attention,
+            soft: self.cfg.hccl.soft_attention,
         }
     }
 
@@ -223,7 +223,7 @@ impl Hccl {
     fn policy_preds(&self, predictor: &Predictor, obs: &[f32]) -> (Tensor<2>, Option<Tensor<3>>) {
         let (n, k, od) = (self.n, self.k, self.od);
         let rows = obs.len() / od;
-        if !self.cfg.opponent_reasoning {
+        if !self.cfg.hccl.opponent_reasoning {
             return (Tensor::zeros([rows, 5 * k], &self.device), None);
         }
         let p = pred_inputs(obs, od, n, k);
@@ -259,7 +259,7 @@ impl Hccl {
             d,
         );
         let (preds, _) = self.policy_preds(&self.acting.predictor, obs);
-        let noise = rng.map(|rng| ActorNoise::draw(rng, 1, n, self.cfg.hccl_cognition_dim, d));
+        let noise = rng.map(|rng| ActorNoise::draw(rng, 1, n, self.cfg.hccl.cognition_dim, d));
         let out = self
             .acting
             .actor
@@ -276,10 +276,10 @@ impl Hccl {
     /// (or, for the nearest-target ablation, from the positions in the states).
     fn groups(&self, mu: Tensor<2>, state: &[f32], b: usize) -> (Tensor<3>, Vec<u8>) {
         let (n, k, sd) = (self.n, self.k, self.sd);
-        let labels: Vec<u8> = match self.cfg.assignment {
+        let labels: Vec<u8> = match self.cfg.hccl.assignment {
             Assignment::Cognition => {
                 let mu = to_vec(mu);
-                let dc = self.cfg.hccl_cognition_dim;
+                let dc = self.cfg.hccl.cognition_dim;
                 (0..b)
                     .flat_map(|bi| {
                         let s = &state[bi * sd..(bi + 1) * sd];
@@ -336,7 +336,7 @@ impl Hccl {
     }
 
     fn actor_noise(&mut self, b: usize) -> ActorNoise {
-        let (n, c) = (self.n, self.cfg.hccl_cognition_dim);
+        let (n, c) = (self.n, self.cfg.hccl.cognition_dim);
         ActorNoise::draw(&mut self.noise, b, n, c, &self.device)
     }
 
@@ -362,7 +362,7 @@ impl Hccl {
     /// intrinsic signal R_in per agent row (eq. 33–34) and the policy's prediction inputs at
     /// t (as [`Self::policy_preds`], detached). `None` without opponent reasoning.
     fn predictor_loss(&self, batch: &Batch) -> Option<(Tensor<1>, Vec<f32>, Tensor<2>)> {
-        if !self.cfg.opponent_reasoning {
+        if !self.cfg.hccl.opponent_reasoning {
             return None;
         }
         let (n, k, od, sd) = (self.n, self.k, self.od, self.sd);
@@ -440,7 +440,7 @@ impl Hccl {
         let a_next = gumbel_softmax_st(next.logits, g_next, 1.0)
             .detach()
             .reshape([b, A * n]);
-        let sign = (self.cfg.intrinsic_sign * self.cfg.lambda_in) as f32;
+        let sign = (self.cfg.hccl.intrinsic_sign * self.cfg.hccl.lambda_in) as f32;
         let r: Vec<f32> = if r_in.is_empty() {
             batch.rewards.clone()
         } else {
@@ -463,12 +463,7 @@ impl Hccl {
             groups,
             groups_next,
             rewards: tensor2(&r, b, n, &d),
-            not_done: tensor2(
-                &batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
-                b,
-                1,
-                &d,
-            ),
+            discount: tensor2(&batch.discount, b, 1, &d),
         };
         (ctx, ao)
     }
@@ -478,7 +473,7 @@ impl Hccl {
         let (b, n) = (c.b, self.n);
         let rows = b * n;
         let d = self.device.clone();
-        let dc = self.cfg.hccl_cognition_dim;
+        let dc = self.cfg.hccl.cognition_dim;
         let q_next: Tensor<2> = self
             .target
             .critic
@@ -492,7 +487,7 @@ impl Hccl {
             .q
             .detach()
             .reshape([b, n]);
-        let y = c.rewards.clone() + q_next.mul(c.not_done.clone()).mul_scalar(self.cfg.gamma);
+        let y = c.rewards.clone() + q_next.mul(c.discount.clone());
         let eps = tensor2(&normal_noise(&mut self.noise, rows * dc), rows, dc, &d);
         let co = self.nets.critic.forward(
             c.state.clone(),
@@ -615,7 +610,7 @@ impl Hccl {
 
     /// One HCCL update (spec §4.4); returns its metrics.
     pub fn update(&mut self, batch: &Batch) -> Metrics {
-        let (b, n, dc) = (batch.size, self.n, self.cfg.hccl_cognition_dim);
+        let (b, n, dc) = (batch.size, self.n, self.cfg.hccl.cognition_dim);
         let d = self.device.clone();
         let mut m = Metrics::default();
         // 1. Predictor φ (its error before the step is the intrinsic signal).
@@ -645,9 +640,9 @@ impl Hccl {
         let t = Instant::now();
         let ct = self.critic_terms(&ctx);
         let critic_loss = ct.td.clone()
-            + ct.gcd.clone().mul_scalar(self.cfg.lambda_gcd)
-            + ct.rec.clone().mul_scalar(self.cfg.lambda_rec)
-            + ct.prior.clone().mul_scalar(self.cfg.lambda_prior);
+            + ct.gcd.clone().mul_scalar(self.cfg.hccl.lambda_gcd)
+            + ct.rec.clone().mul_scalar(self.cfg.hccl.lambda_rec)
+            + ct.prior.clone().mul_scalar(self.cfg.hccl.lambda_prior);
         m.set(
             "losses/prior_global",
             ct.prior.clone().into_scalar::<f32>() as f64,
@@ -678,10 +673,10 @@ impl Hccl {
         let t = Instant::now();
         let at = self.actor_terms(&ctx, ao, global_mu, global_logstd);
         let actor_loss = at.pg.clone()
-            + at.scd.clone().mul_scalar(self.cfg.lambda_scd)
-            + at.tcd.clone().mul_scalar(self.cfg.lambda_tcd)
-            + at.rec.clone().mul_scalar(self.cfg.lambda_rec)
-            + at.prior.clone().mul_scalar(self.cfg.lambda_prior)
+            + at.scd.clone().mul_scalar(self.cfg.hccl.lambda_scd)
+            + at.tcd.clone().mul_scalar(self.cfg.hccl.lambda_tcd)
+            + at.rec.clone().mul_scalar(self.cfg.hccl.lambda_rec)
+            + at.prior.clone().mul_scalar(self.cfg.hccl.lambda_prior)
             + at.reg.clone();
         m.set(
             "losses/prior_local",
@@ -735,9 +730,9 @@ impl Hccl {
         self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
         let t = Instant::now();
-        self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, self.cfg.tau);
+        self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, self.cfg.maddpg.tau);
         self.target.critic =
-            soft_update(self.target.critic.clone(), &self.nets.critic, self.cfg.tau);
+            soft_update(self.target.critic.clone(), &self.nets.critic, self.cfg.maddpg.tau);
         self.acting = self.nets.valid();
         self.updates += 1;
         self.phase_s.targets += t.elapsed().as_secs_f64();
