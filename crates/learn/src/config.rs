@@ -532,6 +532,13 @@ impl TrainConfig {
         if !(1..=100).contains(&self.n_step) {
             return Err(bad("n_step", self.n_step, "an integer in [1, 100]"));
         }
+        if self.n_step > 1 && self.algo == Algo::Hccl {
+            return Err(bad(
+                "n_step",
+                self.n_step,
+                "1 for hccl (its opponent predictor learns the targets' one-step motion from the replay's next state)",
+            ));
+        }
         if self.n_step > 1 && self.targets == TargetMode::Learned {
             return Err(bad(
                 "n_step",

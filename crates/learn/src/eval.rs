@@ -65,7 +65,7 @@ pub fn evaluate_policy(
     let mut target_actions = vec![0u8; k];
     let no_comm = vec![0u8; k * k];
     let mut rng = stream(EVAL_SEED, Stream::Policy);
-    let (mut wins, mut steps, mut ret) = (0usize, 0usize, 0.0);
+    let (mut wins, mut steps, mut ret, mut captured) = (0usize, 0usize, 0.0, 0usize);
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
@@ -85,6 +85,7 @@ pub fn evaluate_policy(
             };
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             if out.done() {
+                captured += env.captured_at().iter().filter(|c| c.is_some()).count();
                 if out.terminal {
                     wins += 1;
                     steps += env.t();
@@ -98,6 +99,7 @@ pub fn evaluate_policy(
         success_rate: wins as f64 / episodes.max(1) as f64,
         mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
         mean_return: ret / episodes.max(1) as f64,
+        mean_captured: captured as f64 / episodes.max(1) as f64,
     })
 }
 

@@ -47,6 +47,10 @@ pub struct EvalResult {
     pub mean_steps: Option<f64>,
     /// Mean over episodes of the summed mean-per-UAV reward.
     pub mean_return: f64,
+    /// Mean number of targets rounded up per episode (success needs all of them; absent,
+    /// read as 0, in runs made before it was recorded).
+    #[serde(default)]
+    pub mean_captured: f64,
 }
 
 /// What a finished run reports (also written to `summary.json`).
@@ -524,6 +528,7 @@ impl RunDir {
             m.set("eval/mean_steps", s);
         }
         m.set("eval/mean_return", ev.mean_return);
+        m.set("eval/targets_captured", ev.mean_captured);
         self.log(env_step, episode, &m)
     }
 

@@ -541,3 +541,24 @@ fn switched_off_attention_is_frozen_so_the_autodiff_graph_does_not_grow() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// Regression (issue 9, part 5): a target rounded up at this step stops dead, so the
+/// predictor's error on it, and the R_in penalty of the UAVs that captured it, came from the
+/// capture itself. Labels count only for targets still active in the next state.
+#[test]
+fn predictor_labels_skip_a_target_rounded_up_at_this_step() {
+    let (n, k) = (3, 2);
+    let sd = 4 * n + 5 * k + 1;
+    let mut next = vec![0.5f32; 2 * sd];
+    // Sample 0: both targets active; sample 1: target 1 rounded up (active flag 0).
+    for b in 0..2 {
+        next[b * sd + 4 * n] = 1.0;
+        next[b * sd + 4 * n + 5] = if b == 0 { 1.0 } else { 0.0 };
+    }
+    let alive = roundup_learn::hccl::labels_alive(&next, sd, n, k);
+    assert_eq!(alive.len(), 2 * n * k);
+    assert!(alive[..n * k].iter().all(|&a| a == 1.0));
+    for i in 0..n {
+        assert_eq!(&alive[(n + i) * k..(n + i + 1) * k], &[1.0, 0.0], "UAV row {i}");
+    }
+}

@@ -1,5 +1,7 @@
-//! The divergences of the hierarchical cognitive consistency (SCD, TCD, GCD: eqs. 21–27),
-//! the VAE prior term, and the terms an update assembles.
+//! The losses of an update: the divergences of the hierarchical cognitive consistency (SCD,
+//! TCD, GCD: eqs. 21–27), the VAE prior term, the predictor's MSE (eq. 33), the critic's
+//! terms (TD, eqs. 21–22; GCD; reconstruction) and the actor's (PG, SCD, TCD, eq. 27), each
+//! over the update's [`Ctx`]. [`Hccl::update`] assembles and applies them.
 
 use super::*;
 
@@ -92,4 +94,164 @@ pub struct LossTerms {
     pub prior_local: Tensor<1>,
     /// VAE prior KL of the global cognition.
     pub prior_global: Tensor<1>,
+}
+
+impl Hccl {
+    /// The predictor's loss on `batch` and, from the same pass (so before its step), the
+    /// intrinsic signal R_in per agent row (eq. 33–34) and the policy's prediction inputs at
+    /// t (as [`Self::policy_preds`], detached). `None` without opponent reasoning.
+    pub(super) fn predictor_loss(&self, batch: &Batch) -> Option<(Tensor<1>, Vec<f32>, Tensor<2>)> {
+        if !self.cfg.hccl.opponent_reasoning {
+            return None;
+        }
+        let (n, k, od, sd) = (self.n, self.k, self.od, self.sd);
+        let rows = batch.size * n;
+        let d = &self.device;
+        let p = pred_inputs(&batch.obs, od, n, k);
+        let pred = self.nets.predictor.forward(&p, n, k, d);
+        let labels = Tensor::<3>::from_data(
+            TensorData::new(
+                pred_labels(&batch.state, &batch.next_state, sd, n, k, self.l_over_rdet),
+                [rows, k, 4],
+            ),
+            d,
+        );
+        let vis = tensor2(&p.target_mask, rows, k, d);
+        let policy_input = Tensor::cat(
+            vec![pred.clone().detach().reshape([rows, 4 * k]), vis.clone()],
+            1,
+        );
+        // Only targets still active at t+1 have a motion to predict: a target rounded up at
+        // this step stops dead, which no predictor can foresee, and its error would make R_in
+        // penalise exactly the UAVs that made the capture (issue 9, part 5).
+        let judged = vis * tensor2(&labels_alive(&batch.next_state, self.sd, n, k), rows, k, d);
+        let err: Tensor<2> = ((pred - labels) * judged.clone().reshape([rows, k, 1]))
+            .powf_scalar(2.0)
+            .sum_dim(2)
+            .reshape([rows, k]);
+        let r_in = to_vec(
+            err.clone()
+                .detach()
+                .sum_dim(1)
+                .div(judged.clone().sum_dim(1).clamp_min(1.0)),
+        );
+        let loss = err.sum().div(judged.sum().clamp_min(1.0)).reshape([1]);
+        Some((loss, r_in, policy_input))
+    }
+
+    /// L_TD (eq. 21–22), GCD (eq. 19/23) and the global reconstruction, on the current critic.
+    pub(super) fn critic_terms(&mut self, c: &Ctx) -> CriticTerms {
+        let (b, n) = (c.b, self.n);
+        let rows = b * n;
+        let d = self.device.clone();
+        let dc = self.cfg.hccl.cognition_dim;
+        let q_next: Tensor<2> = self
+            .target
+            .critic
+            .forward(
+                c.state_next.clone(),
+                self.same_joint(c.actions_next.clone()),
+                c.obs_next.clone(),
+                c.groups_next.clone(),
+                None,
+            )
+            .q
+            .detach()
+            .reshape([b, n]);
+        let y = c.rewards.clone() + q_next.mul(c.discount.clone());
+        let eps = tensor2(&normal_noise(&mut self.noise, rows * dc), rows, dc, &d);
+        let co = self.nets.critic.forward(
+            c.state.clone(),
+            self.same_joint(c.actions.clone()),
+            c.obs.clone(),
+            c.groups.clone(),
+            Some(eps),
+        );
+        let q: Tensor<2> = co.q.clone().reshape([b, n]);
+        let td = (q.clone() - y.detach()).powf_scalar(2.0).mean();
+        let eye: Tensor<3> = Tensor::<2>::eye(n, &d).reshape([1, n, n]);
+        let gcd = masked_mean_kl(
+            pairwise_kl(co.mu.clone(), co.logstd.clone(), b, n),
+            c.groups.clone() - eye,
+        );
+        let rec = (co.recon - co.recon_target)
+            .powf_scalar(2.0)
+            .sum_dim(1)
+            .mean();
+        let prior = prior_kl(co.mu.clone(), co.logstd.clone());
+        CriticTerms {
+            td,
+            gcd,
+            rec,
+            prior,
+            q,
+            mu: co.mu,
+            logstd: co.logstd,
+        }
+    }
+
+    /// L_PG (eq. 26), SCD (eq. 17/24), TCD (eq. 18/25), the local reconstruction and the
+    /// logit regulariser, on the current actor and critic.
+    pub(super) fn actor_terms(
+        &mut self,
+        c: &Ctx,
+        out: ActorOut,
+        global_mu: Tensor<2>,
+        global_logstd: Tensor<2>,
+    ) -> ActorTerms {
+        let (b, n, od) = (c.b, self.n, self.od);
+        let rows = b * n;
+        let d = self.device.clone();
+        let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a_pi: Tensor<3> = gumbel_softmax_st(out.logits.clone(), g, 1.0).reshape([b, n, A]);
+        // Agent i's row: the buffer joint action with block i replaced by its own sample.
+        let eye4: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
+        let buf: Tensor<4> = c.actions.clone().reshape([b, 1, n, A]);
+        let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
+        let joint: Tensor<2> =
+            (buf.clone() - buf * eye4.clone() + mine * eye4).reshape([rows, n * A]);
+        // Frozen copy: L_PG moves θ only, so the critic's weight gradients are not computed.
+        let q_pi = self
+            .nets
+            .critic
+            .clone()
+            .no_grad()
+            .forward(
+                c.state.clone(),
+                joint,
+                c.obs.clone(),
+                c.groups.clone(),
+                None,
+            )
+            .q;
+        let pg = q_pi.mean().neg();
+        let scd = crate::nn::gaussian_kl(
+            out.mu.clone(),
+            out.logstd.clone(),
+            global_mu.detach(),
+            global_logstd.detach(),
+        )
+        .mean();
+        let eye: Tensor<3> = Tensor::<2>::eye(n, &d).reshape([1, n, n]);
+        let linked_same_group = (c.groups.clone() - eye) * c.comm.clone();
+        let tcd = masked_mean_kl(
+            pairwise_kl(out.mu.clone(), out.logstd.clone(), b, n),
+            linked_same_group,
+        );
+        let rec = (out.recon.clone() - c.obs.clone().reshape([rows, od]))
+            .powf_scalar(2.0)
+            .sum_dim(1)
+            .mean();
+        let reg = out.logits.clone().powf_scalar(2.0).mean().mul_scalar(1e-3);
+        let prior = prior_kl(out.mu.clone(), out.logstd.clone());
+        ActorTerms {
+            pg,
+            scd,
+            tcd,
+            rec,
+            prior,
+            reg,
+            out,
+        }
+    }
 }

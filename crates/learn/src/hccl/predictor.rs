@@ -172,3 +172,18 @@ pub fn pred_labels(
     }
     out
 }
+
+/// `[B·N, K]`: 1 where target j is still active in the next global state (the state holds
+/// `(active, p/L, v/vmax_t)` per target after the UAVs' `4N` entries), the same for every UAV
+/// row of a sample: the predictor's labels count only there.
+pub fn labels_alive(next_state: &[f32], sd: usize, n: usize, k: usize) -> Vec<f32> {
+    let b = next_state.len() / sd;
+    let mut out = Vec::with_capacity(b * n * k);
+    for bi in 0..b {
+        let s1 = &next_state[bi * sd..(bi + 1) * sd];
+        for _ in 0..n {
+            out.extend((0..k).map(|j| s1[4 * n + 5 * j]));
+        }
+    }
+    out
+}
