@@ -224,6 +224,14 @@ pub struct RewardConfig {
     /// R_round only for a UAV near a target that at least this many UAVs are near (not in the
     /// paper; 0 or 1 = eq. 41 as written: any UAV within r_round of an active target).
     pub round_min_uavs: usize,
+    /// R_round only in a closing ring (not in the paper; 0 = off): a UAV near a target is
+    /// paid only while the UAVs within this distance of the target leave no bearing gap
+    /// wider than `round_ring_gap_deg` around it, i.e. while the target is being flanked,
+    /// not trailed (one UAV alone, or several on one side, leave a gap near 360°).
+    pub round_ring_radius: f64,
+    /// The widest bearing gap (degrees) of that ring for R_round to be paid (240: a pincer
+    /// of two UAVs at least 120° apart qualifies).
+    pub round_ring_gap_deg: f64,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -249,6 +257,8 @@ impl Default for RewardConfig {
             enclose_weight: 0.0,
             shaping_gamma: 0.9,
             round_min_uavs: 0,
+            round_ring_radius: 0.0,
+            round_ring_gap_deg: 240.0,
         }
     }
 }
@@ -508,9 +518,11 @@ impl ScenarioConfig {
             ("reward.round_bonus", r.round_bonus),
             ("reward.success_bonus", r.success_bonus),
             ("reward.enclose_weight", r.enclose_weight),
+            ("reward.round_ring_radius", r.round_ring_radius),
         ] {
             non_negative(f, v)?;
         }
+        in_range("reward.round_ring_gap_deg", r.round_ring_gap_deg, 0.0, 360.0)?;
         in_range("reward.shaping_gamma", r.shaping_gamma, 0.0, 1.0)?;
         if r.round_min_uavs > self.uavs {
             return Err(invalid(

@@ -94,6 +94,8 @@ pub struct RoundupEnv {
     round_count: Vec<usize>,
     /// Whether each UAV is near a target that enough UAVs are near.
     round_ok: Vec<bool>,
+    /// Whether each target is flanked (`reward.round_ring_radius`).
+    ringed: Vec<bool>,
     /// Φ of the enclosure shaping at the current state (0 when shaping is off).
     potential: f64,
 }
@@ -148,6 +150,7 @@ impl RoundupEnv {
             dist_scratch: Vec::with_capacity(n),
             round_count: vec![0; k],
             round_ok: vec![true; n],
+            ringed: vec![false; k],
             potential: 0.0,
             cfg,
         })
@@ -486,6 +489,31 @@ impl RoundupEnv {
                 }
             }
         }
+        // With `round_ring_radius`, R_round needs a flanked target: the UAVs within the ring
+        // radius leave no bearing gap wider than `round_ring_gap_deg`.
+        let ring = r.round_ring_radius;
+        if ring > 0.0 {
+            let max_gap = r.round_ring_gap_deg.to_radians();
+            for j in 0..k {
+                let q = pos[n + j];
+                let within = pos[..n]
+                    .iter()
+                    .copied()
+                    .filter(|p| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= ring * ring);
+                self.ringed[j] = self.active[j]
+                    && crate::roundup::largest_bearing_gap(q, within, &mut self.angle_scratch)
+                        <= max_gap;
+            }
+            for i in 0..n {
+                let p = pos[i];
+                self.round_ok[i] = (min_near <= 1 || self.round_ok[i])
+                    && (0..k).any(|j| {
+                        let q = pos[n + j];
+                        self.ringed[j] && (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= round_r2
+                    });
+            }
+        }
+        let gated = min_near > 1 || ring > 0.0;
         for i in 0..n {
             let p = pos[i];
             if self.nearest2[i].is_infinite() {
@@ -514,7 +542,7 @@ impl RoundupEnv {
                 },
                 coll,
                 cross: -(boundary(p[0].abs()) + boundary(p[1].abs())),
-                round: if nearest2 <= round_r2 && (min_near <= 1 || self.round_ok[i]) {
+                round: if nearest2 <= round_r2 && (!gated || self.round_ok[i]) {
                     r.round_bonus
                 } else {
                     0.0

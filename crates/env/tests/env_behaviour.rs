@@ -465,3 +465,37 @@ fn round_min_uavs_pays_the_proximity_bonus_only_in_company() {
         "the lone UAV near target 1 gets nothing"
     );
 }
+
+#[test]
+fn round_ring_pays_the_proximity_bonus_to_a_pincer_not_to_a_trailer() {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    c.reward.round_ring_radius = 1.0;
+    c.reward.round_ring_gap_deg = 240.0;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    // Target 0: a pincer (UAVs 0 and 1 on opposite sides, within r_round). Target 1: UAV 2
+    // trails it within r_round and UAV 3 stands on the same side 0.8 away (inside the ring
+    // radius): their largest bearing gap is far above 240°. UAVs 4 and 5 are far off.
+    let (q0, q1) = ([0.5, 0.5], [-1.2, 1.2]);
+    let uavs = [
+        [q0[0] + 0.35, q0[1]],
+        [q0[0] - 0.35, q0[1]],
+        [q1[0] + 0.3, q1[1]],
+        [q1[0] + 0.8, q1[1] + 0.1],
+        [-1.5, -1.5],
+        [-1.0, -1.5],
+    ];
+    env.set_kinematics(
+        &uavs,
+        &[[0.0; 2]; 6],
+        &[q0, q1],
+        &[[0.0; 2]; 2],
+        &[[1.5, -0.5], [-0.3, -0.2]],
+    )
+    .unwrap();
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let round: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    assert_eq!(round, [10.0, 10.0, 0.0, 0.0, 0.0, 0.0]);
+}
