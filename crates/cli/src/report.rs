@@ -156,9 +156,17 @@ fn variant(cfg: &roundup_learn::TrainConfig) -> String {
         _ => toml::map::Map::new(),
     };
     // Sections (`[hccl]`, …) as dotted keys, the way `--set` names them.
-    fn flatten(prefix: &str, t: &toml::map::Map<String, toml::Value>, out: &mut Vec<(String, toml::Value)>) {
+    fn flatten(
+        prefix: &str,
+        t: &toml::map::Map<String, toml::Value>,
+        out: &mut Vec<(String, toml::Value)>,
+    ) {
         for (k, v) in t {
-            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
             match v {
                 toml::Value::Table(sub) => flatten(&key, sub, out),
                 other => out.push((key, other.clone())),
@@ -167,11 +175,16 @@ fn variant(cfg: &roundup_learn::TrainConfig) -> String {
     }
     let (mut run, mut defaults) = (vec![], vec![]);
     flatten("", &table(cfg), &mut run);
-    flatten("", &table(&roundup_learn::TrainConfig::default()), &mut defaults);
+    flatten(
+        "",
+        &table(&roundup_learn::TrainConfig::default()),
+        &mut defaults,
+    );
     let mut diff: Vec<String> = run
         .iter()
         .filter(|(k, v)| {
-            !BOOKKEEPING.contains(&k.as_str()) && !defaults.iter().any(|(dk, dv)| dk == k && dv == v)
+            !BOOKKEEPING.contains(&k.as_str())
+                && !defaults.iter().any(|(dk, dv)| dk == k && dv == v)
         })
         .map(|(k, v)| match v {
             toml::Value::String(s) => format!("{k}={s}"),

@@ -33,6 +33,39 @@ pub struct SimulateArgs {
     /// Finish with one JSON line: scenario, policy, episodes, success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
+    /// Write episode 0 step by step as JSON lines here: a header (scenario, reset seed, first
+    /// observations), then per step the actions, rewards, observations and outcome — what
+    /// the Python bindings' episode is checked against, bit for bit.
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<std::path::PathBuf>,
+}
+
+/// Episode 0 of `a` as JSON lines (see `SimulateArgs::trace`).
+fn write_trace(cfg: &ScenarioConfig, a: &SimulateArgs, path: &std::path::Path) -> Result<()> {
+    use std::io::Write;
+    let mut env = RoundupEnv::new(cfg.clone())?;
+    let mut t = team(&a.policy, a.seed).expect("checked in play");
+    let seed = mix_seed(a.seed, 0);
+    env.reset(seed)?;
+    t.reset(&env);
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let j = serde_json::json!({"scenario": cfg.id, "reset_seed": seed, "obs": env.obs()});
+    writeln!(out, "{j}")?;
+    let mut actions = vec![0u8; env.n_uavs()];
+    loop {
+        t.act(&env, &mut actions);
+        let o = env.step(&actions)?;
+        let j = serde_json::json!({
+            "t": env.t(), "actions": actions, "rewards": env.rewards(), "obs": env.obs(),
+            "terminal": o.terminal, "truncated": o.truncated, "captured_now": o.captured_now,
+        });
+        writeln!(out, "{j}")?;
+        if o.done() {
+            break;
+        }
+    }
+    out.flush()?;
+    Ok(())
 }
 
 /// Summary statistics of a set of episodes.
@@ -122,6 +155,10 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         for f in files {
             println!("wrote         {}", f.display());
         }
+    }
+    if let Some(path) = &a.trace {
+        write_trace(&cfg, a, path)?;
+        println!("wrote         {}", path.display());
     }
     if a.json {
         let j = serde_json::json!({

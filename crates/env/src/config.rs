@@ -522,7 +522,12 @@ impl ScenarioConfig {
         ] {
             non_negative(f, v)?;
         }
-        in_range("reward.round_ring_gap_deg", r.round_ring_gap_deg, 0.0, 360.0)?;
+        in_range(
+            "reward.round_ring_gap_deg",
+            r.round_ring_gap_deg,
+            0.0,
+            360.0,
+        )?;
         in_range("reward.shaping_gamma", r.shaping_gamma, 0.0, 1.0)?;
         if r.round_min_uavs > self.uavs {
             return Err(invalid(

@@ -97,9 +97,8 @@ pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
         Scenario::MpeTag(_) => Err(EnvError::InvalidConfig {
             field: "scenario".into(),
             value: id_or_path.into(),
-            allowed:
-                "a roundup scenario (s2-simple-v0, s2-complex-v0, s3-simple-v0 or a .toml file)"
-                    .into(),
+            allowed: "a roundup scenario (a registered id other than mpe-tag-v0, or a .toml file)"
+                .into(),
         }),
     }
 }

@@ -38,7 +38,9 @@ fn batches(size: usize, n: usize, od: usize, sd: usize) -> Vec<Batch> {
             next_comm: (0..size * n * n)
                 .map(|i| ((i + k) % 4 != 0 && i % (n + 1) != 0) as u8 as f32)
                 .collect(),
-            discount: (0..size).map(|i| if i % 50 == 0 { 0.0 } else { 0.9 }).collect(),
+            discount: (0..size)
+                .map(|i| if i % 50 == 0 { 0.0 } else { 0.9 })
+                .collect(),
         })
         .collect()
 }

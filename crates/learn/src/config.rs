@@ -486,7 +486,11 @@ impl TrainConfig {
             }
         }
         if self.hccl.intrinsic_sign != -1.0 && self.hccl.intrinsic_sign != 1.0 {
-            return Err(bad("hccl.intrinsic_sign", self.hccl.intrinsic_sign, "-1 or 1"));
+            return Err(bad(
+                "hccl.intrinsic_sign",
+                self.hccl.intrinsic_sign,
+                "-1 or 1",
+            ));
         }
         pos("eval_every", self.eval_every)?;
         pos("final_eval_episodes", self.final_eval_episodes)?;

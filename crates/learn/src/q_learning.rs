@@ -408,10 +408,7 @@ impl QLearner {
         let discount = tensor2(&batch.discount, b, 1, d);
         let rewards = tensor2(&batch.rewards, b, n, d);
         let (pred, target): (Tensor<2>, Tensor<2>) = match self.mixer {
-            Mixer::None => (
-                q_taken.clone(),
-                rewards + q_next.mul(discount.clone()),
-            ),
+            Mixer::None => (q_taken.clone(), rewards + q_next.mul(discount.clone())),
             Mixer::Sum => {
                 let r_team = rewards.sum_dim(1);
                 (
@@ -429,10 +426,7 @@ impl QLearner {
                     .forward(q_next, s_next)
                     .detach()
                     .reshape([b, 1]);
-                (
-                    q_tot,
-                    rewards.sum_dim(1) + q_tot_next.mul(discount),
-                )
+                (q_tot, rewards.sum_dim(1) + q_tot_next.mul(discount))
             }
         };
         let td = pred - target.detach();

@@ -188,7 +188,6 @@ impl ReplayBuffer {
     }
 }
 
-
 /// One decision waiting for the rest of its n-step return.
 #[derive(Debug, Clone, Default)]
 struct Pending {
@@ -233,7 +232,11 @@ impl NStep {
             return;
         }
         let mut p = self.spare.pop().unwrap_or_default();
-        for (dst, src) in [(&mut p.obs, t.obs), (&mut p.state, t.state), (&mut p.rewards, t.rewards)] {
+        for (dst, src) in [
+            (&mut p.obs, t.obs),
+            (&mut p.state, t.state),
+            (&mut p.rewards, t.rewards),
+        ] {
             dst.clear();
             dst.extend_from_slice(src);
         }
@@ -462,7 +465,11 @@ mod tests {
         }
         assert_eq!(rb.len(), 2, "rows appear once their n steps are known");
         step(4, 0.0, &mut rb, &mut ns, true);
-        assert_eq!(rb.len(), 5, "the episode's end flushes every waiting decision");
+        assert_eq!(
+            rb.len(),
+            5,
+            "the episode's end flushes every waiting decision"
+        );
         let rows: Vec<(f32, f32, f32, f32)> = (0..5)
             .map(|i| (rb.obs[i], rb.rewards[i], rb.next_obs[i], rb.discount[i]))
             .collect();
@@ -480,8 +487,14 @@ mod tests {
         let (mut rb, mut ns) = (ReplayBuffer::new(16, 1, 1, 1), NStep::new(3));
         step(0, 0.5, &mut rb, &mut ns, false);
         step(1, 0.5, &mut rb, &mut ns, true);
-        assert_eq!((rb.rewards[0], rb.discount[0], rb.next_obs[0]), (1.5, 0.25, 2.0));
-        assert_eq!((rb.rewards[1], rb.discount[1], rb.next_obs[1]), (1.0, 0.5, 2.0));
+        assert_eq!(
+            (rb.rewards[0], rb.discount[0], rb.next_obs[0]),
+            (1.5, 0.25, 2.0)
+        );
+        assert_eq!(
+            (rb.rewards[1], rb.discount[1], rb.next_obs[1]),
+            (1.0, 0.5, 2.0)
+        );
         // n = 1 is the plain one-step row.
         let (mut rb, mut ns) = (ReplayBuffer::new(4, 1, 1, 1), NStep::new(1));
         step(7, 0.9, &mut rb, &mut ns, false);

@@ -135,12 +135,7 @@ pub fn load_trained(
     }
     let (cfg, scenario) = read_run(run_dir)?;
     let env = RoundupEnv::new(scenario.clone())?;
-    let mut learner = build(
-        &cfg,
-        &env,
-        device,
-        stream(0, Stream::Policy),
-    );
+    let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
     learner.load(&run_dir.join("model.safetensors"))?;
     let targets = if cfg.targets == TargetMode::Learned {
         let mut t = build_target_learner(&cfg, &env, device);

@@ -559,6 +559,10 @@ fn predictor_labels_skip_a_target_rounded_up_at_this_step() {
     assert_eq!(alive.len(), 2 * n * k);
     assert!(alive[..n * k].iter().all(|&a| a == 1.0));
     for i in 0..n {
-        assert_eq!(&alive[(n + i) * k..(n + i + 1) * k], &[1.0, 0.0], "UAV row {i}");
+        assert_eq!(
+            &alive[(n + i) * k..(n + i + 1) * k],
+            &[1.0, 0.0],
+            "UAV row {i}"
+        );
     }
 }

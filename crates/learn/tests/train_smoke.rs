@@ -112,7 +112,11 @@ fn defaults_toml_lists_every_key_with_its_builtin_default() {
     let p = format!("{}/../../configs/defaults.toml", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&p).unwrap();
     let parsed = TrainConfig::from_toml_str(&text).unwrap();
-    assert_eq!(parsed, TrainConfig::default(), "defaults.toml differs from the built-in defaults");
+    assert_eq!(
+        parsed,
+        TrainConfig::default(),
+        "defaults.toml differs from the built-in defaults"
+    );
     fn keys(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
         for (k, v) in t {
             let key = format!("{prefix}{k}");
@@ -124,7 +128,14 @@ fn defaults_toml_lists_every_key_with_its_builtin_default() {
     }
     let (mut listed, mut all) = (vec![], vec![]);
     keys("", &text.parse::<toml::Table>().unwrap(), &mut listed);
-    keys("", &TrainConfig::default().to_toml_string().parse::<toml::Table>().unwrap(), &mut all);
+    keys(
+        "",
+        &TrainConfig::default()
+            .to_toml_string()
+            .parse::<toml::Table>()
+            .unwrap(),
+        &mut all,
+    );
     listed.sort();
     all.sort();
     assert_eq!(listed, all, "defaults.toml must list every key");

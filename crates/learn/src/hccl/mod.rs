@@ -576,9 +576,16 @@ impl Hccl {
         self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
         let t = Instant::now();
-        self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, self.cfg.maddpg.tau);
-        self.target.critic =
-            soft_update(self.target.critic.clone(), &self.nets.critic, self.cfg.maddpg.tau);
+        self.target.actor = soft_update(
+            self.target.actor.clone(),
+            &self.nets.actor,
+            self.cfg.maddpg.tau,
+        );
+        self.target.critic = soft_update(
+            self.target.critic.clone(),
+            &self.nets.critic,
+            self.cfg.maddpg.tau,
+        );
         self.acting = self.nets.valid();
         self.updates += 1;
         self.phase_s.targets += t.elapsed().as_secs_f64();

@@ -1,0 +1,233 @@
+"""roundup: multi-UAV multi-target roundup scenarios (the HCCL paper's) for Python.
+
+    import roundup
+    env = roundup.parallel_env("s2-simple-v1")            # a PettingZoo ParallelEnv
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, terminations, truncations, infos = env.step(actions)
+
+    venv = roundup.VectorEnv("s2-simple-v1", num_envs=1024, seed=0)   # numpy [B, N, obs]
+
+The simulator is the Rust crate `roundup-env`; scenarios are the CLI's (`roundup scenarios`),
+a scenario `.toml` file, and `--set`-style overrides (`{"target.max_speed": 1.0}` or
+`target__max_speed=1.0`).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from . import _core
+
+__all__ = [
+    "parallel_env",
+    "env",
+    "RoundupParallelEnv",
+    "VectorEnv",
+    "scenarios",
+    "mix_seed",
+    "component_names",
+    "N_ACTIONS",
+]
+
+N_ACTIONS: int = _core.N_ACTIONS
+__version__: str = _core.VERSION
+mix_seed = _core.mix_seed
+component_names = _core.component_names
+
+
+def scenarios() -> List[Tuple[str, str]]:
+    """`(id, description)` of every registered scenario."""
+    return list(_core.scenarios())
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def _overrides(overrides: Optional[Dict[str, Any]], kwargs: Dict[str, Any]) -> List[str]:
+    """`key=value` strings from a dict (dotted keys) and keyword arguments (`__` for `.`)."""
+    out = [f"{k}={_format(v)}" for k, v in (overrides or {}).items()]
+    out += [f"{k.replace('__', '.')}={_format(v)}" for k, v in kwargs.items()]
+    return out
+
+
+class RoundupParallelEnv(ParallelEnv):
+    """A roundup scenario as a PettingZoo `ParallelEnv`: agents `uav_0 … uav_{N-1}`, Box
+    observations (the spec's per-UAV layout, `obs_dim` floats), Discrete(5) actions (stay,
+    +x, −x, +y, −y), individual rewards (eq. 36). An episode ends for every agent at once:
+    terminated when all targets are rounded up, truncated at the time limit.
+
+    `infos[agent]` carries `comm` (the agent's row of the communication adjacency), `visible`
+    (its row of the target visibility), `components` (its reward components by name),
+    `captured_now` and `captured` (targets rounded up so far)."""
+
+    metadata = {"name": "roundup_v1", "render_modes": ["rgb_array"], "is_parallelizable": True}
+
+    def __init__(
+        self,
+        scenario: str = "s2-simple-v1",
+        overrides: Optional[Dict[str, Any]] = None,
+        render_mode: Optional[str] = None,
+        max_cycles: Optional[int] = None,
+        **kwargs: Any,
+    ):
+        if max_cycles is not None:
+            kwargs["max_steps"] = int(max_cycles)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, not {render_mode!r}")
+        self._env = _core.Env(scenario, _overrides(overrides, kwargs))
+        self.render_mode = render_mode
+        n = self._env.n_uavs
+        self.possible_agents = [f"uav_{i}" for i in range(n)]
+        self.agents: List[str] = []
+        self._n, self._od = n, self._env.obs_dim
+        self._seed_rng = np.random.default_rng()
+        self.metadata = dict(self.metadata, name=f"roundup_{self._env.scenario_id}")
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(-np.inf, np.inf, shape=(self._od,), dtype=np.float32)
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return spaces.Discrete(N_ACTIONS)
+
+    @property
+    def scenario_id(self) -> str:
+        return self._env.scenario_id
+
+    @property
+    def max_steps(self) -> int:
+        return self._env.max_steps
+
+    def state(self) -> np.ndarray:
+        """The global state vector (spec §4.2)."""
+        return np.frombuffer(self._env.state(), dtype=np.float32).copy()
+
+    def _observations(self) -> Dict[str, np.ndarray]:
+        obs = np.frombuffer(self._env.obs(), dtype=np.float32).reshape(self._n, self._od)
+        return {a: obs[i].copy() for i, a in enumerate(self.agents)}
+
+    def _infos(self, captured_now: int = 0) -> Dict[str, Dict[str, Any]]:
+        n = self._n
+        comm = np.frombuffer(self._env.comm(), dtype=np.uint8).reshape(n, n)
+        vis = np.frombuffer(self._env.visible(), dtype=np.uint8).reshape(n, -1)
+        comps = self._env.components()
+        names = component_names()
+        captured = sum(c is not None for c in self._env.captured_at())
+        return {
+            a: {
+                "comm": comm[i].copy(),
+                "visible": vis[i].copy(),
+                "components": dict(zip(names, comps[i])),
+                "captured_now": captured_now,
+                "captured": captured,
+            }
+            for i, a in enumerate(self.agents)
+        }
+
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(seed)
+            episode_seed = int(seed)
+        else:
+            episode_seed = int(self._seed_rng.integers(0, 2**63))
+        self._env.reset(episode_seed)
+        self.agents = list(self.possible_agents)
+        return self._observations(), self._infos()
+
+    def step(self, actions: Dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        a = np.zeros(self._n, dtype=np.uint8)
+        for i, agent in enumerate(self.agents):
+            if agent not in actions:
+                raise KeyError(f"no action for {agent}")
+            v = int(actions[agent])
+            if not 0 <= v < N_ACTIONS:
+                raise ValueError(f"action of {agent} must be in [0, {N_ACTIONS}), not {v}")
+            a[i] = v
+        terminal, truncated, captured_now = self._env.step(a.tobytes())
+        rewards_arr = np.frombuffer(self._env.rewards(), dtype=np.float32)
+        obs = self._observations()
+        rewards = {agent: float(rewards_arr[i]) for i, agent in enumerate(self.agents)}
+        terminations = {agent: bool(terminal) for agent in self.agents}
+        truncations = {agent: bool(truncated) for agent in self.agents}
+        infos = self._infos(captured_now)
+        if terminal or truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def render(self) -> Optional[np.ndarray]:
+        if self.render_mode is None:
+            return None
+        from ._render import frame
+
+        return frame(self._env)
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(scenario: str = "s2-simple-v1", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any) -> RoundupParallelEnv:
+    """The scenario `scenario` (id or `.toml` path) as a PettingZoo ParallelEnv;
+    `overrides={"target.max_speed": 1.0}` or `target__max_speed=1.0` changes keys,
+    `max_cycles=n` the time limit; `render_mode="rgb_array"` makes `render()` return a frame."""
+    return RoundupParallelEnv(scenario, overrides=overrides, **kwargs)
+
+
+def env(scenario: str = "s2-simple-v1", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
+    """The same scenario as a PettingZoo AEC environment (agents act in turn, the step
+    happens when the last has acted): `pettingzoo.utils.parallel_to_aec` of `parallel_env`."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, overrides=overrides, **kwargs))
+
+
+class VectorEnv:
+    """`num_envs` copies of a scenario stepped together in Rust with auto-reset: `step`
+    takes actions `[B, N]` and returns numpy arrays `obs [B, N, obs_dim]`, `rewards [B, N]`,
+    `terminated [B]`, `truncated [B]` (an ended environment is reset at once; `obs` is then
+    its new episode's first observation) and `infos` with the episodes that ended."""
+
+    def __init__(self, scenario: str = "s2-simple-v1", num_envs: int = 1, seed: int = 0,
+                 overrides: Optional[Dict[str, Any]] = None, parallel: bool = True, **kwargs: Any):
+        self._v = _core.VectorEnv(scenario, int(num_envs), int(seed), _overrides(overrides, kwargs), bool(parallel))
+        self.num_envs = self._v.num_envs
+        self.n_agents = self._v.n_uavs
+        self.obs_dim = self._v.obs_dim
+        self.state_dim = self._v.state_dim
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(self.n_agents, self.obs_dim), dtype=np.float32)
+        self.single_action_space = spaces.MultiDiscrete([N_ACTIONS] * self.n_agents)
+
+    def _obs(self) -> np.ndarray:
+        return np.frombuffer(self._v.obs(), dtype=np.float32).reshape(self.num_envs, self.n_agents, self.obs_dim)
+
+    def reset(self) -> np.ndarray:
+        """The current observations (each environment was reset from its seed on creation)."""
+        return self._obs()
+
+    def state(self) -> np.ndarray:
+        return np.frombuffer(self._v.state(), dtype=np.float32).reshape(self.num_envs, self.state_dim)
+
+    def step(self, actions: np.ndarray):
+        a = np.ascontiguousarray(actions, dtype=np.uint8)
+        if a.shape != (self.num_envs, self.n_agents):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.n_agents)}, not {a.shape}")
+        self._v.step(a.tobytes())
+        rewards = np.frombuffer(self._v.rewards(), dtype=np.float32).reshape(self.num_envs, self.n_agents)
+        terminated = np.frombuffer(self._v.terminal(), dtype=np.uint8).astype(bool)
+        truncated = np.frombuffer(self._v.truncated(), dtype=np.uint8).astype(bool)
+        ended = [
+            {"env": i, "success": s, "steps": k, "mean_return": r} for (i, s, k, r) in self._v.ended()
+        ]
+        return self._obs(), rewards, terminated, truncated, {"ended": ended}

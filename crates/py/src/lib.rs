@@ -1,0 +1,276 @@
+//! `roundup._core`: the roundup simulator (`roundup-env`) for Python. The Python package
+//! (`python/roundup`) builds the PettingZoo `ParallelEnv` and the batched `VectorEnv` on top.
+//!
+//! Arrays cross the boundary as little-endian byte strings of the simulator's own contiguous
+//! buffers (`[N, obs_dim]` f32, `[B, N, obs_dim]` f32, …): one copy per call, none per agent,
+//! and `numpy.frombuffer` on the Python side; so the module needs no numpy at build time.
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use roundup_env::registry::{roundup_scenario, SCENARIOS};
+use roundup_env::reward::COMPONENT_NAMES;
+use roundup_env::{BatchEnv, EnvError, RoundupEnv, ScenarioConfig};
+
+fn err(e: EnvError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// The roundup scenario `scenario` (a registered id or a `.toml` path) with `key=value`
+/// overrides, as the CLI's `--set` / `--scenario-set` apply them.
+fn resolve(scenario: &str, overrides: &[String]) -> PyResult<ScenarioConfig> {
+    roundup_scenario(scenario)
+        .and_then(|c| c.with_overrides(overrides))
+        .map_err(err)
+}
+
+fn f32_bytes<'py>(py: Python<'py>, v: &[f32]) -> Bound<'py, PyBytes> {
+    PyBytes::new_with(py, 4 * v.len(), |buf| {
+        for (dst, x) in buf.chunks_exact_mut(4).zip(v) {
+            dst.copy_from_slice(&x.to_le_bytes());
+        }
+        Ok(())
+    })
+    .expect("writing into a fresh bytes object cannot fail")
+}
+
+fn bool_bytes<'py>(py: Python<'py>, v: &[bool]) -> Bound<'py, PyBytes> {
+    let b: Vec<u8> = v.iter().map(|&x| x as u8).collect();
+    PyBytes::new(py, &b)
+}
+
+/// One roundup environment (6 UAVs against 2 targets on `s2-simple-v1`, …).
+#[pyclass(module = "roundup._core")]
+struct Env {
+    env: RoundupEnv,
+}
+
+#[pymethods]
+impl Env {
+    #[new]
+    #[pyo3(signature = (scenario = "s2-simple-v1", overrides = Vec::new()))]
+    fn new(scenario: &str, overrides: Vec<String>) -> PyResult<Self> {
+        let cfg = resolve(scenario, &overrides)?;
+        Ok(Self {
+            env: RoundupEnv::new(cfg).map_err(err)?,
+        })
+    }
+
+    /// Starts an episode from `seed` (the CLI resets episode e of `--seed S` from
+    /// `mix_seed(S, e)`).
+    fn reset(&mut self, seed: u64) -> PyResult<()> {
+        self.env.reset(seed).map_err(err)
+    }
+
+    /// One step with the UAVs' actions (`N` bytes, each in 0..5); returns
+    /// `(terminal, truncated, captured_now)`.
+    fn step(&mut self, actions: &[u8]) -> PyResult<(bool, bool, usize)> {
+        let out = self.env.step(actions).map_err(err)?;
+        Ok((out.terminal, out.truncated, out.captured_now))
+    }
+
+    /// Observations, f32 `[N, obs_dim]`.
+    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.env.obs())
+    }
+    /// Global state, f32 `[state_dim]`.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.env.state())
+    }
+    /// Rewards of the last step, f32 `[N]` (R_ex of eq. 36).
+    fn rewards<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.env.rewards())
+    }
+    /// Communication adjacency, u8 `[N, N]`.
+    fn comm<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, self.env.comm())
+    }
+    /// Target visibility, u8 `[N, K]`.
+    fn visible<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, self.env.visible())
+    }
+    /// Which targets are still active, u8 `[K]`.
+    fn active<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        bool_bytes(py, self.env.active())
+    }
+    /// Reward components of the last step per UAV, in `component_names()` order (unweighted).
+    fn components(&self) -> Vec<Vec<f64>> {
+        self.env
+            .components()
+            .iter()
+            .map(|c| c.to_array().to_vec())
+            .collect()
+    }
+    /// The step at which each target was rounded up (None while active).
+    fn captured_at(&self) -> Vec<Option<usize>> {
+        self.env.captured_at().to_vec()
+    }
+    /// Positions `(uavs, targets, obstacles)`, each a list of `(x, y)`.
+    #[allow(clippy::type_complexity)]
+    fn positions(&self) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+        let l = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect();
+        (
+            l(self.env.uav_pos()),
+            l(self.env.target_pos()),
+            l(self.env.obstacle_pos()),
+        )
+    }
+    /// Body radii `(uav, target, obstacle)`.
+    fn radii(&self) -> (f64, f64, f64) {
+        let c = self.env.config();
+        (c.uav.radius, c.target.radius, c.obstacle.radius)
+    }
+    /// The resolved scenario as TOML.
+    fn scenario_toml(&self) -> String {
+        self.env.config().to_toml_string()
+    }
+    #[getter]
+    fn scenario_id(&self) -> String {
+        self.env.config().id.clone()
+    }
+    #[getter]
+    fn t(&self) -> usize {
+        self.env.t()
+    }
+    #[getter]
+    fn n_uavs(&self) -> usize {
+        self.env.n_uavs()
+    }
+    #[getter]
+    fn n_targets(&self) -> usize {
+        self.env.n_targets()
+    }
+    #[getter]
+    fn n_obstacles(&self) -> usize {
+        self.env.n_obstacles()
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.env.state_dim()
+    }
+    #[getter]
+    fn max_steps(&self) -> usize {
+        self.env.config().max_steps
+    }
+    #[getter]
+    fn arena_half_width(&self) -> f64 {
+        self.env.config().world.half_width
+    }
+}
+
+/// `num_envs` roundup environments stepped together with auto-reset (environment b's
+/// episode e is reset from `mix_seed(seed, b·2³² + e)`), stepped on all cores.
+#[pyclass(module = "roundup._core")]
+struct VectorEnv {
+    batch: BatchEnv,
+    n: usize,
+    od: usize,
+    sd: usize,
+}
+
+#[pymethods]
+impl VectorEnv {
+    #[new]
+    #[pyo3(signature = (scenario = "s2-simple-v1", num_envs = 1, seed = 0, overrides = Vec::new(), parallel = true))]
+    fn new(
+        scenario: &str,
+        num_envs: usize,
+        seed: u64,
+        overrides: Vec<String>,
+        parallel: bool,
+    ) -> PyResult<Self> {
+        let cfg = resolve(scenario, &overrides)?;
+        let proto = RoundupEnv::new(cfg.clone()).map_err(err)?;
+        Ok(Self {
+            batch: BatchEnv::new(&cfg, num_envs, seed, parallel).map_err(err)?,
+            n: proto.n_uavs(),
+            od: proto.obs_dim(),
+            sd: proto.state_dim(),
+        })
+    }
+
+    /// Steps every environment with `[B, N]` actions (row-major bytes); ended ones reset.
+    fn step(&mut self, actions: &[u8]) -> PyResult<()> {
+        self.batch.step(actions).map_err(err)
+    }
+    /// Observations f32 `[B, N, obs_dim]` (after any auto-reset).
+    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.batch.obs())
+    }
+    /// Global states f32 `[B, state_dim]`.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.batch.state())
+    }
+    /// Rewards of the last step f32 `[B, N]`.
+    fn rewards<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.batch.rewards())
+    }
+    /// Terminal flags of the last step u8 `[B]` (all targets rounded up).
+    fn terminal<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        bool_bytes(py, self.batch.terminal())
+    }
+    /// Truncation flags of the last step u8 `[B]` (time limit).
+    fn truncated<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        bool_bytes(py, self.batch.truncated())
+    }
+    /// Episodes that ended in the last step: `(env index, success, steps, mean return)`.
+    fn ended(&self) -> Vec<(usize, bool, usize, f64)> {
+        self.batch
+            .ended()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| e.map(|e| (i, e.success, e.steps, e.mean_return)))
+            .collect()
+    }
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.batch.len()
+    }
+    #[getter]
+    fn n_uavs(&self) -> usize {
+        self.n
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.od
+    }
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.sd
+    }
+}
+
+/// `(id, description)` of every registered scenario.
+#[pyfunction]
+fn scenarios() -> Vec<(&'static str, &'static str)> {
+    SCENARIOS.to_vec()
+}
+
+/// The reset seed of episode `index` under master seed `seed` (as the CLI derives it).
+#[pyfunction]
+fn mix_seed(seed: u64, index: u64) -> u64 {
+    roundup_env::rng::mix_seed(seed, index)
+}
+
+/// Names of the reward components, in the order of `Env.components()`.
+#[pyfunction]
+fn component_names() -> Vec<&'static str> {
+    COMPONENT_NAMES.to_vec()
+}
+
+/// The native module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Env>()?;
+    m.add_class::<VectorEnv>()?;
+    m.add_function(wrap_pyfunction!(scenarios, m)?)?;
+    m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(component_names, m)?)?;
+    m.add("N_ACTIONS", roundup_env::N_ACTIONS)?;
+    m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

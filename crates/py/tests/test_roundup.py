@@ -1,0 +1,131 @@
+"""The Python bindings against PettingZoo's own tests and against the CLI (issue 12)."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_test
+
+import roundup
+
+ROOT = Path(__file__).resolve().parents[3]
+ROUNDUP_SCENARIOS = [s for s, _ in roundup.scenarios() if s != "mpe-tag-v0"]
+
+
+@pytest.mark.parametrize("scenario", ROUNDUP_SCENARIOS)
+def test_parallel_api(scenario):
+    parallel_api_test(roundup.parallel_env(scenario, max_cycles=60), num_cycles=200)
+
+
+@pytest.mark.parametrize("scenario", ROUNDUP_SCENARIOS)
+def test_parallel_seed(scenario):
+    parallel_seed_test(lambda: roundup.parallel_env(scenario, max_cycles=60), num_cycles=100)
+
+
+def test_max_cycles():
+    max_cycles_test(roundup)
+
+
+def test_mpe_tag_is_refused_with_a_clear_error():
+    with pytest.raises(ValueError, match="mpe-tag-v0"):
+        roundup.parallel_env("mpe-tag-v0")
+
+
+def test_overrides_reach_the_scenario_and_bad_ones_name_the_field():
+    env = roundup.parallel_env("s2-simple-v1", overrides={"uavs": 9}, target__max_speed=1.0)
+    assert len(env.possible_agents) == 9
+    with pytest.raises(ValueError, match="target.max_speed"):
+        roundup.parallel_env("s2-simple-v1", target__max_speed=-1.0)
+
+
+def test_infos_carry_comm_visibility_components_and_captures():
+    env = roundup.parallel_env("s2-simple-v1")
+    obs, infos = env.reset(seed=3)
+    a = env.agents[0]
+    assert obs[a].shape == env.observation_space(a).shape and obs[a].dtype == np.float32
+    assert env.state().ndim == 1
+    _, _, _, _, infos = env.step({ag: 0 for ag in env.agents})
+    info = infos[a]
+    assert info["comm"].shape == (6,) and info["visible"].shape == (2,)
+    assert set(info["components"]) == set(roundup.component_names())
+    assert info["captured"] == 0
+
+
+def test_rgb_array_render_is_a_frame():
+    env = roundup.parallel_env("s2-simple-v1", render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (400, 400, 3) and img.dtype == np.uint8
+    assert (img != 255).any(), "bodies are drawn"
+
+
+def _cli():
+    binary = os.environ.get("ROUNDUP_BIN", str(ROOT / "target" / "release" / "roundup"))
+    if not Path(binary).exists():
+        pytest.skip(f"no roundup binary at {binary} (cargo build --release -p roundup)")
+    return binary
+
+
+@pytest.mark.parametrize("policy,seed", [("random", 3), ("heuristic", 11)])
+def test_an_episode_equals_the_cli_simulate_episode_bit_for_bit(tmp_path, policy, seed):
+    trace = tmp_path / "trace.jsonl"
+    subprocess.run(
+        [_cli(), "simulate", "--scenario", "s2-simple-v1", "--policy", policy, "--episodes", "1",
+         "--seed", str(seed), "--trace", str(trace)],
+        check=True, capture_output=True,
+    )
+    lines = [json.loads(l) for l in trace.read_text().splitlines()]
+    head, steps = lines[0], lines[1:]
+    assert head["reset_seed"] == roundup.mix_seed(seed, 0)
+    env = roundup.parallel_env("s2-simple-v1")
+    obs, _ = env.reset(seed=head["reset_seed"])
+    stack = lambda o: np.stack([o[a] for a in env.possible_agents]).ravel()
+    assert np.array_equal(stack(obs), np.array(head["obs"], dtype=np.float32))
+    for s in steps:
+        obs, rew, term, trunc, infos = env.step(dict(zip(env.possible_agents, s["actions"])))
+        assert np.array_equal(stack(obs), np.array(s["obs"], dtype=np.float32)), f"obs at t={s['t']}"
+        got = np.array([rew[a] for a in env.possible_agents], dtype=np.float32)
+        assert np.array_equal(got, np.array(s["rewards"], dtype=np.float32)), f"rewards at t={s['t']}"
+        assert all(term.values()) == s["terminal"] and all(trunc.values()) == s["truncated"]
+        assert infos[env.possible_agents[0]]["captured_now"] == s["captured_now"]
+    assert not env.agents, "the episodes end at the same step"
+
+
+def test_vector_env_shapes_auto_reset_and_seeded():
+    v = roundup.VectorEnv("s2-simple-v1", num_envs=8, seed=5, max_steps=20)
+    w = roundup.VectorEnv("s2-simple-v1", num_envs=8, seed=5, max_steps=20)
+    obs = v.reset()
+    assert obs.shape == (8, 6, v.obs_dim) and obs.dtype == np.float32
+    assert np.array_equal(obs, w.reset())
+    rng = np.random.default_rng(0)
+    ended = 0
+    for t in range(45):
+        a = rng.integers(0, roundup.N_ACTIONS, size=(8, 6))
+        o1, r1, te1, tr1, i1 = v.step(a)
+        o2, r2, te2, tr2, i2 = w.step(a)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+        assert r1.shape == (8, 6) and te1.shape == (8,) and tr1.dtype == bool
+        ended += len(i1["ended"])
+        if t == 19:
+            assert (te1 | tr1).all(), "20-step episodes all end at step 20"
+    assert ended >= 16, "every environment ended twice and was reset"
+    with pytest.raises(ValueError, match="shape"):
+        v.step(np.zeros((3, 6)))
+
+
+def test_vector_env_throughput_from_python(capsys):
+    """Env-steps/s of the vector env driven from Python (random actions drawn in numpy);
+    the figure goes to results/bench_env.md by scripts/bench_python.sh, not asserted here."""
+    v = roundup.VectorEnv("s2-simple-v1", num_envs=256, seed=0)
+    a = np.zeros((256, 6), dtype=np.uint8)
+    v.step(a)
+    t0 = time.perf_counter()
+    for _ in range(20):
+        v.step(a)
+    dt = time.perf_counter() - t0
+    print(f"vector env: {256 * 20 / dt:.0f} env-steps/s at 256 envs")

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The Python side of roundup (crates/py): creates a fresh virtual environment (.venv, or
+# VENV=dir), builds the abi3 wheel with maturin (target/wheels/), installs it there with its
+# dependencies, and runs the pytest suite (crates/py/tests): PettingZoo's API, seed and
+# max-cycles tests on every registered roundup scenario, the CLI-equality check and the
+# vector env. `scripts/python.sh --no-test` stops after installing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=${VENV:-.venv}
+python=${PYTHON:-python3}
+rm -rf "$venv"
+"$python" -m venv "$venv"
+"$venv/bin/pip" install -q --upgrade pip
+"$venv/bin/pip" install -q "maturin>=1.5,<2" pytest "pettingzoo>=1.24" "gymnasium>=0.29" numpy
+rm -rf target/wheels
+"$venv/bin/maturin" build --release -q -m crates/py/Cargo.toml -o target/wheels
+"$venv/bin/pip" install -q target/wheels/roundup-*.whl
+"$venv/bin/python" -c "import roundup; print('roundup', roundup.__version__, 'with', len(roundup.scenarios()), 'scenarios')"
+[ "${1:-}" = "--no-test" ] && exit 0
+# The CLI-equality test runs the release binary.
+cargo build --release -q -p roundup
+ROUNDUP_BIN=target/release/roundup "$venv/bin/python" -m pytest -q crates/py/tests
