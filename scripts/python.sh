@@ -17,6 +17,11 @@ rm -rf target/wheels
 "$venv/bin/pip" install -q target/wheels/roundup-*.whl
 "$venv/bin/python" -c "import roundup; print('roundup', roundup.__version__, 'with', len(roundup.scenarios()), 'scenarios')"
 [ "${1:-}" = "--no-test" ] && exit 0
-# The CLI-equality test runs the release binary.
-cargo build --release -q -p roundup
-ROUNDUP_BIN=target/release/roundup "$venv/bin/python" -m pytest -q crates/py/tests
+# The CLI-equality test runs the CLI: ROUNDUP_BIN, else the release or the debug binary
+# already built (cargo test builds the debug one), else a debug build now.
+bin=${ROUNDUP_BIN:-}
+if [ -z "$bin" ]; then
+  for b in target/release/roundup target/debug/roundup; do [ -x "$b" ] && { bin=$b; break; }; done
+fi
+[ -n "$bin" ] || { cargo build -q -p roundup; bin=target/debug/roundup; }
+ROUNDUP_BIN=$bin "$venv/bin/python" -m pytest -q crates/py/tests
