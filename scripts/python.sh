@@ -12,6 +12,9 @@ rm -rf "$venv"
 "$python" -m venv "$venv"
 "$venv/bin/pip" install -q --upgrade pip
 "$venv/bin/pip" install -q "maturin>=1.5,<2" pytest "pettingzoo>=1.24" "gymnasium>=0.29" numpy
+# marl-eval (id-marl-eval 0.0.4) pins pandas==1.4.4, which has no wheel for Python >= 3.11;
+# its data processing needs only numpy and colorama, so it is installed without its pins.
+"$venv/bin/pip" install -q --no-deps "id-marl-eval==0.0.4" colorama
 rm -rf target/wheels
 "$venv/bin/maturin" build --release -q -m crates/py/Cargo.toml -o target/wheels
 "$venv/bin/pip" install -q target/wheels/roundup-*.whl

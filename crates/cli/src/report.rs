@@ -28,7 +28,7 @@ pub struct ReportArgs {
     /// Run directories, or directories that contain run directories.
     #[arg(long, num_args = 1.., required = true)]
     pub runs: Vec<PathBuf>,
-    /// Output prefix: writes PREFIX.md, PREFIX.json and PREFIX.png.
+    /// Output prefix: writes PREFIX.md, PREFIX.json, PREFIX.png and PREFIX.marl_eval.json.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -43,6 +43,8 @@ struct Run {
     seed: u64,
     /// (episode, value) of the plotted metric.
     curve: Vec<(f64, f64)>,
+    /// The periodic greedy evaluations (eval.jsonl), in order.
+    evals: Vec<serde_json::Value>,
     summary: Option<serde_json::Value>,
 }
 
@@ -98,19 +100,20 @@ fn load(dir: &Path, metric: &str) -> Result<Run> {
         }
     }
     let eval_path = dir.join("eval.jsonl");
+    let mut evals = vec![];
     if let Ok(text) = std::fs::read_to_string(&eval_path) {
         for (i, l) in text.lines().enumerate() {
-            if serde_json::from_str::<serde_json::Value>(l)
+            match serde_json::from_str::<serde_json::Value>(l)
                 .ok()
                 .filter(|v| v.is_object())
-                .is_none()
             {
-                bail!(
+                Some(v) => evals.push(v),
+                None => bail!(
                     "{}:{}: not a JSON object: {:?}",
                     eval_path.display(),
                     i + 1,
                     l.chars().take(80).collect::<String>()
-                );
+                ),
             }
         }
     }
@@ -129,8 +132,96 @@ fn load(dir: &Path, metric: &str) -> Result<Run> {
         scenario: scenario.id,
         seed: cfg.seed,
         curve,
+        evals,
         summary,
     })
+}
+
+/// A JSON object that keeps its keys in insertion order (marl-eval reads `step_0`, `step_1`,
+/// … in file order; `serde_json`'s map sorts them, `step_10` before `step_2`).
+enum Ordered {
+    Object(Vec<(String, Ordered)>),
+    Value(serde_json::Value),
+}
+
+impl Ordered {
+    fn entry(&mut self, key: &str) -> &mut Ordered {
+        let Ordered::Object(items) = self else {
+            unreachable!("entry is only called on objects")
+        };
+        match items.iter().position(|(k, _)| k == key) {
+            Some(i) => &mut items[i].1,
+            None => {
+                items.push((key.to_string(), Ordered::Object(vec![])));
+                &mut items.last_mut().expect("just pushed").1
+            }
+        }
+    }
+
+    fn write(&self, out: &mut String, indent: usize) {
+        match self {
+            Ordered::Value(v) => out.push_str(&v.to_string()),
+            Ordered::Object(items) => {
+                out.push('{');
+                for (i, (k, v)) in items.iter().enumerate() {
+                    out.push_str(if i == 0 { "\n" } else { ",\n" });
+                    out.push_str(&"  ".repeat(indent + 1));
+                    out.push_str(&serde_json::Value::String(k.clone()).to_string());
+                    out.push_str(": ");
+                    v.write(out, indent + 1);
+                }
+                if !items.is_empty() {
+                    out.push('\n');
+                    out.push_str(&"  ".repeat(indent));
+                }
+                out.push('}');
+            }
+        }
+    }
+}
+
+/// The finished runs in marl-eval's raw layout (InstaDeep's `marl-eval`, as BenchMARL emits
+/// it): environment → task → algorithm → run → `step_i` → `{step_count, metric: [values]}`,
+/// then `absolute_metrics` from the final evaluation. Environment `roundup`, task = scenario
+/// id, algorithm = name and variant (marl-eval forbids commas in it), run = `seed_<k>`;
+/// the metrics are the periodic greedy evaluations' `success_rate` and `return` (one value
+/// each: our evaluations log the mean over their episodes).
+fn marl_eval_json(runs: &[&Run]) -> String {
+    use serde_json::json;
+    let mut root = Ordered::Object(vec![]);
+    for r in runs {
+        let Some(s) = &r.summary else { continue };
+        let algo = if r.variant.is_empty() {
+            r.algo.clone()
+        } else {
+            format!("{} [{}]", r.algo, r.variant.replace(", ", "; "))
+        };
+        let mut steps = vec![];
+        for (i, e) in r.evals.iter().enumerate() {
+            let m = json!({
+                "step_count": e["env_step"],
+                "success_rate": [e["success_rate"]],
+                "return": [e["mean_return"]],
+            });
+            steps.push((format!("step_{i}"), Ordered::Value(m)));
+        }
+        let ev = &s["final_eval"];
+        steps.push((
+            "absolute_metrics".into(),
+            Ordered::Value(
+                json!({"success_rate": [ev["success_rate"]], "return": [ev["mean_return"]]}),
+            ),
+        ));
+        *root
+            .entry("roundup")
+            .entry(&r.scenario)
+            .entry(&algo)
+            .entry(&format!("seed_{}", r.seed)) = Ordered::Object(steps);
+    }
+    let mut out = String::new();
+    root.write(&mut out, 0);
+    out.push('\n');
+    out
 }
 
 /// Keys of a run's config that only say which run it is, not how it learns.
@@ -346,6 +437,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     plot(&runs, &png, "charts/success_rate")?;
     let json_path = a.out.with_extension("json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
+    let marl_path = a.out.with_extension("marl_eval.json");
+    std::fs::write(&marl_path, marl_eval_json(&done))?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let mut md = String::new();
     md.push_str(&format!(
@@ -428,10 +521,11 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     let md_path = a.out.with_extension("md");
     std::fs::write(&md_path, md)?;
     println!(
-        "wrote {}, {}, {}",
+        "wrote {}, {}, {}, {}",
         md_path.display(),
         json_path.display(),
-        png.display()
+        png.display(),
+        marl_path.display()
     );
     Ok(())
 }
@@ -440,6 +534,40 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
 mod tests {
     use super::*;
     use roundup_learn::{Algo, Assignment, TrainConfig};
+
+    #[test]
+    fn marl_eval_export_has_the_environment_task_algorithm_run_step_layout() {
+        let run = Run {
+            dir: "r".into(),
+            algo: "vdn".into(),
+            variant: "n_step=5, train_every=2".into(),
+            scenario: "s2-simple-v1".into(),
+            seed: 3,
+            curve: vec![],
+            evals: vec![
+                serde_json::json!({"env_step": 100, "success_rate": 0.25, "mean_return": -3.0}),
+                serde_json::json!({"env_step": 200, "success_rate": 0.5, "mean_return": -2.0}),
+            ],
+            summary: Some(
+                serde_json::json!({"final_eval": {"success_rate": 0.4, "mean_return": -2.5}}),
+            ),
+        };
+        let text = marl_eval_json(&[&run]);
+        assert!(
+            text.find("\"step_1\"") < text.find("\"absolute_metrics\""),
+            "in order"
+        );
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let r = &j["roundup"]["s2-simple-v1"]["vdn [n_step=5; train_every=2]"]["seed_3"];
+        assert_eq!(r["step_1"]["step_count"], 200);
+        assert_eq!(r["step_1"]["success_rate"], serde_json::json!([0.5]));
+        assert_eq!(r["absolute_metrics"]["return"], serde_json::json!([-2.5]));
+        assert_eq!(
+            r.as_object().unwrap().len(),
+            3,
+            "two steps and the absolute metrics"
+        );
+    }
 
     #[test]
     fn variant_names_the_switches_that_differ_from_the_defaults() {

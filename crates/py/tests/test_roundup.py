@@ -129,3 +129,18 @@ def test_vector_env_throughput_from_python(capsys):
         v.step(a)
     dt = time.perf_counter() - t0
     print(f"vector env: {256 * 20 / dt:.0f} env-steps/s at 256 envs")
+
+
+def test_report_export_loads_into_marl_eval(tmp_path):
+    """`roundup report` writes PREFIX.marl_eval.json; marl-eval's own processing reads it
+    (data_process_pipeline, then the rliable matrices of its aggregate plots)."""
+    mp = pytest.importorskip("marl_eval.utils.data_processing_utils")
+    runs = ROOT / "results" / "learnability" / "v1c_nstep5" / "vdn"
+    out = tmp_path / "r"
+    subprocess.run([_cli(), "report", "--runs", str(runs), "--out", str(out)], check=True, capture_output=True)
+    raw = json.loads(out.with_suffix(".marl_eval.json").read_text())
+    processed = mp.data_process_pipeline(raw, metrics_to_normalize=["return"])
+    assert processed["extra"]["number_of_runs"] == 2
+    assert processed["extra"]["algorithm_list"] == ["vdn [n_step=5]"]
+    final, curves = mp.create_matrices_for_rliable(processed, environment_name="roundup", metrics_to_normalize=["return"])
+    assert final["mean_success_rate"]["vdn [n_step=5]"].shape == (2, 1)
