@@ -144,3 +144,23 @@ def test_report_export_loads_into_marl_eval(tmp_path):
     assert processed["extra"]["algorithm_list"] == ["vdn [n_step=5]"]
     final, curves = mp.create_matrices_for_rliable(processed, environment_name="roundup", metrics_to_normalize=["return"])
     assert final["mean_success_rate"]["vdn [n_step=5]"].shape == (2, 1)
+
+
+def test_ray_sweep_runs_a_grid_and_a_rerun_skips_finished_trials(tmp_path):
+    """scripts/sweep_ray.py in Ray's local mode with two workers (skipped without ray[tune]):
+    a 2-algorithm grid of tiny runs, reported by `roundup report`; run again, every trial is
+    found finished (run_job.sh skips it) and no run directory is added."""
+    pytest.importorskip("ray.tune")
+    binary = _cli()
+    cmd = [sys.executable, str(ROOT / "scripts" / "sweep_ray.py"), "--algos", "vdn", "idqn", "--seeds", "0",
+           "--episodes", "2", "--set", "warmup=64", "final_eval_episodes=2", "eval_episodes=1",
+           "--workers", "2", "--bin", binary, "--out", str(tmp_path / "runs"), "--report", str(tmp_path / "t")]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    dirs = sorted(p.parent for p in (tmp_path / "runs").glob("*/*/*/summary.json"))
+    assert len(dirs) == 2
+    rows = json.loads((tmp_path / "t.json").read_text())
+    assert sorted(r["algo"] for r in rows) == ["idqn", "vdn"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    assert sorted(p.parent for p in (tmp_path / "runs").glob("*/*/*/summary.json")) == dirs
+    logs = "".join(p.read_text() for p in (tmp_path / "runs").glob("*/*/*.log"))
+    assert logs.count('"success_rate"') >= 2
