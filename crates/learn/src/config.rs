@@ -327,6 +327,10 @@ pub struct HcclConfig {
     pub hard_attention: bool,
     /// soft attention on (false: uniform weights over the kept links).
     pub soft_attention: bool,
+    /// Message weights renormalised over the kept hard links (not in the paper; false = the
+    /// softmax over every comm neighbour times the 0/1 links, as eqs. 10–11 read, whose
+    /// messages are smaller in training, with sampled links, than at evaluation).
+    pub renormalise_messages: bool,
 }
 
 impl Default for HcclConfig {
@@ -347,6 +351,7 @@ impl Default for HcclConfig {
             assignment: Assignment::Cognition,
             hard_attention: true,
             soft_attention: true,
+            renormalise_messages: false,
         }
     }
 }

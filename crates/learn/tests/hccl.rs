@@ -260,20 +260,17 @@ fn links_and_soft_weights_respect_the_comm_mask() {
     }
     let comm_t = Tensor::<3>::from_data(TensorData::new(comm.clone(), [b, n, n]), &d);
     let preds = Tensor::<2>::zeros([b * n, 5 * k], &d);
-    for flags in [
-        CommFlags {
-            hard: true,
-            soft: true,
-        },
-        CommFlags {
-            hard: false,
-            soft: true,
-        },
-        CommFlags {
-            hard: true,
-            soft: false,
-        },
+    for (hard, soft, renormalise) in [
+        (true, true, false),
+        (false, true, false),
+        (true, false, false),
+        (true, true, true),
     ] {
+        let flags = CommFlags {
+            hard,
+            soft,
+            renormalise,
+        };
         let out = actor.forward(x.clone(), comm_t.clone(), preds.clone(), None, flags);
         assert_eq!(out.logits.dims(), [b * n, 5]);
         assert_eq!(out.mu.dims(), [b * n, cfg.hccl.cognition_dim]);

@@ -10,6 +10,10 @@ pub struct CommFlags {
     pub hard: bool,
     /// Soft attention (false: uniform weights over the kept links).
     pub soft: bool,
+    /// Message weights `W_h·W_s` renormalised to sum 1 over the kept links (false: the
+    /// softmax runs over every comm neighbour, so a row's weights sum to less than 1 when
+    /// sampled links are dropped, and messages are larger with argmax links at evaluation).
+    pub renormalise: bool,
 }
 
 /// The actor θ (shared by the UAVs, agent id in the input).
@@ -173,7 +177,12 @@ impl HcclActor {
             // Uniform over the kept links: W_s = 1 / #kept (the product W_h·W_s does the rest).
             c_ij.clone().div(links.clone().sum_dim(2).clamp_min(1.0))
         };
-        let w_msg: Tensor<3> = (links.clone() * weights.clone()).reshape([b * n, 1, n - 1]);
+        let mut w_msg: Tensor<3> = links.clone() * weights.clone();
+        if flags.renormalise {
+            // Straight-through links stay differentiable in the normaliser too.
+            w_msg = w_msg.clone().div(w_msg.sum_dim(2).clamp_min(1e-6));
+        }
+        let w_msg: Tensor<3> = w_msg.reshape([b * n, 1, n - 1]);
         let m: Tensor<2> = w_msg.matmul(v_others).reshape([b * n, att]);
         // Local cognition (eqs. 16–18).
         let z = relu(

@@ -179,6 +179,7 @@ impl Hccl {
         nets.actor = nets.actor.with_link_bias().frozen_unless(CommFlags {
             hard: cfg.hccl.hard_attention,
             soft: cfg.hccl.soft_attention,
+            renormalise: cfg.hccl.renormalise_messages,
         });
         let target = HcclTargets {
             actor: nets.actor.clone(),
@@ -210,6 +211,7 @@ impl Hccl {
         CommFlags {
             hard: self.cfg.hccl.hard_attention,
             soft: self.cfg.hccl.soft_attention,
+            renormalise: self.cfg.hccl.renormalise_messages,
         }
     }
 
