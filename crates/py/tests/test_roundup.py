@@ -164,3 +164,14 @@ def test_ray_sweep_runs_a_grid_and_a_rerun_skips_finished_trials(tmp_path):
     assert sorted(p.parent for p in (tmp_path / "runs").glob("*/*/*/summary.json")) == dirs
     logs = "".join(p.read_text() for p in (tmp_path / "runs").glob("*/*/*.log"))
     assert logs.count('"success_rate"') >= 2
+
+
+def test_a_pickled_env_is_a_fresh_env_of_the_same_scenario():
+    import pickle
+
+    env = roundup.parallel_env("s2-simple-v1", target__max_speed=1.0, max_cycles=30)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.scenario_id == env.scenario_id and copy.max_steps == 30
+    o1, _ = env.reset(seed=4)
+    o2, _ = copy.reset(seed=4)
+    assert all(np.array_equal(o1[a], o2[a]) for a in env.agents)

@@ -84,7 +84,8 @@ class RoundupParallelEnv(ParallelEnv):
             kwargs["max_steps"] = int(max_cycles)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, not {render_mode!r}")
-        self._env = _core.Env(scenario, _overrides(overrides, kwargs))
+        self._spec = (scenario, _overrides(overrides, kwargs))
+        self._env = _core.Env(*self._spec)
         self.render_mode = render_mode
         n = self._env.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(n)]
@@ -92,6 +93,11 @@ class RoundupParallelEnv(ParallelEnv):
         self._n, self._od = n, self._env.obs_dim
         self._seed_rng = np.random.default_rng()
         self.metadata = dict(self.metadata, name=f"roundup_{self._env.scenario_id}")
+
+    def __reduce__(self):
+        # Pickling (e.g. to copy an env into vectorised wrappers) gives a fresh environment
+        # of the same scenario and overrides, not the episode in progress.
+        return (_rebuild, (self._spec, self.render_mode))
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
@@ -176,6 +182,13 @@ class RoundupParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         pass
+
+
+def _rebuild(spec, render_mode):
+    env = RoundupParallelEnv.__new__(RoundupParallelEnv)
+    scenario, overrides = spec
+    RoundupParallelEnv.__init__(env, scenario, overrides=dict(o.split("=", 1) for o in overrides), render_mode=render_mode)
+    return env
 
 
 def parallel_env(scenario: str = "s2-simple-v1", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any) -> RoundupParallelEnv:
