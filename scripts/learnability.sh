@@ -40,6 +40,10 @@ variants=(
   "v1c_g99_nstep10|--scenario s2-simple-v1 --set gamma=0.99 --set n_step=10"
   "v1c_ring1|--scenario s2-simple-v1 --scenario-set reward.round_ring_radius=1.0 --scenario-set id=s2-simple-v1-ring1"
   "v1c_ring15|--scenario s2-simple-v1 --scenario-set reward.round_ring_radius=1.5 --scenario-set id=s2-simple-v1-ring15"
+  "v1c_lr3e4|--scenario s2-simple-v1 --set lr=0.0003"
+  "v1c_succ400|--scenario s2-simple-v1 --scenario-set reward.success_bonus=400 --scenario-set id=s2-simple-v1-succ400"
+  "v1c_repeat4_succ100|--scenario s2-simple-v1 --set action_repeat=4 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100"
+  "v1c_curr1800|--scenario s2-simple-v1 --set curriculum_episodes=1800"
   "v1c_succ100_nstep10|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100 --set n_step=10"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.
