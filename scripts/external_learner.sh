@@ -40,7 +40,11 @@ md = ["# An outside learner on our scenarios (issue 12, part 3)", "",
 for r in rows:
     steps = f"{r['mean_steps']:.1f}" if r["mean_steps"] else "–"
     md.append(f"| SB3 PPO (shared) | {r['scenario']} | {r['seed']} | {100*r['success_rate']:.1f} % | {steps} | {r['mean_captured']:.2f} | {r['train_s']:.0f} |")
-md += ["", "Means (± 95 % CI, normal approximation) beside ours on the same scenario and budget:", "",
+md += ["", "Means (± 95 % CI, normal approximation) beside ours on the same scenario and budget. Ours run the",
+       "project's training defaults, which include the target-perception curriculum over the first 1000",
+       "episodes (a training aid, docs/learn.md); the outside learner trains on the full task throughout.",
+       "Ours on `s2-simple-v0` appear here once the campaign's `v0` part has run (an earlier build's VDN on",
+       "it, without curriculum, is in results/baselines.md: 9.5 / 12.0 / 21.0 %).", "",
        "| learner | scenario | runs | final success |", "|---|---|---|---|"]
 by = {}
 for r in rows:
