@@ -99,6 +99,11 @@ def main(argv=None):
     args.out = str(Path(args.out).resolve())
     args.bin = str(Path(args.bin).resolve())
     points = grid_points(args.grid)
+    # Ray starts its worker processes at nice 15 (its `worker_niceness`): a trial is a long
+    # training run, which then gets only the CPU left over by anything else on the machine
+    # (measured here: 100 episodes in 11 minutes beside two campaign runs). Local mode starts
+    # them at 0; a cluster's nodes take it from their own environment.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     if os.environ.get("RAY_ADDRESS"):
         ray.init(address=os.environ["RAY_ADDRESS"])
     else:
