@@ -418,6 +418,25 @@ fn physical_values_beyond_their_bounds_are_rejected_by_name() {
     }
 }
 
+/// R_round of every UAV after one step with these 6 UAV and 2 target positions (all at rest,
+/// obstacles out of the way, no one acting).
+fn round_after_one_still_step(
+    env: &mut RoundupEnv,
+    uavs: &[[f64; 2]],
+    targets: [[f64; 2]; 2],
+) -> Vec<f64> {
+    env.set_kinematics(
+        uavs,
+        &[[0.0; 2]; 6],
+        &targets,
+        &[[0.0; 2]; 2],
+        &[[1.5, -0.5], [-0.3, -0.2]],
+    )
+    .unwrap();
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    env.components().iter().map(|c| c.round).collect()
+}
+
 #[test]
 fn round_min_uavs_pays_the_proximity_bonus_only_in_company() {
     let mut c = s2();
@@ -435,19 +454,7 @@ fn round_min_uavs_pays_the_proximity_bonus_only_in_company() {
         })
         .collect();
     uavs.extend([[q1[0] + 0.3, q1[1]], [-1.5, -1.5], [-1.0, -1.5]]);
-    let place = |env: &mut RoundupEnv| {
-        env.set_kinematics(
-            &uavs,
-            &[[0.0; 2]; 6],
-            &[q0, q1],
-            &[[0.0; 2]; 2],
-            &[[1.5, -0.5], [-0.3, -0.2]],
-        )
-        .unwrap();
-    };
-    place(&mut env);
-    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
-    let plain: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    let plain = round_after_one_still_step(&mut env, &uavs, [q0, q1]);
     assert_eq!(
         plain,
         [10.0, 10.0, 10.0, 10.0, 0.0, 0.0],
@@ -456,9 +463,7 @@ fn round_min_uavs_pays_the_proximity_bonus_only_in_company() {
     c.reward.round_min_uavs = 3;
     let mut env = RoundupEnv::new(c).unwrap();
     env.reset(1).unwrap();
-    place(&mut env);
-    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
-    let company: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    let company = round_after_one_still_step(&mut env, &uavs, [q0, q1]);
     assert_eq!(
         company,
         [10.0, 10.0, 10.0, 0.0, 0.0, 0.0],
@@ -487,15 +492,6 @@ fn round_ring_pays_the_proximity_bonus_to_a_pincer_not_to_a_trailer() {
         [-1.5, -1.5],
         [-1.0, -1.5],
     ];
-    env.set_kinematics(
-        &uavs,
-        &[[0.0; 2]; 6],
-        &[q0, q1],
-        &[[0.0; 2]; 2],
-        &[[1.5, -0.5], [-0.3, -0.2]],
-    )
-    .unwrap();
-    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
-    let round: Vec<f64> = env.components().iter().map(|c| c.round).collect();
+    let round = round_after_one_still_step(&mut env, &uavs, [q0, q1]);
     assert_eq!(round, [10.0, 10.0, 0.0, 0.0, 0.0, 0.0]);
 }

@@ -357,7 +357,14 @@ fn run_loop(
     // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes end
     // at episode boundaries, where checkpoints are taken, so it never holds a row then.
     let mut n_step = NStep::new(cfg.n_step);
-    let one_step = |terminal: bool| if terminal { 0.0 } else { cfg.gamma as f32 };
+    // The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
+    let bootstrap = |terminal: bool, steps: usize| {
+        if terminal {
+            0.0
+        } else {
+            cfg.gamma.powi(steps as i32) as f32
+        }
+    };
     for episode in state.episodes_done..cfg.episodes {
         if cfg.curriculum_episodes > 0 {
             env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
@@ -395,7 +402,7 @@ fn run_loop(
                         next_obs: env.target_obs(),
                         next_state: env.state(),
                         next_comm: &t.no_comm,
-                        discount: one_step(out.terminal),
+                        discount: bootstrap(out.terminal, 1),
                     });
                     out
                 }
@@ -422,11 +429,6 @@ fn run_loop(
                             break out;
                         }
                     };
-                    let discount = if out.terminal {
-                        0.0
-                    } else {
-                        cfg.gamma.powi(taken as i32) as f32
-                    };
                     let row = TransitionRef {
                         obs: &obs,
                         state: &st,
@@ -436,7 +438,7 @@ fn run_loop(
                         next_obs: env.obs(),
                         next_state: env.state(),
                         next_comm: env.comm(),
-                        discount,
+                        discount: bootstrap(out.terminal, taken),
                     };
                     n_step.push(&mut buffer, &row, out.done());
                     for _ in 0..taken {
@@ -471,7 +473,7 @@ fn run_loop(
                 next_obs: env.obs(),
                 next_state: env.state(),
                 next_comm: env.comm(),
-                discount: one_step(out.terminal),
+                discount: bootstrap(out.terminal, 1),
             };
             n_step.push(&mut buffer, &row, out.done());
             if buffer.len() >= cfg.warmup && state.env_steps % cfg.train_every as u64 == 0 {
