@@ -44,6 +44,7 @@ variants=(
   "v1c_succ400|--scenario s2-simple-v1 --scenario-set reward.success_bonus=400 --scenario-set id=s2-simple-v1-succ400"
   "v1c_repeat4_succ100|--scenario s2-simple-v1 --set action_repeat=4 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100"
   "v1c_curr1800|--scenario s2-simple-v1 --set curriculum_episodes=1800"
+  "v1c_guide1500|--scenario s2-simple-v1 --set guide_episodes=1500 --set guide_steps=150"
   "v1c_succ100_nstep10|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100 --set n_step=10"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.

@@ -153,6 +153,16 @@ pub struct TrainConfig {
     pub teacher_every: usize,
     /// Teacher episodes stop after this many training episodes (0 = never).
     pub teacher_until: usize,
+    /// Guided starts (not in the paper; 0 = off; Jump-Start RL, Uchendu et al. 2023): over
+    /// the first this many training episodes, the scripted heuristic team acts for the first
+    /// `h` steps of an episode and the learner (ε-greedy) from then on, so the learner meets
+    /// rings the heuristic has formed long before it could form one itself. `h` is drawn
+    /// uniformly from `[0, guide_steps·(1 − episode/guide_episodes)]`: the head start
+    /// shrinks to nothing. The guide's transitions go to the replay like the learner's.
+    /// Evaluations are the learner's alone. Scripted targets only.
+    pub guide_episodes: usize,
+    /// Guided starts: the longest head start, at episode 0 (steps).
+    pub guide_steps: usize,
     /// Refuse a run whose estimated memory (replay at capacity, networks, optimiser) exceeds
     /// this many MiB (0 = the memory the machine has available, `MemAvailable`).
     pub max_memory_mib: u64,
@@ -205,6 +215,8 @@ impl Default for TrainConfig {
             n_step: 1,
             teacher_every: 0,
             teacher_until: 0,
+            guide_episodes: 0,
+            guide_steps: 100,
             max_memory_mib: 0,
             curriculum_episodes: 1000,
             curriculum_perception_start: 0.01,
@@ -562,6 +574,20 @@ impl TrainConfig {
                 "0 with learned targets (the teacher plays against scripted targets)",
             ));
         }
+        if self.guide_episodes > 0 && self.guide_steps == 0 {
+            return Err(bad(
+                "guide_steps",
+                self.guide_steps,
+                "an integer >= 1 when guide_episodes > 0",
+            ));
+        }
+        if self.guide_episodes > 0 && self.targets == TargetMode::Learned {
+            return Err(bad(
+                "guide_episodes",
+                self.guide_episodes,
+                "0 with learned targets (the guide plays against scripted targets)",
+            ));
+        }
         if self.buffer_size < self.warmup {
             return Err(bad("buffer_size", self.buffer_size, "an integer >= warmup"));
         }
@@ -573,6 +599,16 @@ impl TrainConfig {
         self.teacher_every > 0
             && episode % self.teacher_every == 0
             && (self.teacher_until == 0 || episode < self.teacher_until)
+    }
+
+    /// The guide's head start (steps) in training episode `episode` (0-based) for a draw
+    /// `u` in [0, 1): 0 when guided starts are off or over.
+    pub fn guide_head_start(&self, episode: usize, u: f64) -> usize {
+        if self.guide_episodes == 0 || episode >= self.guide_episodes {
+            return 0;
+        }
+        let cap = self.guide_steps as f64 * (1.0 - episode as f64 / self.guide_episodes as f64);
+        (u * cap).floor() as usize
     }
 
     /// The targets' perception range at training episode `episode` (0-based) under the

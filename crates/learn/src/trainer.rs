@@ -17,6 +17,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::prelude::*;
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
@@ -331,6 +332,9 @@ fn checkpoint(
     })
 }
 
+/// Salt of the guided-start draws' seeds (`guide_episodes`), apart from every other stream.
+const GUIDE_SALT: u64 = 0x6775_6964_655f_7374;
+
 #[allow(clippy::too_many_arguments)]
 fn run_loop(
     cfg: &TrainConfig,
@@ -371,7 +375,19 @@ fn run_loop(
         }
         env.reset(mix_seed(cfg.seed, episode as u64))?;
         let teaching = cfg.is_teacher_episode(episode);
-        if teaching {
+        // Guided start: the heuristic acts for the first `head_start` steps. The draw is a
+        // function of (seed, episode), so a resumed run draws the same.
+        let head_start = if cfg.guide_episodes > 0 {
+            let u = stream(
+                mix_seed(cfg.seed ^ GUIDE_SALT, episode as u64),
+                Stream::Policy,
+            )
+            .random::<f64>();
+            cfg.guide_head_start(episode, u)
+        } else {
+            0
+        };
+        if teaching || head_start > 0 {
             roundup_env::scripted::Team::reset(&mut teacher, &env);
         }
         let eps = cfg.epsilon(episode);
@@ -380,7 +396,7 @@ fn run_loop(
             obs.copy_from_slice(env.obs());
             st.copy_from_slice(env.state());
             comm.copy_from_slice(env.comm());
-            if teaching {
+            if teaching || env.t() < head_start {
                 roundup_env::scripted::Team::act(&mut teacher, &env, &mut actions);
             } else {
                 learner.act(&obs, &comm, eps, &mut explore, &mut actions);
@@ -511,6 +527,9 @@ fn run_loop(
         m.set("charts/success", success as u8 as f64);
         if cfg.teacher_every > 0 {
             m.set("charts/teacher", teaching as u8 as f64);
+        }
+        if cfg.guide_episodes > 0 {
+            m.set("charts/guide_steps", head_start.min(env.t()) as f64);
         }
         m.set(
             "charts/targets_captured",

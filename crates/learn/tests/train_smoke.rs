@@ -214,3 +214,80 @@ fn curriculum_and_teacher_episodes_follow_their_schedules() {
     assert!(scen.contains("perception_range = 0.5"), "{scen}");
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn guided_starts_shrink_to_nothing_and_stay_within_the_schedule() {
+    let cfg = TrainConfig {
+        guide_episodes: 10,
+        guide_steps: 50,
+        ..Default::default()
+    };
+    // The cap falls linearly from guide_steps to 0; the draw scales it.
+    assert_eq!(cfg.guide_head_start(0, 0.999), 49);
+    assert_eq!(cfg.guide_head_start(5, 0.999), 24);
+    assert_eq!(cfg.guide_head_start(0, 0.0), 0);
+    assert_eq!(
+        cfg.guide_head_start(10, 0.999),
+        0,
+        "over after guide_episodes"
+    );
+    let off = TrainConfig::default();
+    assert_eq!(off.guide_head_start(0, 0.999), 0, "off by default");
+    assert!(TrainConfig {
+        guide_episodes: 5,
+        guide_steps: 0,
+        ..Default::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string()
+    .contains("guide_steps"));
+
+    // In a run, every episode's logged head start is within its episode's cap, and the first
+    // episodes (a head start as long as the episode) are the heuristic's: they round up
+    // the wandering targets of the curriculum's start, which an untrained VDN never does.
+    let root = std::env::temp_dir().join(format!("roundup-guide-{}", std::process::id()));
+    let scenario = roundup_scenario("s2-simple-v1").unwrap();
+    let cfg = TrainConfig {
+        algo: Algo::Vdn,
+        episodes: 8,
+        warmup: 40,
+        batch_size: 16,
+        buffer_size: 5000,
+        eval_every: 8,
+        eval_episodes: 1,
+        final_eval_episodes: 1,
+        checkpoint_every: 0,
+        guide_episodes: 8,
+        guide_steps: 400,
+        ..Default::default()
+    };
+    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap();
+    let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+    let guided = series(&csv, "charts/guide_steps");
+    let steps = series(&csv, "charts/episode_steps");
+    let success = series(&csv, "charts/success");
+    assert_eq!(guided.len(), 8);
+    for (e, (g, t)) in guided.iter().zip(&steps).enumerate() {
+        let cap = 400.0 * (1.0 - e as f64 / 8.0);
+        assert!(
+            *g <= cap.min(*t),
+            "episode {e}: head start {g}, cap {cap}, steps {t}"
+        );
+    }
+    let whole = guided
+        .iter()
+        .zip(&steps)
+        .zip(&success)
+        .filter(|((g, t), _)| g == t);
+    let (n_whole, n_won) = whole.fold((0, 0), |(n, w), (_, s)| (n + 1, w + (*s == 1.0) as usize));
+    assert!(n_whole >= 1, "{guided:?} {steps:?}");
+    assert!(
+        n_won * 2 >= n_whole,
+        "the heuristic's whole episodes: {n_won}/{n_whole} won"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}
