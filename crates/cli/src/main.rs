@@ -4,7 +4,6 @@
 mod bench;
 mod calibrate;
 mod imitate;
-mod render;
 mod render_run;
 mod report;
 mod simulate;

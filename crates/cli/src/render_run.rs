@@ -12,7 +12,7 @@ use roundup_env::RoundupEnv;
 use roundup_learn::trainer::load_trained;
 use std::path::PathBuf;
 
-use crate::render::{ensure_font, render_episode};
+use roundup_render::{ensure_font, render_episode};
 
 /// Arguments of `roundup render`.
 #[derive(Args, Debug)]

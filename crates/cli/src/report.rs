@@ -6,7 +6,7 @@ use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::render::ensure_font;
+use roundup_render::ensure_font;
 
 /// Arguments of `roundup plot`.
 #[derive(Args, Debug)]

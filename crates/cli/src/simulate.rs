@@ -151,7 +151,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
             Some(&mut rec),
         )?;
         let title = format!("{} · {} · seed {} (episode {e})", cfg.id, a.policy, a.seed);
-        let files = crate::render::render_episode(&rec, dir, &title)?;
+        let files = roundup_render::render_episode(&rec, dir, &title)?;
         for f in files {
             println!("wrote         {}", f.display());
         }

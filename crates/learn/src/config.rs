@@ -597,7 +597,7 @@ impl TrainConfig {
     /// Whether training episode `episode` (0-based) is played by the teacher.
     pub fn is_teacher_episode(&self, episode: usize) -> bool {
         self.teacher_every > 0
-            && episode % self.teacher_every == 0
+            && episode.is_multiple_of(self.teacher_every)
             && (self.teacher_until == 0 || episode < self.teacher_until)
     }
 

@@ -482,7 +482,7 @@ impl Learner for QLearner {
         QLearner::update(self, batch)
     }
     fn end_episode(&mut self, episode: usize) {
-        if episode % self.cfg.target_update_episodes == 0 {
+        if episode.is_multiple_of(self.cfg.target_update_episodes) {
             self.update_target();
         }
     }

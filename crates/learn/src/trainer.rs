@@ -460,7 +460,7 @@ fn run_loop(
                     for _ in 0..taken {
                         state.env_steps += 1;
                         if buffer.len() >= cfg.warmup
-                            && state.env_steps % cfg.train_every as u64 == 0
+                            && state.env_steps.is_multiple_of(cfg.train_every as u64)
                         {
                             buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
                             state.last_update = learner.update(&batch);
@@ -492,7 +492,8 @@ fn run_loop(
                 discount: bootstrap(out.terminal, 1),
             };
             n_step.push(&mut buffer, &row, out.done());
-            if buffer.len() >= cfg.warmup && state.env_steps % cfg.train_every as u64 == 0 {
+            if buffer.len() >= cfg.warmup && state.env_steps.is_multiple_of(cfg.train_every as u64)
+            {
                 buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
                 state.last_update = learner.update(&batch);
                 if let Some(t) = targets.as_mut() {

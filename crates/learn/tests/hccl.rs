@@ -107,7 +107,7 @@ fn fused_bilstm_gradients_equal_burns_bilstm_and_the_composed_ops() {
             pair_bilstm_composed(&lstm, x.clone(), link_t())
         };
         let grads = (out.clone() * probe_t()).sum().backward();
-        let dx = roundup_learn::nn::to_vec(x.grad(&grads).expect("input grad").into());
+        let dx = roundup_learn::nn::to_vec(x.grad(&grads).expect("input grad"));
         let gp = GradientsParams::from_grads(grads, &lstm);
         (roundup_learn::nn::to_vec(out), dx, gp)
     };

@@ -8,6 +8,7 @@
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
+use roundup_env::record::EpisodeRecord;
 use roundup_env::registry::{roundup_scenario, SCENARIOS};
 use roundup_env::reward::COMPONENT_NAMES;
 use roundup_env::{BatchEnv, EnvError, RoundupEnv, ScenarioConfig};
@@ -43,6 +44,10 @@ fn bool_bytes<'py>(py: Python<'py>, v: &[bool]) -> Bound<'py, PyBytes> {
 #[pyclass(module = "roundup._core")]
 struct Env {
     env: RoundupEnv,
+    /// The positions of the episode so far, kept only while recording is on (it is what
+    /// `frame` draws: paths, captures, current positions).
+    record: Option<EpisodeRecord>,
+    recording: bool,
 }
 
 #[pymethods]
@@ -53,20 +58,54 @@ impl Env {
         let cfg = resolve(scenario, &overrides)?;
         Ok(Self {
             env: RoundupEnv::new(cfg).map_err(err)?,
+            record: None,
+            recording: false,
         })
+    }
+
+    /// Records positions from the next `reset` on (for `frame`); off by default, so that
+    /// episodes nobody draws cost nothing.
+    fn set_recording(&mut self, on: bool) {
+        self.recording = on;
+        if !on {
+            self.record = None;
+        }
     }
 
     /// Starts an episode from `seed` (the CLI resets episode e of `--seed S` from
     /// `mix_seed(S, e)`).
     fn reset(&mut self, seed: u64) -> PyResult<()> {
-        self.env.reset(seed).map_err(err)
+        self.env.reset(seed).map_err(err)?;
+        self.record = self.recording.then(|| EpisodeRecord::start(&self.env));
+        Ok(())
     }
 
     /// One step with the UAVs' actions (`N` bytes, each in 0..5); returns
     /// `(terminal, truncated, captured_now)`.
     fn step(&mut self, actions: &[u8]) -> PyResult<(bool, bool, usize)> {
         let out = self.env.step(actions).map_err(err)?;
+        if let Some(r) = self.record.as_mut() {
+            r.push(&self.env);
+        }
         Ok((out.terminal, out.truncated, out.captured_now))
+    }
+
+    /// The CLI's trajectory figure of the episode so far (`roundup simulate --render`'s
+    /// `trajectory.png`), `width`×`height` RGB bytes, row-major from the top-left.
+    #[pyo3(signature = (width = 480, height = 480))]
+    fn frame<'py>(
+        &self,
+        py: Python<'py>,
+        width: u32,
+        height: u32,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        let rec = self.record.as_ref().ok_or_else(|| {
+            PyValueError::new_err("no episode recorded: call set_recording(True), then reset")
+        })?;
+        let title = format!("{} · t = {}", rec.scenario, rec.steps());
+        let rgb = roundup_render::frame_rgb(rec, &title, width, height)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(PyBytes::new(py, &rgb))
     }
 
     /// Observations, f32 `[N, obs_dim]`.

@@ -59,9 +59,13 @@ def test_infos_carry_comm_visibility_components_and_captures():
 def test_rgb_array_render_is_a_frame():
     env = roundup.parallel_env("s2-simple-v1", render_mode="rgb_array")
     env.reset(seed=0)
-    img = env.render()
-    assert img.shape == (400, 400, 3) and img.dtype == np.uint8
-    assert (img != 255).any(), "bodies are drawn"
+    start = env.render()
+    assert start.shape == (480, 480, 3) and start.dtype == np.uint8
+    assert (start != 255).any(), "bodies are drawn"
+    for _ in range(30):
+        env.step({ag: 1 for ag in env.agents})
+    assert (env.render() != start).any(), "the CLI's figure: the paths so far are drawn"
+    assert roundup.parallel_env("s2-simple-v1").render() is None
 
 
 def _cli():

@@ -71,6 +71,9 @@ class RoundupParallelEnv(ParallelEnv):
     `captured_now` and `captured` (targets rounded up so far)."""
 
     metadata = {"name": "roundup_v1", "render_modes": ["rgb_array"], "is_parallelizable": True}
+    #: `(width, height)` of the `rgb_array` frames: the CLI's trajectory figure (paths,
+    #: captures, legend) of the episode so far.
+    render_size = (480, 480)
 
     def __init__(
         self,
@@ -86,6 +89,7 @@ class RoundupParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, not {render_mode!r}")
         self._spec = (scenario, _overrides(overrides, kwargs))
         self._env = _core.Env(*self._spec)
+        self._env.set_recording(render_mode is not None)
         self.render_mode = render_mode
         n = self._env.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(n)]
@@ -176,9 +180,9 @@ class RoundupParallelEnv(ParallelEnv):
     def render(self) -> Optional[np.ndarray]:
         if self.render_mode is None:
             return None
-        from ._render import frame
-
-        return frame(self._env)
+        w, h = self.render_size
+        rgb = np.frombuffer(self._env.frame(w, h), dtype=np.uint8)
+        return rgb.reshape(h, w, 3)
 
     def close(self) -> None:
         pass

@@ -2,8 +2,12 @@
 //! blue UAVs, red targets, black obstacles, fading paths, dashed polygons joining the UAVs
 //! that rounded a target up, and a legend. The font is bundled (DejaVu Sans), so no system
 //! font lookup happens.
+//!
+//! The `roundup` binary writes these files (`simulate --render`, `render`); the Python
+//! bindings return [`frame_rgb`] as `render_mode="rgb_array"` frames, so both draw the same
+//! picture.
+#![warn(missing_docs)]
 
-use anyhow::{anyhow, Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
@@ -26,8 +30,36 @@ const UAV: RGBColor = RGBColor(31, 90, 200);
 const TARGET: RGBColor = RGBColor(215, 40, 40);
 const OBSTACLE: RGBColor = RGBColor(20, 20, 20);
 
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("drawing failed: {e:?}")
+/// Why a figure could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// The episode record has no step to draw.
+    #[error("the episode record is empty")]
+    EmptyRecord,
+    /// The output path is a file where a directory is needed.
+    #[error("--out {0}: is a file, not a directory (the figures are written into a directory)")]
+    NotADirectory(PathBuf),
+    /// The output directory could not be created.
+    #[error("--out {path}: {source}")]
+    Io {
+        /// The directory.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A frame size outside what is drawn.
+    #[error("frame size {0}×{1}: each side must be in [64, 4096] pixels")]
+    BadSize(u32, u32),
+    /// plotters failed (a backend or encoder error).
+    #[error("drawing failed: {0}")]
+    Draw(String),
+}
+
+/// The result of this crate's functions.
+pub type Result<T> = std::result::Result<T, RenderError>;
+
+fn err<E: std::fmt::Debug>(e: E) -> RenderError {
+    RenderError::Draw(format!("{e:?}"))
 }
 
 /// Draws frame `upto` (inclusive) of `rec` on `root`.
@@ -185,19 +217,38 @@ where
     Ok(())
 }
 
+/// The figure of `rec` up to its last recorded step, `width`×`height` pixels, as RGB bytes
+/// (row-major from the top-left, 3 bytes a pixel): the picture `trajectory.png` shows, for
+/// frames of a live episode (the Python bindings' `rgb_array`).
+pub fn frame_rgb(rec: &EpisodeRecord, title: &str, width: u32, height: u32) -> Result<Vec<u8>> {
+    if !(64..=4096).contains(&width) || !(64..=4096).contains(&height) {
+        return Err(RenderError::BadSize(width, height));
+    }
+    if rec.uav.is_empty() {
+        return Err(RenderError::EmptyRecord);
+    }
+    ensure_font();
+    let mut buf = vec![0u8; 3 * width as usize * height as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        draw(&root, rec, rec.uav.len() - 1, title)?;
+    }
+    Ok(buf)
+}
+
 /// Writes `trajectory.png`, `trajectory.svg` and `episode.gif` for `rec` into `dir`.
 pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Vec<PathBuf>> {
     if rec.uav.is_empty() {
-        return Err(anyhow!("the episode record is empty"));
+        return Err(RenderError::EmptyRecord);
     }
     ensure_font();
     if dir.exists() && !dir.is_dir() {
-        return Err(anyhow!(
-            "--out {}: is a file, not a directory (the figures are written into a directory)",
-            dir.display()
-        ));
+        return Err(RenderError::NotADirectory(dir.to_path_buf()));
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("--out {}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|source| RenderError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let last = rec.uav.len() - 1;
     let title = format!(
         "{title} · {} steps · {}",
@@ -230,4 +281,46 @@ pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Ve
         }
     }
     Ok(vec![png, svg, gif])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roundup_env::registry::roundup_scenario;
+    use roundup_env::scripted::{HeuristicTeam, Team};
+    use roundup_env::RoundupEnv;
+
+    fn heuristic_record(steps: usize) -> EpisodeRecord {
+        let mut env = RoundupEnv::new(roundup_scenario("s2-simple-v1").unwrap()).unwrap();
+        env.reset(3).unwrap();
+        let mut team = HeuristicTeam::new();
+        team.reset(&env);
+        let mut rec = EpisodeRecord::start(&env);
+        let mut a = vec![0u8; env.n_uavs()];
+        for _ in 0..steps {
+            team.act(&env, &mut a);
+            if env.step(&a).unwrap().done() {
+                break;
+            }
+            rec.push(&env);
+        }
+        rec
+    }
+
+    #[test]
+    fn a_frame_has_the_requested_size_and_shows_the_paths_drawn_so_far() {
+        let start = frame_rgb(&heuristic_record(0), "t", 200, 160).unwrap();
+        assert_eq!(start.len(), 200 * 160 * 3);
+        assert!(start.iter().any(|&b| b != 255), "bodies and axes are drawn");
+        let later = frame_rgb(&heuristic_record(40), "t", 200, 160).unwrap();
+        assert_ne!(start, later, "40 steps of paths change the picture");
+    }
+
+    #[test]
+    fn bad_frame_sizes_and_empty_records_are_refused_with_the_allowed_range() {
+        let e = frame_rgb(&heuristic_record(0), "t", 10, 200).unwrap_err();
+        assert!(e.to_string().contains("[64, 4096]"), "{e}");
+        let e = frame_rgb(&EpisodeRecord::default(), "t", 100, 100).unwrap_err();
+        assert!(matches!(e, RenderError::EmptyRecord), "{e}");
+    }
 }
