@@ -283,6 +283,86 @@ impl VectorEnv {
     }
 }
 
+/// MPE `simple_tag` (`mpe-tag-v0`, reproducing `mpe2` 1.1.1): adversaries first, then good
+/// agents, as mpe2 orders them.
+#[pyclass(module = "roundup._core")]
+struct MpeTag {
+    env: roundup_env::mpe_tag::MpeTag,
+}
+
+#[pymethods]
+impl MpeTag {
+    #[new]
+    #[pyo3(signature = (adversaries = 3, good = 1, obstacles = 2, max_cycles = 25))]
+    fn new(adversaries: usize, good: usize, obstacles: usize, max_cycles: usize) -> PyResult<Self> {
+        let cfg = roundup_env::mpe_tag::MpeTagConfig {
+            adversaries,
+            good,
+            obstacles,
+            max_cycles,
+        };
+        Ok(Self {
+            env: roundup_env::mpe_tag::MpeTag::new(cfg).map_err(err)?,
+        })
+    }
+
+    /// Starts an episode from `seed` (this crate's stream, not numpy's).
+    fn reset(&mut self, seed: u64) {
+        self.env.reset(seed)
+    }
+
+    /// One step with discrete actions (one byte per agent: 0 no-op, 1 −x, 2 +x, 3 −y, 4 +y);
+    /// returns whether the episode is truncated (`max_cycles` reached).
+    fn step(&mut self, actions: &[u8]) -> PyResult<bool> {
+        self.env.step_discrete(actions).map_err(err)
+    }
+
+    /// Observation of agent `i`, f32 `[obs_dims[i]]`.
+    fn obs<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyBytes>> {
+        if i >= self.env.n_agents() {
+            return Err(PyValueError::new_err(format!(
+                "agent index {i}: allowed 0..{}",
+                self.env.n_agents()
+            )));
+        }
+        Ok(f32_bytes(py, self.env.obs(i)))
+    }
+    /// Every observation concatenated in agent order (mpe2's `state()`).
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f32_bytes(py, self.env.all_obs())
+    }
+    /// Rewards of the last step, in agent order.
+    fn rewards(&self) -> Vec<f64> {
+        self.env.rewards().to_vec()
+    }
+    /// Positions of the agents, then of the landmarks.
+    fn positions(&self) -> Vec<(f64, f64)> {
+        self.env.positions().iter().map(|p| (p[0], p[1])).collect()
+    }
+    #[getter]
+    fn obs_dims(&self) -> Vec<usize> {
+        (0..self.env.n_agents())
+            .map(|i| self.env.obs_dim(i))
+            .collect()
+    }
+    #[getter]
+    fn n_adversaries(&self) -> usize {
+        self.env.config().adversaries
+    }
+    #[getter]
+    fn n_agents(&self) -> usize {
+        self.env.n_agents()
+    }
+    #[getter]
+    fn max_cycles(&self) -> usize {
+        self.env.config().max_cycles
+    }
+    #[getter]
+    fn t(&self) -> usize {
+        self.env.t()
+    }
+}
+
 /// `(id, description)` of every registered scenario.
 #[pyfunction]
 fn scenarios() -> Vec<(&'static str, &'static str)> {
@@ -306,6 +386,7 @@ fn component_names() -> Vec<&'static str> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
     m.add_class::<VectorEnv>()?;
+    m.add_class::<MpeTag>()?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
     m.add_function(wrap_pyfunction!(component_names, m)?)?;

@@ -31,9 +31,33 @@ def test_max_cycles():
     max_cycles_test(roundup)
 
 
-def test_mpe_tag_is_refused_with_a_clear_error():
-    with pytest.raises(ValueError, match="mpe-tag-v0"):
-        roundup.parallel_env("mpe-tag-v0")
+def test_mpe_tag_passes_the_pettingzoo_tests_with_mpe2_names_and_lengths():
+    env = roundup.parallel_env("mpe-tag-v0")
+    parallel_api_test(env, num_cycles=100)
+    parallel_seed_test(lambda: roundup.parallel_env("mpe-tag-v0"))
+    max_cycles_test(_MaxCyclesMpeTag)
+    assert env.possible_agents == ["adversary_0", "adversary_1", "adversary_2", "agent_0"]
+    obs, _ = env.reset(seed=0)
+    # mpe2 simple_tag: adversaries 4 + 2·2 + 2·3 + 2·1 = 16, the good agent 14.
+    assert [obs[a].shape[0] for a in env.possible_agents] == [16, 16, 16, 14]
+    with pytest.raises(ValueError, match="allowed"):
+        roundup.parallel_env("mpe-tag-v0", num_adversaries=3)
+    with pytest.raises(ValueError, match="adversaries"):
+        roundup.parallel_env("mpe-tag-v0", adversaries=0)
+
+
+class _MaxCyclesMpeTag:
+    """What `max_cycles_test` expects of a module: `parallel_env(max_cycles=…)` and `env(…)`."""
+
+    @staticmethod
+    def parallel_env(max_cycles):
+        return roundup.parallel_env("mpe-tag-v0", max_cycles=max_cycles)
+
+    @staticmethod
+    def env(max_cycles):
+        from pettingzoo.utils.conversions import parallel_to_aec
+
+        return parallel_to_aec(roundup.parallel_env("mpe-tag-v0", max_cycles=max_cycles))
 
 
 def test_overrides_reach_the_scenario_and_bad_ones_name_the_field():

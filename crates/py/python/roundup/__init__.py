@@ -29,6 +29,7 @@ __all__ = [
     "parallel_env",
     "env",
     "RoundupParallelEnv",
+    "MpeTagParallelEnv",
     "VectorEnv",
     "scenarios",
     "mix_seed",
@@ -195,10 +196,105 @@ def _rebuild(spec, render_mode):
     return env
 
 
-def parallel_env(scenario: str = "s2-simple-v1", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any) -> RoundupParallelEnv:
+class MpeTagParallelEnv(ParallelEnv):
+    """`mpe-tag-v0`: MPE `simple_tag` as `mpe2` 1.1.1 defines it (the Rust reproduction the
+    parity test checks), as a PettingZoo `ParallelEnv` with mpe2's agent names
+    (`adversary_0 …`, then `agent_0 …`), per-agent Box observations of mpe2's lengths and
+    Discrete(5) actions (no-op, −x, +x, −y, +y). Episodes are truncated after `max_cycles`
+    steps and never terminate, as in mpe2. Reset positions come from roundup's seeded
+    streams, not numpy's, so a seed gives a different (equally distributed) start than mpe2."""
+
+    metadata = {"name": "mpe_tag_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, adversaries: int = 3, good: int = 1, obstacles: int = 2, max_cycles: int = 25,
+                 render_mode: Optional[str] = None):
+        if render_mode is not None:
+            raise ValueError("mpe-tag-v0 has no render mode (render_mode=None)")
+        self._spec = (int(adversaries), int(good), int(obstacles), int(max_cycles))
+        self._env = _core.MpeTag(*self._spec)
+        self.render_mode = None
+        a = self._env.n_adversaries
+        self.possible_agents = [f"adversary_{i}" for i in range(a)] + [
+            f"agent_{i}" for i in range(self._env.n_agents - a)
+        ]
+        self._dims = dict(zip(self.possible_agents, self._env.obs_dims))
+        self.agents: List[str] = []
+        self._seed_rng = np.random.default_rng()
+
+    def __reduce__(self):
+        return (MpeTagParallelEnv, self._spec)
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(-np.inf, np.inf, shape=(self._dims[agent],), dtype=np.float32)
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return spaces.Discrete(N_ACTIONS)
+
+    @property
+    def max_steps(self) -> int:
+        return self._env.max_cycles
+
+    def state(self) -> np.ndarray:
+        """Every observation concatenated in agent order (mpe2's `state()`)."""
+        return np.frombuffer(self._env.state(), dtype=np.float32).copy()
+
+    def _observations(self) -> Dict[str, np.ndarray]:
+        return {a: np.frombuffer(self._env.obs(i), dtype=np.float32).copy() for i, a in enumerate(self.agents)}
+
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(seed)
+            episode_seed = int(seed)
+        else:
+            episode_seed = int(self._seed_rng.integers(0, 2**63))
+        self._env.reset(episode_seed)
+        self.agents = list(self.possible_agents)
+        return self._observations(), {a: {} for a in self.agents}
+
+    def step(self, actions: Dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        a = np.zeros(len(self.agents), dtype=np.uint8)
+        for i, agent in enumerate(self.agents):
+            if agent not in actions:
+                raise KeyError(f"no action for {agent}")
+            v = int(actions[agent])
+            if not 0 <= v < N_ACTIONS:
+                raise ValueError(f"action of {agent} = {v}: allowed 0..{N_ACTIONS}")
+            a[i] = v
+        truncated = self._env.step(a.tobytes())
+        obs = self._observations()
+        r = self._env.rewards()
+        rewards = {agent: float(r[i]) for i, agent in enumerate(self.agents)}
+        terminations = {agent: False for agent in self.agents}
+        truncations = {agent: bool(truncated) for agent in self.agents}
+        infos = {agent: {} for agent in self.agents}
+        if truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(scenario: str = "s2-simple-v1", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
     """The scenario `scenario` (id or `.toml` path) as a PettingZoo ParallelEnv;
     `overrides={"target.max_speed": 1.0}` or `target__max_speed=1.0` changes keys,
-    `max_cycles=n` the time limit; `render_mode="rgb_array"` makes `render()` return a frame."""
+    `max_cycles=n` the time limit; `render_mode="rgb_array"` makes `render()` return a frame.
+    `"mpe-tag-v0"` gives MPE simple_tag (`MpeTagParallelEnv`; keys `adversaries`, `good`,
+    `obstacles`, `max_cycles`)."""
+    if scenario == "mpe-tag-v0":
+        keys = dict(overrides or {}, **kwargs)
+        allowed = {"adversaries", "good", "obstacles", "max_cycles", "render_mode"}
+        unknown = sorted(set(keys) - allowed)
+        if unknown:
+            raise ValueError(f"mpe-tag-v0: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+        return MpeTagParallelEnv(**keys)
     return RoundupParallelEnv(scenario, overrides=overrides, **kwargs)
 
 
