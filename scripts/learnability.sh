@@ -45,6 +45,7 @@ variants=(
   "v1c_repeat4_succ100|--scenario s2-simple-v1 --set action_repeat=4 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100"
   "v1c_curr1800|--scenario s2-simple-v1 --set curriculum_episodes=1800"
   "v1c_guide1500|--scenario s2-simple-v1 --set guide_episodes=1500 --set guide_steps=150"
+  "v1c_bcinit|--scenario s2-simple-v1 --set init_weights=runs/learnability/bc/bc_s{seed}.safetensors --set eps_start=0.05 --set curriculum_episodes=0"
   "v1c_succ100_nstep10|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100 --set n_step=10"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.
@@ -58,7 +59,16 @@ for v in "${variants[@]}"; do
   if [ -n "${ONLY:-}" ] && ! [[ " $ONLY " == *" $name "* ]]; then continue; fi
   for s in $seeds; do jobs+=("$name $s $args"); done
 done
+# Warm starts from behaviour cloning (`{seed}` in a variant's arguments is the run's seed):
+# the cloned policy of each seed, `roundup imitate` (100 heuristic episodes, 4000 steps).
+for j in "${jobs[@]}"; do
+  case $j in *bc_s\{seed\}*)
+    s=${j#* }; s=${s%% *}; f=$root/bc/bc_s$s.safetensors
+    [ -f "$f" ] || { mkdir -p "$root/bc"; "$root/bin/roundup" imitate --dagger-iters 0 --seed "$s" --save-model "$f" >"$root/bc/bc_s$s.log"; } ;;
+  esac
+done
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-1}" -L 1 bash -c '
   name=$0 seed=$1; shift 1
+  set -- "${@//\{seed\}/$seed}"
   ARCHIVE=results/learnability/"$name"/'"$algo"' scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" --episodes '"$episodes"' "$@"
 '

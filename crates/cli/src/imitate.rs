@@ -33,6 +33,10 @@ pub struct ImitateArgs {
     /// Greedy evaluation episodes after each iteration (the learners' evaluation seeds).
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
+    /// Write the final policy here as VDN/IDQN weights (`model.safetensors` form), for
+    /// `roundup train --set init_weights=FILE`.
+    #[arg(long, value_name = "FILE")]
+    pub save_model: Option<std::path::PathBuf>,
     /// Finish with one JSON line: every iteration's report.
     #[arg(long)]
     pub json: bool,
@@ -52,21 +56,30 @@ pub fn run(a: &ImitateArgs) -> Result<()> {
         ..ImitateConfig::default()
     };
     println!("iter  beta   rows     train_acc  collect_success  eval_success  eval_steps");
-    let reports = imitate(&cfg, &scenario, &roundup_learn::cpu_device(), &mut |r| {
-        println!(
-            "{:<5} {:<6.3} {:<8} {:<10.3} {:<16.3} {:<13.3} {}",
-            r.iter,
-            r.beta,
-            r.rows,
-            r.train_accuracy,
-            r.collect_success,
-            r.eval.success_rate,
-            r.eval
-                .mean_steps
-                .map(|s| format!("{s:.1}"))
-                .unwrap_or("–".into())
-        );
-    })?;
+    let reports = imitate(
+        &cfg,
+        &scenario,
+        &roundup_learn::cpu_device(),
+        a.save_model.as_deref(),
+        &mut |r| {
+            println!(
+                "{:<5} {:<6.3} {:<8} {:<10.3} {:<16.3} {:<13.3} {}",
+                r.iter,
+                r.beta,
+                r.rows,
+                r.train_accuracy,
+                r.collect_success,
+                r.eval.success_rate,
+                r.eval
+                    .mean_steps
+                    .map(|s| format!("{s:.1}"))
+                    .unwrap_or("–".into())
+            );
+        },
+    )?;
+    if let Some(p) = &a.save_model {
+        println!("model         {}", p.display());
+    }
     if a.json {
         println!(
             "{}",

@@ -163,6 +163,12 @@ pub struct TrainConfig {
     pub guide_episodes: usize,
     /// Guided starts: the longest head start, at episode 0 (steps).
     pub guide_steps: usize,
+    /// Warm start (not in the paper; "" = off): the learner's weights (and its target
+    /// networks') are loaded from this file before the first episode: the `model.safetensors`
+    /// of a run of the same algorithm and sizes, or a behaviour-cloned policy written by
+    /// `roundup imitate --save-model` (VDN/IDQN). A relative path is read from the working
+    /// directory.
+    pub init_weights: String,
     /// Refuse a run whose estimated memory (replay at capacity, networks, optimiser) exceeds
     /// this many MiB (0 = the memory the machine has available, `MemAvailable`).
     pub max_memory_mib: u64,
@@ -217,6 +223,7 @@ impl Default for TrainConfig {
             teacher_until: 0,
             guide_episodes: 0,
             guide_steps: 100,
+            init_weights: String::new(),
             max_memory_mib: 0,
             curriculum_episodes: 1000,
             curriculum_perception_start: 0.01,

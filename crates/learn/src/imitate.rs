@@ -27,6 +27,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{LearnError, Result};
 use crate::eval::evaluate_policy;
 use crate::nn::{tensor2, to_vec, with_ids, xavier_init, Mlp};
+use crate::persist::save_module;
+use crate::q_learning::{AgentNet, QNets};
 use crate::run::EvalResult;
 
 /// Settings of an imitation run.
@@ -150,10 +152,15 @@ impl Policy {
 
 /// Runs behaviour cloning then `dagger_iters` DAgger iterations on `scenario` (scripted
 /// targets); `report` is called after each iteration.
+///
+/// With `save_model`, the final policy is written there as the weights of a VDN/IDQN learner
+/// (its agent network, no mixer), which `init_weights` of a training run loads: the cloned
+/// policy's logits become the initial Q-values, so its greedy policy is the clone's.
 pub fn imitate(
     cfg: &ImitateConfig,
     scenario: &ScenarioConfig,
     device: &Device,
+    save_model: Option<&std::path::Path>,
     report: &mut dyn FnMut(&IterReport),
 ) -> Result<Vec<IterReport>> {
     cfg.validate()?;
@@ -246,6 +253,13 @@ pub fn imitate(
         };
         report(&rep);
         reports.push(rep);
+    }
+    if let Some(path) = save_model {
+        let nets = QNets {
+            agent: AgentNet::Mlp(policy.acting.clone()),
+            mixer: None,
+        };
+        save_module(&nets, path)?;
     }
     Ok(reports)
 }

@@ -166,12 +166,24 @@ pub fn train(
     check_memory(cfg, scenario)?;
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
-    let learner = build(
+    let mut learner = build(
         cfg,
         &env,
         device,
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
     );
+    if !cfg.init_weights.is_empty() {
+        learner
+            .load(Path::new(&cfg.init_weights))
+            .map_err(|e| LearnError::InvalidConfig {
+                field: "init_weights".into(),
+                value: cfg.init_weights.clone(),
+                allowed: format!(
+                    "a model file of a {} learner of these sizes ({e})",
+                    cfg.algo.name()
+                ),
+            })?;
+    }
     let buffer = ReplayBuffer::new(
         cfg.buffer_size,
         env.n_uavs(),

@@ -291,3 +291,51 @@ fn guided_starts_shrink_to_nothing_and_stay_within_the_schedule() {
     );
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn a_warm_start_from_a_cloned_policy_acts_as_the_clone_and_bad_files_name_the_field() {
+    use roundup_learn::imitate::{imitate, ImitateConfig};
+    let root = std::env::temp_dir().join(format!("roundup-warm-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let mut scenario = roundup_scenario("s2-simple-v1").unwrap();
+    scenario.max_steps = 40;
+    let model = root.join("bc.safetensors");
+    let icfg = ImitateConfig {
+        dagger_iters: 0,
+        episodes: 2,
+        steps: 20,
+        batch_size: 32,
+        eval_episodes: 4,
+        ..Default::default()
+    };
+    let reports = imitate(&icfg, &scenario, &cpu_device(), Some(&model), &mut |_| {}).unwrap();
+    // No update happens (warm-up = capacity), so the final evaluation is the clone's own.
+    let cfg = TrainConfig {
+        algo: Algo::Vdn,
+        episodes: 1,
+        warmup: 1000,
+        buffer_size: 1000,
+        final_eval_episodes: 4,
+        curriculum_episodes: 0,
+        init_weights: model.display().to_string(),
+        ..Default::default()
+    };
+    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(s.final_eval.mean_return, reports[0].eval.mean_return);
+    assert_eq!(s.final_eval.success_rate, reports[0].eval.success_rate);
+    // A file of another learner's shape is refused, naming the key.
+    let qmix = TrainConfig {
+        algo: Algo::Qmix,
+        ..cfg.clone()
+    };
+    let err = train(&qmix, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("init_weights"), "{err}");
+    let _ = std::fs::remove_dir_all(root);
+}
