@@ -206,6 +206,10 @@ pub struct RewardConfig {
     pub w_succ: f64,
     /// Penalty per collision of eq. 39 (2.0).
     pub collision_penalty: f64,
+    /// Scale of the boundary penalty R_cross of eq. 38 (1.0, the paper; not in the paper
+    /// otherwise). The arena has walls (spec A6), so R_cross is not what keeps the UAVs in;
+    /// 0 removes it, which the learnability study measures (results/learnability.md).
+    pub boundary_scale: f64,
     /// R_round of eq. 41 when near an active target (10).
     pub round_bonus: f64,
     /// R_succ of eq. 40 when all targets are rounded up (20).
@@ -251,6 +255,7 @@ impl Default for RewardConfig {
             w_round: 0.2,
             w_succ: 0.8,
             collision_penalty: 2.0,
+            boundary_scale: 1.0,
             round_bonus: 10.0,
             success_bonus: 20.0,
             success_on: SuccessOn::All,
@@ -515,6 +520,7 @@ impl ScenarioConfig {
             ("reward.w_round", r.w_round),
             ("reward.w_succ", r.w_succ),
             ("reward.collision_penalty", r.collision_penalty),
+            ("reward.boundary_scale", r.boundary_scale),
             ("reward.round_bonus", r.round_bonus),
             ("reward.success_bonus", r.success_bonus),
             ("reward.enclose_weight", r.enclose_weight),

@@ -541,7 +541,7 @@ impl RoundupEnv {
                     0.0
                 },
                 coll,
-                cross: -(boundary(p[0].abs()) + boundary(p[1].abs())),
+                cross: -r.boundary_scale * (boundary(p[0].abs()) + boundary(p[1].abs())),
                 round: if nearest2 <= round_r2 && (!gated || self.round_ok[i]) {
                     r.round_bonus
                 } else {

@@ -17,7 +17,7 @@ pub struct Components {
     pub dist: f64,
     /// Eq. 39: −penalty per UAV–UAV and UAV–obstacle overlap.
     pub coll: f64,
-    /// Eq. 38 (a penalty, spec A12): −Σ_axis b(|p_axis|).
+    /// Eq. 38 (a penalty, spec A12): −Σ_axis b(|p_axis|), times `reward.boundary_scale` (1).
     pub cross: f64,
     /// Eq. 41: bonus when within r_round of an active target (unweighted).
     pub round: f64,

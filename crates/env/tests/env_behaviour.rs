@@ -495,3 +495,37 @@ fn round_ring_pays_the_proximity_bonus_to_a_pincer_not_to_a_trailer() {
     let round = round_after_one_still_step(&mut env, &uavs, [q0, q1]);
     assert_eq!(round, [10.0, 10.0, 0.0, 0.0, 0.0, 0.0]);
 }
+
+#[test]
+fn boundary_scale_scales_eq38_and_zero_removes_it() {
+    for (scale, want) in [(1.0, -1.0), (0.0, 0.0), (2.5, -2.5)] {
+        let mut c = s2();
+        c.uav.noise_std = 0.0;
+        c.target.strategy = roundup_env::TargetStrategy::External;
+        c.reward.boundary_scale = scale;
+        let mut env = RoundupEnv::new(c).unwrap();
+        env.reset(1).unwrap();
+        let uavs = [
+            [-1.0, 1.0],
+            [-0.5, 1.0],
+            [0.0, 1.0],
+            [1.9, 0.0],
+            [0.5, 1.0],
+            [-1.5, -1.5],
+        ];
+        env.set_kinematics(
+            &uavs,
+            &[[0.0, 0.0]; 6],
+            &[[0.8, 0.6], [-1.6, -0.2]],
+            &[[0.0; 2]; 2],
+            &[[0.0, -1.0], [1.5, -1.5]],
+        )
+        .unwrap();
+        env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+        let c3 = env.components()[3].cross;
+        assert!(
+            (c3 - want).abs() < 1e-9,
+            "scale {scale}: R_cross at |x| = 1.9 is {c3}"
+        );
+    }
+}
