@@ -20,7 +20,7 @@ done
 import glob, json, statistics, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
 ours = []
-for path in sorted(glob.glob("results/campaign/*/*/*/summary.json")):
+for path in sorted(glob.glob("results/campaign/**/summary.json", recursive=True)):
     s = json.load(open(path))
     ours.append((s["algo"], s["scenario"], s["seed"], s["episodes"], s["final_eval"]["success_rate"], path.rsplit("/", 1)[0]))
 def ci(xs):

@@ -9,21 +9,24 @@
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #
-# The campaign runs one frozen copy of the binary (runs/campaign/bin/roundup, REFRESH_BIN=1
+# The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
 # to replace it), so a rebuild while it goes does not mix builds.
 #
 # Every finished run's record (config, summary, evaluations, charts; no weights) is copied
-# to results/campaign/<part>/<algo>/ (RECORDS to change it); commit it, and a later session
+# to results/campaign/<version>/<part>/<algo>/ (RECORDS to change it; <version> of SCENARIO,
+# s2-simple-v2 by default; the v1 campaign's records are in results/campaign/v1/); commit
+# it, and a later session
 # on a fresh machine skips what is recorded there and runs only the rest. The tables are
 # made from the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-root=${OUT:-runs/campaign}
+scenario=${SCENARIO:-s2-simple-v2}
+ver=${scenario##*-}  # v2: the reward version of the campaign (docs/env.md, reward versions)
+root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios regime long"}
-scenario=${SCENARIO:-s2-simple-v1}
-records=${RECORDS:-results/campaign}
-cargo build --release -q -p roundup || [ -x "${OUT:-runs/campaign}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
+records=${RECORDS:-results/campaign/$ver}
+cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 mkdir -p "$root/bin"
 [ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
 # The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
@@ -54,7 +57,7 @@ for part in $parts; do
         done
       done ;;
     scenarios)
-      for s in s2-complex-v1 s3-simple-v1; do
+      for s in "s2-complex-$ver" "s3-simple-$ver"; do
         for seed in 0 1 2; do
           for algo in vdn hccl; do
             add "$root/$s/$algo" "$algo" "$seed" --scenario "$s" $(regime "$algo")
@@ -78,7 +81,7 @@ report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
 mkdir -p results
 report "$records/table3" results/table3
 report "$records/v0" results/table3_v0
-report "$records/s2-complex-v1" results/table3_s2_complex
-report "$records/s3-simple-v1" results/table3_s3
+report "$records/s2-complex-$ver" results/table3_s2_complex
+report "$records/s3-simple-$ver" results/table3_s3
 report "$records/regime" results/regime
 report "$records/long" results/long_run

@@ -16,18 +16,31 @@ pub enum Scenario {
 }
 
 /// Ids and one-line descriptions of every registered scenario.
-pub const SCENARIOS: [(&str, &str); 7] = [
+pub const SCENARIOS: [(&str, &str); 10] = [
     ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),
     ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario), paper reward."),
     ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape, paper reward."),
     ("s2-simple-v1", "s2-simple-v0 with R_succ paid at each target's roundup (docs/env.md, reward versions)."),
     ("s2-complex-v1", "s2-complex-v0 with R_succ paid at each target's roundup."),
     ("s3-simple-v1", "s3-simple-v0 with R_succ paid at each target's roundup."),
+    ("s2-simple-v2", "s2-simple-v1 without the boundary penalty R_cross (the arena's walls hold the UAVs in); the default (docs/env.md, reward versions)."),
+    ("s2-complex-v2", "s2-complex-v1 without the boundary penalty R_cross."),
+    ("s3-simple-v2", "s3-simple-v1 without the boundary penalty R_cross."),
     ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
 ];
 
 /// The scenario registered under `id`.
 pub fn scenario(id: &str) -> Result<Scenario> {
+    // `-v2`: the `-v1` world and reward without the boundary penalty of eq. 38: the walls
+    // (spec A6) keep the UAVs in, and the penalty billed the wall-side flank that rounding
+    // up a target near a wall needs (results/learnability.md, results/reward_audit.md).
+    if let Some(base) = id.strip_suffix("-v2") {
+        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v1")) {
+            c.id = id.into();
+            c.reward.boundary_scale = 0.0;
+            return Ok(Scenario::Roundup(c));
+        }
+    }
     // `-v1`: the `-v0` world (same task: dynamics, ranges, roundup test, time limit) with
     // the success reward paid at every capture.
     if let Some(base) = id.strip_suffix("-v1") {

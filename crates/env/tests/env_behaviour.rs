@@ -372,6 +372,19 @@ fn v1_keeps_the_v0_task_and_changes_only_when_success_is_paid() {
 }
 
 #[test]
+fn v2_keeps_the_v1_task_and_drops_only_the_boundary_penalty() {
+    for base in ["s2-simple", "s2-complex", "s3-simple"] {
+        let v1 = roundup_scenario(&format!("{base}-v1")).unwrap();
+        let mut v2 = roundup_scenario(&format!("{base}-v2")).unwrap();
+        assert_eq!(v2.reward.boundary_scale, 0.0);
+        assert_eq!(v1.reward.boundary_scale, 1.0, "v0/v1 keep eq. 38");
+        v2.reward.boundary_scale = v1.reward.boundary_scale;
+        v2.id = v1.id.clone();
+        assert_eq!(v1, v2, "{base}: only the boundary penalty differs");
+    }
+}
+
+#[test]
 fn enclosure_shaping_rewards_a_capture_and_is_zero_when_off() {
     let mut c = s2();
     c.uav.noise_std = 0.0;
