@@ -49,6 +49,9 @@ variants=(
   "v1c_nocross|--scenario s2-simple-v1 --scenario-set reward.boundary_scale=0 --scenario-set id=s2-simple-v1-nocross"
   "v1c_nocross_succ100|--scenario s2-simple-v1 --scenario-set reward.boundary_scale=0 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-nocross-succ100"
   "v1c_bcinit_nocross|--scenario s2-simple-v1 --scenario-set reward.boundary_scale=0 --scenario-set id=s2-simple-v1-nocross --set init_weights=runs/learnability/bc/bc_s{seed}.safetensors --set eps_start=0.05 --set curriculum_episodes=0"
+  "v2_repeat4|--scenario s2-simple-v2 --set action_repeat=4"
+  "v2_lr3e4|--scenario s2-simple-v2 --set lr=0.0003"
+  "v2_guide1500|--scenario s2-simple-v2 --set guide_episodes=1500 --set guide_steps=150"
   "v1c_succ100_nstep10|--scenario s2-simple-v1 --scenario-set reward.success_bonus=100 --scenario-set id=s2-simple-v1-succ100 --set n_step=10"
 )
 # EXTRA="name|args;name2|args2" adds variants without editing this file.
