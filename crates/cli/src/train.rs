@@ -252,6 +252,10 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     );
     println!("mean_return   {:.2}", ev.mean_return);
     println!("captured      {:.2} targets per episode", ev.mean_captured);
+    println!(
+        "pinned        {:.3} of episodes end with an active target pressed against a wall",
+        ev.pinned_at_end
+    );
     let mut compare = serde_json::Value::Null;
     if a.against_heuristic {
         if targets.is_some() {
@@ -310,7 +314,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "against_heuristic": compare})
         );
     }
     Ok(())

@@ -236,6 +236,10 @@ pub struct RewardConfig {
     /// The widest bearing gap (degrees) of that ring for R_round to be paid (240: a pincer
     /// of two UAVs at least 120° apart qualifies).
     pub round_ring_gap_deg: f64,
+    /// No R_round near a target closer than this to a wall (not in the paper; 0 = off): a
+    /// target pressed against a wall cannot be strictly inside the hull of UAVs that are
+    /// inside the arena, so the bonus there pays for a deadlock (results/learnability.md).
+    pub round_wall_margin: f64,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -264,6 +268,7 @@ impl Default for RewardConfig {
             round_min_uavs: 0,
             round_ring_radius: 0.0,
             round_ring_gap_deg: 240.0,
+            round_wall_margin: 0.0,
         }
     }
 }
@@ -525,6 +530,7 @@ impl ScenarioConfig {
             ("reward.success_bonus", r.success_bonus),
             ("reward.enclose_weight", r.enclose_weight),
             ("reward.round_ring_radius", r.round_ring_radius),
+            ("reward.round_wall_margin", r.round_wall_margin),
         ] {
             non_negative(f, v)?;
         }

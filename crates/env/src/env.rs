@@ -513,7 +513,26 @@ impl RoundupEnv {
                     });
             }
         }
-        let gated = min_near > 1 || ring > 0.0;
+        // With `round_wall_margin`, no R_round near a target pressed against a wall: it cannot
+        // be strictly inside the hull of UAVs that are inside the arena, so hovering there
+        // pays forever and rounds nothing up.
+        let margin = r.round_wall_margin;
+        if margin > 0.0 {
+            let l = self.cfg.world.half_width;
+            for i in 0..n {
+                let p = pos[i];
+                let earlier = (min_near <= 1 && ring <= 0.0) || self.round_ok[i];
+                self.round_ok[i] = earlier
+                    && (0..k).any(|j| {
+                        let q = pos[n + j];
+                        self.active[j]
+                            && l - q[0].abs() >= margin
+                            && l - q[1].abs() >= margin
+                            && (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= round_r2
+                    });
+            }
+        }
+        let gated = min_near > 1 || ring > 0.0 || margin > 0.0;
         for i in 0..n {
             let p = pos[i];
             if self.nearest2[i].is_infinite() {

@@ -542,3 +542,42 @@ fn boundary_scale_scales_eq38_and_zero_removes_it() {
         );
     }
 }
+
+#[test]
+fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wall() {
+    for (margin, want) in [(0.0, 10.0), (0.05, 0.0)] {
+        let mut c = s2();
+        c.uav.noise_std = 0.0;
+        c.target.strategy = roundup_env::TargetStrategy::External;
+        c.reward.round_wall_margin = margin;
+        let mut env = RoundupEnv::new(c).unwrap();
+        env.reset(1).unwrap();
+        // Target 0 against the top wall, UAV 0 just below it; target 1 free, UAV 1 near it.
+        let uavs = [
+            [-1.0, 1.7],
+            [0.8, -0.3],
+            [0.0, -1.5],
+            [1.0, 1.0],
+            [-1.5, 0.0],
+            [1.5, -1.5],
+        ];
+        env.set_kinematics(
+            &uavs,
+            &[[0.0, 0.0]; 6],
+            &[[-1.0, 2.0], [0.8, 0.0]],
+            &[[0.0; 2]; 2],
+            &[[0.0, -1.0], [1.5, -1.5]],
+        )
+        .unwrap();
+        env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+        let c = env.components();
+        assert_eq!(
+            c[0].round, want,
+            "margin {margin}: the UAV below the pinned target"
+        );
+        assert_eq!(
+            c[1].round, 10.0,
+            "margin {margin}: the UAV near the free target"
+        );
+    }
+}

@@ -66,6 +66,8 @@ pub fn evaluate_policy(
     let no_comm = vec![0u8; k * k];
     let mut rng = stream(EVAL_SEED, Stream::Policy);
     let (mut wins, mut steps, mut ret, mut captured) = (0usize, 0usize, 0.0, 0usize);
+    let mut pinned = 0usize;
+    let wall = scenario.world.half_width - 1e-9;
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         loop {
@@ -89,6 +91,13 @@ pub fn evaluate_policy(
                 if out.terminal {
                     wins += 1;
                     steps += env.t();
+                } else {
+                    let at_wall = env
+                        .target_pos()
+                        .iter()
+                        .zip(env.active())
+                        .any(|(p, &a)| a && (p[0].abs() >= wall || p[1].abs() >= wall));
+                    pinned += at_wall as usize;
                 }
                 break;
             }
@@ -100,6 +109,7 @@ pub fn evaluate_policy(
         mean_steps: (wins > 0).then(|| steps as f64 / wins as f64),
         mean_return: ret / episodes.max(1) as f64,
         mean_captured: captured as f64 / episodes.max(1) as f64,
+        pinned_at_end: pinned as f64 / episodes.max(1) as f64,
     })
 }
 

@@ -51,6 +51,12 @@ pub struct EvalResult {
     /// read as 0, in runs made before it was recorded).
     #[serde(default)]
     pub mean_captured: f64,
+    /// Fraction of episodes that ran out of time with an active target pressed against a
+    /// wall (a coordinate at ±half width): such a target cannot be strictly inside the hull
+    /// of UAVs that are themselves inside the arena, so it cannot be rounded up while it
+    /// stays there (absent, read as 0, in runs made before it was recorded).
+    #[serde(default)]
+    pub pinned_at_end: f64,
 }
 
 /// What a finished run reports (also written to `summary.json`).
