@@ -8,6 +8,8 @@
 #   PARTS="table3" scripts/reproduce.sh  # only some parts: long table3 v0 scenarios regime
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
+#   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
+#   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
 # to replace it), so a rebuild while it goes does not mix builds.
@@ -26,9 +28,9 @@ root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios regime long"}
 records=${RECORDS:-results/campaign/$ver}
-cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
-mkdir -p "$root/bin"
-[ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
+[ -n "${DRY:-}" ] || cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
+[ -n "${DRY:-}" ] || mkdir -p "$root/bin"
+[ -n "${DRY:-}" ] || [ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
 # The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
 # docs/hccl.md and the paired check of the `regime` part).
 regime() {
@@ -39,7 +41,11 @@ regime() {
   esac
 }
 jobs=()
-add() { jobs+=("$* --episodes $episodes"); }  # OUT_DIR ALGO SEED ARGS...
+add() {  # OUT_DIR ALGO SEED ARGS...
+  if [ -n "${ALGOS:-}" ] && ! [[ " $ALGOS " == *" $2 "* ]]; then return; fi
+  if [ -n "${SEEDS:-}" ] && ! [[ " $SEEDS " == *" $3 "* ]]; then return; fi
+  jobs+=("$* --episodes $episodes")
+}
 for part in $parts; do
   case $part in
     long)
