@@ -16,13 +16,13 @@
 #
 # Every finished run's record (config, summary, evaluations, charts; no weights) is copied
 # to results/campaign/<version>/<part>/<algo>/ (RECORDS to change it; <version> of SCENARIO,
-# s2-simple-v2 by default; the v1 campaign's records are in results/campaign/v1/); commit
+# s2-simple-v3 by default; the v1 and v2 campaigns' records are in results/campaign/v1/ and v2/); commit
 # it, and a later session
 # on a fresh machine skips what is recorded there and runs only the rest. The tables are
 # made from the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scenario=${SCENARIO:-s2-simple-v2}
+scenario=${SCENARIO:-s2-simple-v3}
 ver=${scenario##*-}  # v2: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}

@@ -16,21 +16,37 @@ pub enum Scenario {
 }
 
 /// Ids and one-line descriptions of every registered scenario.
-pub const SCENARIOS: [(&str, &str); 10] = [
+pub const SCENARIOS: [(&str, &str); 13] = [
     ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),
     ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario), paper reward."),
     ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape, paper reward."),
     ("s2-simple-v1", "s2-simple-v0 with R_succ paid at each target's roundup (docs/env.md, reward versions)."),
     ("s2-complex-v1", "s2-complex-v0 with R_succ paid at each target's roundup."),
     ("s3-simple-v1", "s3-simple-v0 with R_succ paid at each target's roundup."),
-    ("s2-simple-v2", "s2-simple-v1 without the boundary penalty R_cross (the arena's walls hold the UAVs in); the default (docs/env.md, reward versions)."),
+    ("s2-simple-v2", "s2-simple-v1 without the boundary penalty R_cross (the arena's walls hold the UAVs in) (docs/env.md, reward versions)."),
     ("s2-complex-v2", "s2-complex-v1 without the boundary penalty R_cross."),
     ("s3-simple-v2", "s3-simple-v1 without the boundary penalty R_cross."),
+    ("s2-simple-v3", "s2-simple-v2 with no proximity bonus R_round near a target pressed against a wall (within 0.05), where no roundup is possible; the default (docs/env.md, reward versions)."),
+    ("s2-complex-v3", "s2-complex-v2 with no R_round near a target within 0.05 of a wall."),
+    ("s3-simple-v3", "s3-simple-v2 with no R_round near a target within 0.05 of a wall."),
     ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
 ];
 
+/// `reward.round_wall_margin` of the `-v3` scenarios.
+pub const WALL_MARGIN_V3: f64 = 0.05;
+
 /// The scenario registered under `id`.
 pub fn scenario(id: &str) -> Result<Scenario> {
+    // `-v3`: the `-v2` reward without the proximity bonus of eq. 41 near a target within
+    // 0.05 of a wall: such a target cannot be strictly inside the hull of UAVs in the
+    // arena, and the bonus paid teams to keep it pinned there (results/learnability.md).
+    if let Some(base) = id.strip_suffix("-v3") {
+        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v2")) {
+            c.id = id.into();
+            c.reward.round_wall_margin = WALL_MARGIN_V3;
+            return Ok(Scenario::Roundup(c));
+        }
+    }
     // `-v2`: the `-v1` world and reward without the boundary penalty of eq. 38: the walls
     // (spec A6) keep the UAVs in, and the penalty billed the wall-side flank that rounding
     // up a target near a wall needs (results/learnability.md, results/reward_audit.md).

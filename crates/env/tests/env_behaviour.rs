@@ -385,6 +385,23 @@ fn v2_keeps_the_v1_task_and_drops_only_the_boundary_penalty() {
 }
 
 #[test]
+fn v3_keeps_the_v2_task_and_adds_only_the_wall_margin() {
+    for base in ["s2-simple", "s2-complex", "s3-simple"] {
+        let v2 = roundup_scenario(&format!("{base}-v2")).unwrap();
+        let mut v3 = roundup_scenario(&format!("{base}-v3")).unwrap();
+        assert_eq!(v3.reward.round_wall_margin, 0.05);
+        assert_eq!(
+            v2.reward.round_wall_margin, 0.0,
+            "v0-v2 pay R_round at the wall"
+        );
+        assert_eq!(v3.reward.boundary_scale, 0.0, "v3 builds on v2");
+        v3.reward.round_wall_margin = v2.reward.round_wall_margin;
+        v3.id = v2.id.clone();
+        assert_eq!(v2, v3, "{base}: only the wall margin differs");
+    }
+}
+
+#[test]
 fn enclosure_shaping_rewards_a_capture_and_is_zero_when_off() {
     let mut c = s2();
     c.uav.noise_std = 0.0;

@@ -196,7 +196,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             algo: Algo::Vdn,
-            scenario: "s2-simple-v2".into(),
+            scenario: "s2-simple-v3".into(),
             episodes: 2000,
             targets: TargetMode::Scripted,
             seed: 0,

@@ -40,7 +40,7 @@ fn bool_bytes<'py>(py: Python<'py>, v: &[bool]) -> Bound<'py, PyBytes> {
     PyBytes::new(py, &b)
 }
 
-/// One roundup environment (6 UAVs against 2 targets on `s2-simple-v2`, …).
+/// One roundup environment (6 UAVs against 2 targets on `s2-simple-v3`, …).
 #[pyclass(module = "roundup._core")]
 struct Env {
     env: RoundupEnv,
@@ -53,7 +53,7 @@ struct Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (scenario = "s2-simple-v2", overrides = Vec::new()))]
+    #[pyo3(signature = (scenario = "s2-simple-v3", overrides = Vec::new()))]
     fn new(scenario: &str, overrides: Vec<String>) -> PyResult<Self> {
         let cfg = resolve(scenario, &overrides)?;
         Ok(Self {
@@ -214,7 +214,7 @@ struct VectorEnv {
 #[pymethods]
 impl VectorEnv {
     #[new]
-    #[pyo3(signature = (scenario = "s2-simple-v2", num_envs = 1, seed = 0, overrides = Vec::new(), parallel = true))]
+    #[pyo3(signature = (scenario = "s2-simple-v3", num_envs = 1, seed = 0, overrides = Vec::new(), parallel = true))]
     fn new(
         scenario: &str,
         num_envs: usize,

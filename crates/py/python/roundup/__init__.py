@@ -1,13 +1,13 @@
 """roundup: multi-UAV multi-target roundup scenarios (the HCCL paper's) for Python.
 
     import roundup
-    env = roundup.parallel_env("s2-simple-v2")            # a PettingZoo ParallelEnv
+    env = roundup.parallel_env("s2-simple-v3")            # a PettingZoo ParallelEnv
     obs, infos = env.reset(seed=0)
     while env.agents:
         actions = {a: env.action_space(a).sample() for a in env.agents}
         obs, rewards, terminations, truncations, infos = env.step(actions)
 
-    venv = roundup.VectorEnv("s2-simple-v2", num_envs=1024, seed=0)   # numpy [B, N, obs]
+    venv = roundup.VectorEnv("s2-simple-v3", num_envs=1024, seed=0)   # numpy [B, N, obs]
 
 The simulator is the Rust crate `roundup-env`; scenarios are the CLI's (`roundup scenarios`),
 a scenario `.toml` file, and `--set`-style overrides (`{"target.max_speed": 1.0}` or
@@ -78,7 +78,7 @@ class RoundupParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        scenario: str = "s2-simple-v2",
+        scenario: str = "s2-simple-v3",
         overrides: Optional[Dict[str, Any]] = None,
         render_mode: Optional[str] = None,
         max_cycles: Optional[int] = None,
@@ -282,7 +282,7 @@ class MpeTagParallelEnv(ParallelEnv):
         pass
 
 
-def parallel_env(scenario: str = "s2-simple-v2", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
+def parallel_env(scenario: str = "s2-simple-v3", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
     """The scenario `scenario` (id or `.toml` path) as a PettingZoo ParallelEnv;
     `overrides={"target.max_speed": 1.0}` or `target__max_speed=1.0` changes keys,
     `max_cycles=n` the time limit; `render_mode="rgb_array"` makes `render()` return a frame.
@@ -298,7 +298,7 @@ def parallel_env(scenario: str = "s2-simple-v2", overrides: Optional[Dict[str, A
     return RoundupParallelEnv(scenario, overrides=overrides, **kwargs)
 
 
-def env(scenario: str = "s2-simple-v2", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
+def env(scenario: str = "s2-simple-v3", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
     """The same scenario as a PettingZoo AEC environment (agents act in turn, the step
     happens when the last has acted): `pettingzoo.utils.parallel_to_aec` of `parallel_env`."""
     from pettingzoo.utils.conversions import parallel_to_aec
@@ -312,7 +312,7 @@ class VectorEnv:
     `terminated [B]`, `truncated [B]` (an ended environment is reset at once; `obs` is then
     its new episode's first observation) and `infos` with the episodes that ended."""
 
-    def __init__(self, scenario: str = "s2-simple-v2", num_envs: int = 1, seed: int = 0,
+    def __init__(self, scenario: str = "s2-simple-v3", num_envs: int = 1, seed: int = 0,
                  overrides: Optional[Dict[str, Any]] = None, parallel: bool = True, **kwargs: Any):
         self._v = _core.VectorEnv(scenario, int(num_envs), int(seed), _overrides(overrides, kwargs), bool(parallel))
         self.num_envs = self._v.num_envs
