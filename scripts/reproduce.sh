@@ -23,7 +23,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scenario=${SCENARIO:-s2-simple-v3}
-ver=${scenario##*-}  # v2: the reward version of the campaign (docs/env.md, reward versions)
+ver=${scenario##*-}  # v3: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios regime long"}
@@ -85,9 +85,11 @@ printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
 bin=$root/bin/roundup
 report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
 mkdir -p results
-report "$records/table3" results/table3
-report "$records/v0" results/table3_v0
-report "$records/s2-complex-$ver" results/table3_s2_complex
-report "$records/s3-simple-$ver" results/table3_s3
-report "$records/regime" results/regime
-report "$records/long" results/long_run
+# The default version's tables are results/table3.* etc.; another version's carry its suffix.
+sfx=""; [ "$ver" = v3 ] || sfx="_$ver"
+report "$records/table3" "results/table3$sfx"
+report "$records/v0" "results/table3_v0$sfx"
+report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
+report "$records/s3-simple-$ver" "results/table3_s3$sfx"
+report "$records/regime" "results/regime$sfx"
+report "$records/long" "results/long_run$sfx"
