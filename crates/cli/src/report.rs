@@ -298,7 +298,9 @@ fn label(algo: &str, variant: &str, scenario: Option<&str>) -> String {
     l
 }
 
-/// Mean and 95 % confidence half-width (normal approximation) of `xs`.
+/// Mean and 95 % confidence half-width of the mean of `xs`, with Student's t quantile for
+/// `n − 1` degrees of freedom: a campaign has 2–5 seeds, where the normal 1.96 would
+/// understate the interval (by 6.5× at 2 seeds, 1.4× at 5).
 fn mean_ci(xs: &[f64]) -> (f64, f64) {
     let n = xs.len() as f64;
     let m = xs.iter().sum::<f64>() / n;
@@ -306,7 +308,18 @@ fn mean_ci(xs: &[f64]) -> (f64, f64) {
         return (m, 0.0);
     }
     let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
-    (m, 1.96 * (var / n).sqrt())
+    (m, t975(xs.len() - 1) * (var / n).sqrt())
+}
+
+/// The 0.975 quantile of Student's t with `df` degrees of freedom (tabulated to 30, then
+/// the normal 1.96; beyond 30 the difference is under 2 %).
+fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    T.get(df.wrapping_sub(1)).copied().unwrap_or(1.96)
 }
 
 const PALETTE: [RGBColor; 7] = [
@@ -488,7 +501,9 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             .or_default()
             .push(r["success_rate"].as_f64().unwrap_or(0.0));
     }
-    md.push_str("\n| algo [variant] | seeds | final success, mean ± 95% CI |\n|---|---|---|\n");
+    md.push_str(
+        "\n| algo [variant] | seeds | final success, mean ± 95% CI (Student t) |\n|---|---|---|\n",
+    );
     for (algo, xs) in &by_algo {
         let (m, ci) = mean_ci(xs);
         // One seed has no interval: say so rather than print ± 0.
@@ -534,6 +549,21 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
 mod tests {
     use super::*;
     use roundup_learn::{Algo, Assignment, TrainConfig};
+
+    #[test]
+    fn confidence_intervals_over_few_seeds_use_students_t() {
+        // Two seeds, 45.5 and 44.0: s = 1.0607, s/sqrt(2) = 0.75, t(1) = 12.706.
+        let (m, h) = mean_ci(&[45.5, 44.0]);
+        assert!((m - 44.75).abs() < 1e-12);
+        assert!((h - 12.706 * 0.75).abs() < 1e-9, "{h}");
+        // Five seeds: t(4) = 2.776, not 1.96.
+        let xs = [56.5, 46.5, 55.0, 44.5, 45.5];
+        let (m, h) = mean_ci(&xs);
+        let s = (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 4.0).sqrt();
+        assert!((h - 2.776 * s / 5f64.sqrt()).abs() < 1e-9);
+        assert_eq!(mean_ci(&[0.3]).1, 0.0, "one seed has no interval");
+        assert_eq!(t975(100), 1.96);
+    }
 
     #[test]
     fn marl_eval_export_has_the_environment_task_algorithm_run_step_layout() {
