@@ -35,35 +35,34 @@ pub const SCENARIOS: [(&str, &str); 13] = [
 /// `reward.round_wall_margin` of the `-v3` scenarios.
 pub const WALL_MARGIN_V3: f64 = 0.05;
 
+/// A reward version: its id suffix, the suffix it builds on, and its one change.
+type Version = (&'static str, &'static str, fn(&mut ScenarioConfig));
+
 /// The scenario registered under `id`.
 pub fn scenario(id: &str) -> Result<Scenario> {
-    // `-v3`: the `-v2` reward without the proximity bonus of eq. 41 near a target within
-    // 0.05 of a wall: such a target cannot be strictly inside the hull of UAVs in the
-    // arena, and the bonus paid teams to keep it pinned there (results/learnability.md).
-    if let Some(base) = id.strip_suffix("-v3") {
-        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v2")) {
-            c.id = id.into();
-            c.reward.round_wall_margin = WALL_MARGIN_V3;
-            return Ok(Scenario::Roundup(c));
-        }
-    }
-    // `-v2`: the `-v1` world and reward without the boundary penalty of eq. 38: the walls
-    // (spec A6) keep the UAVs in, and the penalty billed the wall-side flank that rounding
-    // up a target near a wall needs (results/learnability.md, results/reward_audit.md).
-    if let Some(base) = id.strip_suffix("-v2") {
-        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v1")) {
-            c.id = id.into();
-            c.reward.boundary_scale = 0.0;
-            return Ok(Scenario::Roundup(c));
-        }
-    }
-    // `-v1`: the `-v0` world (same task: dynamics, ranges, roundup test, time limit) with
-    // the success reward paid at every capture.
-    if let Some(base) = id.strip_suffix("-v1") {
-        if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}-v0")) {
-            c.id = id.into();
-            c.reward.success_on = SuccessOn::Each;
-            return Ok(Scenario::Roundup(c));
+    // Each version is the one before it with one reward change (docs/env.md, "Reward
+    // versions"; the measurements in results/learnability.md):
+    // `-v1`: R_succ paid at every capture (the `-v0` task: dynamics, ranges, roundup test,
+    //   time limit);
+    // `-v2`: no boundary penalty of eq. 38: the walls (spec A6) keep the UAVs in, and the
+    //   penalty billed the wall-side flank that rounding up a target near a wall needs;
+    // `-v3`: no proximity bonus of eq. 41 near a target within 0.05 of a wall: it cannot be
+    //   strictly inside the hull of UAVs in the arena, and the bonus paid teams to keep it
+    //   pinned there.
+    let versions: [Version; 3] = [
+        ("-v3", "-v2", |c| {
+            c.reward.round_wall_margin = WALL_MARGIN_V3
+        }),
+        ("-v2", "-v1", |c| c.reward.boundary_scale = 0.0),
+        ("-v1", "-v0", |c| c.reward.success_on = SuccessOn::Each),
+    ];
+    for (suffix, previous, change) in versions {
+        if let Some(base) = id.strip_suffix(suffix) {
+            if let Ok(Scenario::Roundup(mut c)) = scenario(&format!("{base}{previous}")) {
+                c.id = id.into();
+                change(&mut c);
+                return Ok(Scenario::Roundup(c));
+            }
         }
     }
     let base = ScenarioConfig::default();
