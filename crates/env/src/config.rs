@@ -240,6 +240,12 @@ pub struct RewardConfig {
     /// target pressed against a wall cannot be strictly inside the hull of UAVs that are
     /// inside the arena, so the bonus there pays for a deadlock (results/learnability.md).
     pub round_wall_margin: f64,
+    /// Charge per step to a UAV within a target's perception range while that active target
+    /// is pinned at a wall, within `round_wall_margin` of it (not in the paper; 0 = off; needs
+    /// `round_wall_margin > 0`). The target's own flight from such UAVs is what keeps it
+    /// pinned, and backing off lets the walls' push free it (results/learnability.md, the
+    /// corner deadlock).
+    pub pin_penalty: f64,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -269,6 +275,7 @@ impl Default for RewardConfig {
             round_ring_radius: 0.0,
             round_ring_gap_deg: 240.0,
             round_wall_margin: 0.0,
+            pin_penalty: 0.0,
         }
     }
 }
@@ -531,8 +538,16 @@ impl ScenarioConfig {
             ("reward.enclose_weight", r.enclose_weight),
             ("reward.round_ring_radius", r.round_ring_radius),
             ("reward.round_wall_margin", r.round_wall_margin),
+            ("reward.pin_penalty", r.pin_penalty),
         ] {
             non_negative(f, v)?;
+        }
+        if r.pin_penalty > 0.0 && r.round_wall_margin <= 0.0 {
+            return Err(invalid(
+                "reward.pin_penalty",
+                r.pin_penalty,
+                "0 while reward.round_wall_margin is 0 (the margin says which targets are pinned)",
+            ));
         }
         in_range(
             "reward.round_ring_gap_deg",

@@ -572,7 +572,28 @@ impl RoundupEnv {
                     SuccessOn::Each => r.success_bonus * captured_now as f64,
                 },
                 shape,
+                pin: 0.0,
             };
+        }
+        // With `pin_penalty`, the UAVs that keep a target pinned at a wall (those within its
+        // perception range, whose presence it flees) pay for it: backing off lets the walls'
+        // push free the target, which staying can never round up.
+        if r.pin_penalty > 0.0 {
+            let l = self.cfg.world.half_width;
+            let seen2 = self.cfg.target.perception_range.powi(2);
+            for j in 0..k {
+                let q = pos[n + j];
+                let pinned = self.active[j] && (l - q[0].abs() < margin || l - q[1].abs() < margin);
+                if !pinned {
+                    continue;
+                }
+                for i in 0..n {
+                    let p = pos[i];
+                    if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < seen2 {
+                        self.components[i].pin -= r.pin_penalty;
+                    }
+                }
+            }
         }
         // UAV–UAV overlaps (eq. 39): pairs closer than 2·d_u.
         let pair_d2 = (2.0 * self.cfg.uav.radius).powi(2);

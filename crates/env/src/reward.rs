@@ -1,14 +1,15 @@
 //! The extrinsic reward of eqs. 36–41 (spec §4.1.3 step 6, A13–A16).
 //!
-//! `R_ex_i = R_dist + R_coll + R_cross + w_round·R_round + w_succ·R_succ`. Each component is
+//! `R_ex_i = R_dist + R_coll + R_cross + w_round·R_round + w_succ·R_succ` (+ the two terms
+//! that are not in the paper, `shape` and `pin`, 0 unless configured). Each component is
 //! also returned unweighted, so that learners can re-weight rewards later (Table 4).
 
 /// Number of reward components in [`Components`].
-pub const N_COMPONENTS: usize = 6;
+pub const N_COMPONENTS: usize = 7;
 
 /// Names of the components, in storage order (stable: used in logs and CSV headers).
 pub const COMPONENT_NAMES: [&str; N_COMPONENTS] =
-    ["dist", "coll", "cross", "round", "succ", "shape"];
+    ["dist", "coll", "cross", "round", "succ", "shape", "pin"];
 
 /// The unweighted reward components of one UAV at one step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -27,6 +28,10 @@ pub struct Components {
     /// Potential-based enclosure shaping `w_enc·(γ·Φ(s') − Φ(s))` (not in the paper; 0
     /// unless `reward.enclose_weight > 0`, see [`enclosure_potential`]). Already weighted.
     pub shape: f64,
+    /// −`reward.pin_penalty` for each active target pinned at a wall (within
+    /// `reward.round_wall_margin` of it) whose perception range this UAV is in: the UAVs
+    /// that keep a pinned target there (not in the paper; 0 unless configured).
+    pub pin: f64,
 }
 
 impl Components {
@@ -49,7 +54,7 @@ impl Components {
     /// The components as an array in [`COMPONENT_NAMES`] order.
     pub fn to_array(&self) -> [f64; N_COMPONENTS] {
         [
-            self.dist, self.coll, self.cross, self.round, self.succ, self.shape,
+            self.dist, self.coll, self.cross, self.round, self.succ, self.shape, self.pin,
         ]
     }
 }
@@ -152,7 +157,8 @@ mod tests {
             round: 10.0,
             succ: 20.0,
             shape: 0.25,
+            pin: -1.0,
         };
-        assert!((c.total(0.2, 0.8) - (-3.5 + 2.0 + 16.0 + 0.25)).abs() < 1e-12);
+        assert!((c.total(0.2, 0.8) - (-3.5 + 2.0 + 16.0 + 0.25 - 1.0)).abs() < 1e-12);
     }
 }

@@ -598,3 +598,42 @@ fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wal
         );
     }
 }
+
+#[test]
+fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    c.reward.round_wall_margin = 0.05;
+    c.reward.pin_penalty = 1.5;
+    let mut env = RoundupEnv::new(c.clone()).unwrap();
+    env.reset(1).unwrap();
+    // Target 0 pinned at the top wall with UAVs 0 (0.3 away) and 3 (0.45 away) near it;
+    // target 1 free with UAV 1 near it; the others far from both.
+    let uavs = [
+        [-1.0, 1.7],
+        [0.8, -0.3],
+        [0.0, -1.5],
+        [-0.6, 1.8],
+        [-1.5, 0.0],
+        [1.5, -1.5],
+    ];
+    env.set_kinematics(
+        &uavs,
+        &[[0.0, 0.0]; 6],
+        &[[-1.0, 2.0], [0.8, 0.0]],
+        &[[0.0; 2]; 2],
+        &[[0.0, -1.0], [1.5, -1.5]],
+    )
+    .unwrap();
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let pin: Vec<f64> = env.components().iter().map(|c| c.pin).collect();
+    assert_eq!(pin, [-1.5, 0.0, 0.0, -1.5, 0.0, 0.0]);
+    // It enters the reward as it is, unweighted.
+    let total = env.components()[0].total(c.reward.w_round, c.reward.w_succ);
+    assert_eq!(env.rewards()[0], total as f32);
+    // Without a margin nothing says which targets are pinned: a clear error, not a no-op.
+    c.reward.round_wall_margin = 0.0;
+    let err = RoundupEnv::new(c).unwrap_err().to_string();
+    assert!(err.contains("reward.pin_penalty"), "{err}");
+}

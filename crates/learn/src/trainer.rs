@@ -632,6 +632,7 @@ fn component_metric(name: &str) -> &'static str {
         "cross" => "rewards/cross",
         "round" => "rewards/round",
         "shape" => "rewards/shape",
+        "pin" => "rewards/pin",
         _ => "rewards/succ",
     }
 }
