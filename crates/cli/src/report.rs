@@ -28,7 +28,9 @@ pub struct ReportArgs {
     /// Run directories, or directories that contain run directories.
     #[arg(long, num_args = 1.., required = true)]
     pub runs: Vec<PathBuf>,
-    /// Output prefix: writes PREFIX.md, PREFIX.json, PREFIX.png and PREFIX.marl_eval.json.
+    /// Output prefix: writes PREFIX.md, PREFIX.json, PREFIX.png (curves, Fig. 15),
+    /// PREFIX.steps.png (mean steps by algorithm and scenario, Fig. 16) and
+    /// PREFIX.marl_eval.json.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -416,6 +418,120 @@ fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
     Ok(())
 }
 
+/// Mean and 95 % CI of the per-seed mean steps of each (algorithm [variant], scenario) in
+/// `rows` (report rows; runs with no success have no mean steps and are left out), in
+/// sorted order of both keys.
+fn steps_by_group(rows: &[serde_json::Value]) -> BTreeMap<(String, String), (f64, f64, usize)> {
+    let mut xs: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    for r in rows {
+        let text = |k: &str| r[k].as_str().unwrap_or("").to_string();
+        if let Some(steps) = r["mean_steps"].as_f64() {
+            xs.entry((
+                label(&text("algo"), &text("variant"), None),
+                text("scenario"),
+            ))
+            .or_default()
+            .push(steps);
+        }
+    }
+    xs.into_iter()
+        .map(|(k, v)| {
+            let (m, ci) = mean_ci(&v);
+            (k, (m, ci, v.len()))
+        })
+        .collect()
+}
+
+/// Fig. 16: grouped bars of the mean steps of successful evaluation episodes, one group per
+/// algorithm, one bar per scenario, with the 95 % CI over seeds as an error bar.
+fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
+    ensure_font();
+    let groups = steps_by_group(rows);
+    let algos: Vec<&String> = groups
+        .keys()
+        .map(|k| &k.0)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let scenarios: Vec<&String> = groups
+        .keys()
+        .map(|k| &k.1)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let top = groups.values().map(|v| v.0 + v.1).fold(10.0, f64::max) * 1.15;
+    let root = BitMapBackend::new(out, (900, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let n_algos = algos.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "mean steps of successful episodes (mean and 95% CI over seeds)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(48)
+        .build_cartesian_2d(-0.5..n_algos as f64 - 0.5, 0.0..top)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let names: Vec<String> = algos.iter().map(|a| a.to_string()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n_algos)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                names.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc("mean steps")
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let width = 0.8 / scenarios.len().max(1) as f64;
+    for (s, scenario) in scenarios.iter().enumerate() {
+        let color = PALETTE[s % PALETTE.len()];
+        let bars: Vec<(f64, f64, f64)> = algos
+            .iter()
+            .enumerate()
+            .filter_map(|(a, algo)| {
+                groups
+                    .get(&(algo.to_string(), scenario.to_string()))
+                    .map(|v| (a as f64 - 0.4 + width * s as f64, v.0, v.1))
+            })
+            .collect();
+        chart
+            .draw_series(bars.iter().map(|&(x, m, _)| {
+                Rectangle::new([(x, 0.0), (x + width * 0.92, m)], color.filled())
+            }))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .label(scenario.to_string())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+        chart
+            .draw_series(bars.iter().filter(|b| b.2 > 0.0).map(|&(x, m, ci)| {
+                let c = x + width * 0.46;
+                PathElement::new(
+                    vec![(c, (m - ci).max(0.0)), (c, m + ci)],
+                    BLACK.stroke_width(1),
+                )
+            }))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(())
+}
+
 /// `roundup plot`.
 pub fn run_plot(a: &PlotArgs) -> Result<()> {
     let runs: Vec<Run> = find_runs(&a.runs)?
@@ -448,6 +564,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     }
     let png = a.out.with_extension("png");
     plot(&runs, &png, "charts/success_rate")?;
+    let steps_png = a.out.with_extension("steps.png");
+    plot_steps(&rows, &steps_png)?;
     let json_path = a.out.with_extension("json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
     let marl_path = a.out.with_extension("marl_eval.json");
@@ -488,6 +606,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     let scenarios: std::collections::BTreeSet<&str> =
         rows.iter().filter_map(|r| r["scenario"].as_str()).collect();
     let mut by_algo: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    // Each table group's key into `steps_by_group`.
+    let mut group_of: BTreeMap<String, (String, String)> = BTreeMap::new();
     for r in &rows {
         let text = |k: &str| r[k].as_str().unwrap_or("").to_string();
         let scenario = text("scenario");
@@ -496,13 +616,21 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             &text("variant"),
             (scenarios.len() > 1).then_some(scenario.as_str()),
         );
+        group_of.insert(
+            key.clone(),
+            (
+                label(&text("algo"), &text("variant"), None),
+                scenario.clone(),
+            ),
+        );
         by_algo
             .entry(key)
             .or_default()
             .push(r["success_rate"].as_f64().unwrap_or(0.0));
     }
+    let steps = steps_by_group(&rows);
     md.push_str(
-        "\n| algo [variant] | seeds | final success, mean ± 95% CI (Student t) |\n|---|---|---|\n",
+        "\n| algo [variant] | seeds | final success, mean ± 95% CI (Student t) | mean steps (seeds with a success) |\n|---|---|---|---|\n",
     );
     for (algo, xs) in &by_algo {
         let (m, ci) = mean_ci(xs);
@@ -512,8 +640,13 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         } else {
             format!("± {:.1}", 100.0 * ci)
         };
+        let mean_steps = match steps.get(&group_of[algo]) {
+            Some(&(m, _, 1)) => format!("{m:.1}"),
+            Some(&(m, ci, _)) => format!("{m:.1} ± {ci:.1}"),
+            None => "–".into(),
+        };
         md.push_str(&format!(
-            "| {algo} | {} | {:.1} % {ci} |\n",
+            "| {algo} | {} | {:.1} % {ci} | {mean_steps} |\n",
             xs.len(),
             100.0 * m
         ));
@@ -530,16 +663,18 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         ));
     }
     md.push_str(&format!(
-        "\nCurves: `{}` (training success, 100-episode moving average).\n",
-        png.display()
+        "\nCurves: `{}` (training success, 100-episode moving average); mean steps by algorithm and scenario (Fig. 16): `{}`.\n",
+        png.display(),
+        steps_png.display()
     ));
     let md_path = a.out.with_extension("md");
     std::fs::write(&md_path, md)?;
     println!(
-        "wrote {}, {}, {}, {}",
+        "wrote {}, {}, {}, {}, {}",
         md_path.display(),
         json_path.display(),
         png.display(),
+        steps_png.display(),
         marl_path.display()
     );
     Ok(())
@@ -563,6 +698,24 @@ mod tests {
         assert!((h - 2.776 * s / 5f64.sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[0.3]).1, 0.0, "one seed has no interval");
         assert_eq!(t975(100), 1.96);
+    }
+
+    #[test]
+    fn mean_steps_are_grouped_by_algorithm_and_scenario_without_runs_that_never_succeed() {
+        let row = |algo: &str, scenario: &str, steps: Option<f64>| serde_json::json!({"algo": algo, "variant": "", "scenario": scenario, "mean_steps": steps});
+        let rows = [
+            row("vdn", "s2", Some(100.0)),
+            row("vdn", "s2", Some(120.0)),
+            row("vdn", "s2", None),
+            row("vdn", "s3", Some(150.0)),
+            row("hccl", "s2", None),
+        ];
+        let g = steps_by_group(&rows);
+        let (m, ci, n) = g[&("vdn".to_string(), "s2".to_string())];
+        assert_eq!((m, n), (110.0, 2));
+        assert!((ci - 12.706 * 10.0).abs() < 1e-9, "{ci}");
+        assert_eq!(g[&("vdn".to_string(), "s3".to_string())], (150.0, 0.0, 1));
+        assert!(!g.contains_key(&("hccl".to_string(), "s2".to_string())));
     }
 
     #[test]
