@@ -2,7 +2,8 @@
 # Table 3, Fig. 15 and Fig. 16 of the paper from real runs (issue 9, part 2), as one
 # resumable campaign: finished runs are skipped, killed ones resumed from their checkpoint
 # (scripts/run_job.sh), LANES (2) jobs at a time, one thread each. Re-run it after an
-# interruption; at the end it regenerates results/table3.{md,json,png} and the other tables.
+# interruption; at the end it regenerates results/table3.{md,json,png} and the other tables
+# (results/fig16.steps.png: mean steps by learner and scenario, Fig. 16).
 #
 #   scripts/reproduce.sh                 # everything below, in this order
 #   PARTS="table3" scripts/reproduce.sh  # only some parts: long table3 v0 scenarios regime
@@ -82,7 +83,9 @@ printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
   ARCHIVE='"$records"'/${out#'"$root"'/} scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
-bin=$root/bin/roundup
+# The tables come from the records with the current build (its report has the newest
+# tables and figures); the frozen campaign binary only where there is none.
+bin=target/release/roundup; [ -x "$bin" ] || bin=$root/bin/roundup
 report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
 mkdir -p results
 # The default version's tables are results/table3.* etc.; another version's carry its suffix.
@@ -93,3 +96,7 @@ report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
 report "$records/s3-simple-$ver" "results/table3_s3$sfx"
 report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
+# Fig. 16: mean steps of VDN and HCCL (and every Table 3 learner) on each scenario.
+fig16=()
+for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver"; do [ -d "$d" ] && fig16+=("$d"/*); done
+[ ${#fig16[@]} -eq 0 ] || "$bin" report --runs "${fig16[@]}" --out "results/fig16$sfx" || true
