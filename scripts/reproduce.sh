@@ -6,7 +6,7 @@
 # (results/fig16.steps.png: mean steps by learner and scenario, Fig. 16).
 #
 #   scripts/reproduce.sh                 # everything below, in this order
-#   PARTS="table3" scripts/reproduce.sh  # only some parts: long table3 v0 scenarios regime
+#   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios learned regime long
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
@@ -27,7 +27,7 @@ scenario=${SCENARIO:-s2-simple-v3}
 ver=${scenario##*-}  # v3: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
-parts=${PARTS:-"table3 v0 scenarios regime long"}
+parts=${PARTS:-"table3 v0 scenarios learned regime long"}
 records=${RECORDS:-results/campaign/$ver}
 [ -n "${DRY:-}" ] || cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
 [ -n "${DRY:-}" ] || mkdir -p "$root/bin"
@@ -71,10 +71,16 @@ for part in $parts; do
           done
         done
       done ;;
+    learned)  # Fig. 16's "learned strategy": targets co-trained by their own MADDPG actors
+      for seed in 0 1 2; do
+        for algo in vdn hccl; do
+          add "$root/learned/$algo" "$algo" "$seed" --scenario "$scenario" --targets learned $(regime "$algo")
+        done
+      done ;;
     regime)
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
       for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done ;;
-    *) echo "unknown part $part (long table3 v0 scenarios regime)"; exit 2 ;;
+    *) echo "unknown part $part (table3 v0 scenarios learned regime long)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
@@ -98,5 +104,5 @@ report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
 # Fig. 16: mean steps of VDN and HCCL (and every Table 3 learner) on each scenario.
 fig16=()
-for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver"; do [ -d "$d" ] && fig16+=("$d"/*); done
+for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver" "$records/learned"; do [ -d "$d" ] && fig16+=("$d"/*); done
 [ ${#fig16[@]} -eq 0 ] || "$bin" report --runs "${fig16[@]}" --out "results/fig16$sfx" || true

@@ -418,6 +418,21 @@ fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
     Ok(())
 }
 
+/// The (learner, setting) of a run in Fig. 16: runs against co-trained targets
+/// (`targets=learned`) are a setting of their scenario, not a variant of their learner, as
+/// the paper's figure puts them.
+fn steps_key(algo: &str, variant: &str, scenario: &str) -> (String, String) {
+    let learned = "targets=learned";
+    if !variant.split(", ").any(|v| v == learned) {
+        return (label(algo, variant, None), scenario.to_string());
+    }
+    let rest: Vec<&str> = variant.split(", ").filter(|v| *v != learned).collect();
+    (
+        label(algo, &rest.join(", "), None),
+        format!("{scenario}, learned targets"),
+    )
+}
+
 /// Mean and 95 % CI of the per-seed mean steps of each (algorithm [variant], scenario) in
 /// `rows` (report rows; runs with no success have no mean steps and are left out), in
 /// sorted order of both keys.
@@ -426,9 +441,10 @@ fn steps_by_group(rows: &[serde_json::Value]) -> BTreeMap<(String, String), (f64
     for r in rows {
         let text = |k: &str| r[k].as_str().unwrap_or("").to_string();
         if let Some(steps) = r["mean_steps"].as_f64() {
-            xs.entry((
-                label(&text("algo"), &text("variant"), None),
-                text("scenario"),
+            xs.entry(steps_key(
+                &text("algo"),
+                &text("variant"),
+                &text("scenario"),
             ))
             .or_default()
             .push(steps);
@@ -618,10 +634,7 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         );
         group_of.insert(
             key.clone(),
-            (
-                label(&text("algo"), &text("variant"), None),
-                scenario.clone(),
-            ),
+            steps_key(&text("algo"), &text("variant"), &scenario),
         );
         by_algo
             .entry(key)
@@ -716,6 +729,17 @@ mod tests {
         assert!((ci - 12.706 * 10.0).abs() < 1e-9, "{ci}");
         assert_eq!(g[&("vdn".to_string(), "s3".to_string())], (150.0, 0.0, 1));
         assert!(!g.contains_key(&("hccl".to_string(), "s2".to_string())));
+        // Runs against learned targets are a setting of the scenario, beside the scripted one.
+        let learned = serde_json::json!({"algo": "hccl", "variant": "targets=learned, train_every=8",
+            "scenario": "s2", "mean_steps": 90.0});
+        let g = steps_by_group(&[learned]);
+        assert_eq!(
+            g.keys().next().unwrap(),
+            &(
+                "hccl [train_every=8]".to_string(),
+                "s2, learned targets".to_string()
+            )
+        );
     }
 
     #[test]
