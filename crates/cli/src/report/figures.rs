@@ -1,0 +1,197 @@
+//! The report's figures: success curves with a CI band (Fig. 15) and mean-steps bars
+//! (Fig. 16), drawn with plotters and the bundled font.
+
+use anyhow::Result;
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use roundup_render::ensure_font;
+
+use super::runs::{label, Run};
+use super::stats::{mean_ci, steps_by_group};
+
+const PALETTE: [RGBColor; 7] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+/// Fig. 15: the mean of `metric` over the seeds of each learner, with its 95 % CI band.
+pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
+    ensure_font();
+    let mut groups: BTreeMap<String, Vec<&Run>> = BTreeMap::new();
+    for r in runs {
+        groups
+            .entry(label(&r.algo, &r.variant, None))
+            .or_default()
+            .push(r);
+    }
+    let max_ep = runs
+        .iter()
+        .flat_map(|r| r.curve.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent).ok();
+    }
+    let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let scenario = runs.first().map(|r| r.scenario.clone()).unwrap_or_default();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{metric} on {scenario} (mean and 95% CI over seeds)"),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(48)
+        .build_cartesian_2d(0.0..max_ep, 0.0..1.0)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc(metric)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    for (k, (algo, rs)) in groups.iter().enumerate() {
+        let color = PALETTE[k % PALETTE.len()];
+        let len = rs.iter().map(|r| r.curve.len()).min().unwrap_or(0);
+        let pts: Vec<(f64, f64, f64)> = (0..len)
+            .map(|i| {
+                let vals: Vec<f64> = rs.iter().map(|r| r.curve[i].1).collect();
+                let (m, ci) = mean_ci(&vals);
+                (rs[0].curve[i].0, m, ci)
+            })
+            .collect();
+        if rs.len() > 1 {
+            let band: Vec<(f64, f64)> = pts
+                .iter()
+                .map(|p| (p.0, (p.1 + p.2).min(1.0)))
+                .chain(pts.iter().rev().map(|p| (p.0, (p.1 - p.2).max(0.0))))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18))))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .label(format!(
+                "{algo} ({} seed{})",
+                rs.len(),
+                if rs.len() > 1 { "s" } else { "" }
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(())
+}
+
+/// Fig. 16: grouped bars of the mean steps of successful evaluation episodes, one group per
+/// algorithm, one bar per scenario, with the 95 % CI over seeds as an error bar.
+pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
+    ensure_font();
+    let groups = steps_by_group(rows);
+    let algos: Vec<&String> = groups
+        .keys()
+        .map(|k| &k.0)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let scenarios: Vec<&String> = groups
+        .keys()
+        .map(|k| &k.1)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let top = groups.values().map(|v| v.0 + v.1).fold(10.0, f64::max) * 1.15;
+    let root = BitMapBackend::new(out, (900, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let n_algos = algos.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "mean steps of successful episodes (mean and 95% CI over seeds)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(48)
+        .build_cartesian_2d(-0.5..n_algos as f64 - 0.5, 0.0..top)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let names: Vec<String> = algos.iter().map(|a| a.to_string()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n_algos)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                names.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc("mean steps")
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let width = 0.8 / scenarios.len().max(1) as f64;
+    for (s, scenario) in scenarios.iter().enumerate() {
+        let color = PALETTE[s % PALETTE.len()];
+        let bars: Vec<(f64, f64, f64)> = algos
+            .iter()
+            .enumerate()
+            .filter_map(|(a, algo)| {
+                groups
+                    .get(&(algo.to_string(), scenario.to_string()))
+                    .map(|v| (a as f64 - 0.4 + width * s as f64, v.0, v.1))
+            })
+            .collect();
+        chart
+            .draw_series(bars.iter().map(|&(x, m, _)| {
+                Rectangle::new([(x, 0.0), (x + width * 0.92, m)], color.filled())
+            }))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .label(scenario.to_string())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+        chart
+            .draw_series(bars.iter().filter(|b| b.2 > 0.0).map(|&(x, m, ci)| {
+                let c = x + width * 0.46;
+                PathElement::new(
+                    vec![(c, (m - ci).max(0.0)), (c, m + ci)],
+                    BLACK.stroke_width(1),
+                )
+            }))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(())
+}

@@ -1,0 +1,217 @@
+//! The run directories a report reads: their config, curves, evaluations and summary.
+
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+
+/// One finished or running run.
+pub(super) struct Run {
+    pub dir: PathBuf,
+    pub algo: String,
+    /// Config keys that differ from the defaults ([`variant`]).
+    pub variant: String,
+    pub scenario: String,
+    pub seed: u64,
+    /// (episode, value) of the plotted metric.
+    pub curve: Vec<(f64, f64)>,
+    /// The periodic greedy evaluations (eval.jsonl), in order.
+    pub evals: Vec<serde_json::Value>,
+    pub summary: Option<serde_json::Value>,
+}
+
+pub(super) fn find_runs(roots: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = vec![];
+    for r in roots {
+        if r.join("config.resolved.toml").exists() {
+            out.push(r.clone());
+            continue;
+        }
+        let entries = std::fs::read_dir(r).with_context(|| format!("reading {}", r.display()))?;
+        let mut dirs: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("config.resolved.toml").exists())
+            .collect();
+        dirs.sort();
+        out.extend(dirs);
+    }
+    if out.is_empty() {
+        bail!(
+            "no run directories (with config.resolved.toml) under {:?}",
+            roots
+        );
+    }
+    Ok(out)
+}
+
+pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
+    let (cfg, scenario) = roundup_learn::run::read_run(dir)?;
+    let path = dir.join("metrics.csv");
+    let csv = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let mut curve = Vec::new();
+    for (i, l) in csv.lines().enumerate().skip(1) {
+        let row = (|| {
+            let mut f = l.split(',');
+            let (step, ep, name, v) = (f.next()?, f.next()?, f.next()?, f.next()?);
+            if f.next().is_some() || name.is_empty() {
+                return None;
+            }
+            step.parse::<u64>().ok()?;
+            Some((name, ep.parse::<f64>().ok()?, v.parse::<f64>().ok()?))
+        })();
+        let Some((name, ep, v)) = row else {
+            bail!(
+                "{}:{}: not a metrics row `env_step,episode,name,value`: {:?}",
+                path.display(),
+                i + 1,
+                l.chars().take(80).collect::<String>()
+            );
+        };
+        if name == metric {
+            curve.push((ep, v));
+        }
+    }
+    let eval_path = dir.join("eval.jsonl");
+    let mut evals = vec![];
+    if let Ok(text) = std::fs::read_to_string(&eval_path) {
+        for (i, l) in text.lines().enumerate() {
+            match serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .filter(|v| v.is_object())
+            {
+                Some(v) => evals.push(v),
+                None => bail!(
+                    "{}:{}: not a JSON object: {:?}",
+                    eval_path.display(),
+                    i + 1,
+                    l.chars().take(80).collect::<String>()
+                ),
+            }
+        }
+    }
+    let summary_path = dir.join("summary.json");
+    let summary = match std::fs::read_to_string(&summary_path) {
+        Ok(t) => Some(
+            serde_json::from_str(&t)
+                .with_context(|| format!("{}: not a run summary", summary_path.display()))?,
+        ),
+        Err(_) => None,
+    };
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        algo: cfg.algo.name().into(),
+        variant: variant(&cfg),
+        scenario: scenario.id,
+        seed: cfg.seed,
+        curve,
+        evals,
+        summary,
+    })
+}
+
+/// Keys of a run's config that only say which run it is, not how it learns.
+const BOOKKEEPING: [&str; 9] = [
+    "max_memory_mib",
+    "algo",
+    "scenario",
+    "seed",
+    "episodes",
+    "eval_every",
+    "eval_episodes",
+    "final_eval_episodes",
+    "checkpoint_every",
+];
+
+/// What sets a run's learner apart from the defaults: `key=value` for every config key that
+/// differs from [`roundup_learn::TrainConfig::default`] (bookkeeping keys left out), sorted,
+/// comma-separated; empty for a default run. Runs of one algorithm with different switches
+/// (the ablations) are grouped apart by it.
+pub(super) fn variant(cfg: &roundup_learn::TrainConfig) -> String {
+    let table = |c: &roundup_learn::TrainConfig| match toml::Value::try_from(c) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => toml::map::Map::new(),
+    };
+    // Sections (`[hccl]`, …) as dotted keys, the way `--set` names them.
+    fn flatten(
+        prefix: &str,
+        t: &toml::map::Map<String, toml::Value>,
+        out: &mut Vec<(String, toml::Value)>,
+    ) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(sub) => flatten(&key, sub, out),
+                other => out.push((key, other.clone())),
+            }
+        }
+    }
+    let (mut run, mut defaults) = (vec![], vec![]);
+    flatten("", &table(cfg), &mut run);
+    flatten(
+        "",
+        &table(&roundup_learn::TrainConfig::default()),
+        &mut defaults,
+    );
+    let mut diff: Vec<String> = run
+        .iter()
+        .filter(|(k, v)| {
+            !BOOKKEEPING.contains(&k.as_str())
+                && !defaults.iter().any(|(dk, dv)| dk == k && dv == v)
+        })
+        .map(|(k, v)| match v {
+            toml::Value::String(s) => format!("{k}={s}"),
+            other => format!("{k}={other}"),
+        })
+        .collect();
+    diff.sort();
+    diff.join(", ")
+}
+
+/// The name a run is grouped under: algorithm, its [`variant`] and, where given, the scenario.
+pub(super) fn label(algo: &str, variant: &str, scenario: Option<&str>) -> String {
+    let mut l = algo.to_string();
+    if !variant.is_empty() {
+        l.push_str(&format!(" [{variant}]"));
+    }
+    if let Some(s) = scenario {
+        l.push_str(&format!(" on {s}"));
+    }
+    l
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roundup_learn::{Algo, Assignment, TrainConfig};
+
+    #[test]
+    fn variant_names_the_switches_that_differ_from_the_defaults() {
+        let base = TrainConfig {
+            algo: Algo::Hccl,
+            seed: 3,
+            episodes: 10,
+            ..Default::default()
+        };
+        assert_eq!(
+            variant(&base),
+            "",
+            "algo, seed and episodes are bookkeeping"
+        );
+        let mut ablation = TrainConfig {
+            train_every: 8,
+            ..base
+        };
+        ablation.hccl.opponent_reasoning = false;
+        ablation.hccl.assignment = Assignment::Nearest;
+        assert_eq!(
+            variant(&ablation),
+            "hccl.assignment=nearest, hccl.opponent_reasoning=false, train_every=8"
+        );
+        assert_eq!(
+            label("hccl", &variant(&ablation), Some("s2")),
+            "hccl [hccl.assignment=nearest, hccl.opponent_reasoning=false, train_every=8] on s2"
+        );
+    }
+}
