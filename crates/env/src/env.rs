@@ -517,8 +517,10 @@ impl RoundupEnv {
         // be strictly inside the hull of UAVs that are inside the arena, so hovering there
         // pays forever and rounds nothing up.
         let margin = r.round_wall_margin;
+        let l = self.cfg.world.half_width;
+        // A target within the margin of a wall is pinned there (used by `pin_penalty` too).
+        let pinned = |q: [f64; 2]| l - q[0].abs() < margin || l - q[1].abs() < margin;
         if margin > 0.0 {
-            let l = self.cfg.world.half_width;
             for i in 0..n {
                 let p = pos[i];
                 let earlier = (min_near <= 1 && ring <= 0.0) || self.round_ok[i];
@@ -526,8 +528,7 @@ impl RoundupEnv {
                     && (0..k).any(|j| {
                         let q = pos[n + j];
                         self.active[j]
-                            && l - q[0].abs() >= margin
-                            && l - q[1].abs() >= margin
+                            && !pinned(q)
                             && (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= round_r2
                     });
             }
@@ -579,12 +580,10 @@ impl RoundupEnv {
         // perception range, whose presence it flees) pay for it: backing off lets the walls'
         // push free the target, which staying can never round up.
         if r.pin_penalty > 0.0 {
-            let l = self.cfg.world.half_width;
             let seen2 = self.cfg.target.perception_range.powi(2);
             for j in 0..k {
                 let q = pos[n + j];
-                let pinned = self.active[j] && (l - q[0].abs() < margin || l - q[1].abs() < margin);
-                if !pinned {
+                if !self.active[j] || !pinned(q) {
                     continue;
                 }
                 for i in 0..n {

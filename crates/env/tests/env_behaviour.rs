@@ -560,16 +560,32 @@ fn boundary_scale_scales_eq38_and_zero_removes_it() {
     }
 }
 
+/// One calm step (no noise, targets held still) of a scene with target 0 against the top
+/// wall at (−1, 2), target 1 free at (0.8, 0), and the UAVs at `uavs`.
+fn step_with_a_target_at_the_top_wall(c: ScenarioConfig, uavs: &[[f64; 2]; 6]) -> RoundupEnv {
+    let mut c = c;
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    env.set_kinematics(
+        uavs,
+        &[[0.0, 0.0]; 6],
+        &[[-1.0, 2.0], [0.8, 0.0]],
+        &[[0.0; 2]; 2],
+        &[[0.0, -1.0], [1.5, -1.5]],
+    )
+    .unwrap();
+    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    env
+}
+
 #[test]
 fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wall() {
     for (margin, want) in [(0.0, 10.0), (0.05, 0.0)] {
         let mut c = s2();
-        c.uav.noise_std = 0.0;
-        c.target.strategy = roundup_env::TargetStrategy::External;
         c.reward.round_wall_margin = margin;
-        let mut env = RoundupEnv::new(c).unwrap();
-        env.reset(1).unwrap();
-        // Target 0 against the top wall, UAV 0 just below it; target 1 free, UAV 1 near it.
+        // UAV 0 just below the pinned target; UAV 1 near the free one.
         let uavs = [
             [-1.0, 1.7],
             [0.8, -0.3],
@@ -578,15 +594,7 @@ fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wal
             [-1.5, 0.0],
             [1.5, -1.5],
         ];
-        env.set_kinematics(
-            &uavs,
-            &[[0.0, 0.0]; 6],
-            &[[-1.0, 2.0], [0.8, 0.0]],
-            &[[0.0; 2]; 2],
-            &[[0.0, -1.0], [1.5, -1.5]],
-        )
-        .unwrap();
-        env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+        let env = step_with_a_target_at_the_top_wall(c, &uavs);
         let c = env.components();
         assert_eq!(
             c[0].round, want,
@@ -602,14 +610,10 @@ fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wal
 #[test]
 fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
     let mut c = s2();
-    c.uav.noise_std = 0.0;
-    c.target.strategy = roundup_env::TargetStrategy::External;
     c.reward.round_wall_margin = 0.05;
     c.reward.pin_penalty = 1.5;
-    let mut env = RoundupEnv::new(c.clone()).unwrap();
-    env.reset(1).unwrap();
-    // Target 0 pinned at the top wall with UAVs 0 (0.3 away) and 3 (0.45 away) near it;
-    // target 1 free with UAV 1 near it; the others far from both.
+    // UAVs 0 (0.3 away) and 3 (0.45 away) near the pinned target; UAV 1 near the free
+    // one; the others far from both.
     let uavs = [
         [-1.0, 1.7],
         [0.8, -0.3],
@@ -618,15 +622,7 @@ fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
         [-1.5, 0.0],
         [1.5, -1.5],
     ];
-    env.set_kinematics(
-        &uavs,
-        &[[0.0, 0.0]; 6],
-        &[[-1.0, 2.0], [0.8, 0.0]],
-        &[[0.0; 2]; 2],
-        &[[0.0, -1.0], [1.5, -1.5]],
-    )
-    .unwrap();
-    env.step_with_targets(&[0; 6], &[0; 2]).unwrap();
+    let env = step_with_a_target_at_the_top_wall(c.clone(), &uavs);
     let pin: Vec<f64> = env.components().iter().map(|c| c.pin).collect();
     assert_eq!(pin, [-1.5, 0.0, 0.0, -1.5, 0.0, 0.0]);
     // It enters the reward as it is, unweighted.

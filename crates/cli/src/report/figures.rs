@@ -11,6 +11,11 @@ use roundup_render::ensure_font;
 use super::runs::{label, Run};
 use super::stats::{mean_ci, steps_by_group};
 
+/// A plotters error as an anyhow error (plotters' drawing errors are only `Debug`).
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("{e:?}")
+}
+
 const PALETTE: [RGBColor; 7] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -39,7 +44,7 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         std::fs::create_dir_all(parent).ok();
     }
     let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.fill(&WHITE).map_err(err)?;
     let scenario = runs.first().map(|r| r.scenario.clone()).unwrap_or_default();
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -50,7 +55,7 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         .x_label_area_size(36)
         .y_label_area_size(48)
         .build_cartesian_2d(0.0..max_ep, 0.0..1.0)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
     chart
         .configure_mesh()
         .x_desc("training episode")
@@ -58,7 +63,7 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         .y_desc(metric)
         .label_style(("sans-serif", 13))
         .draw()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
     for (k, (algo, rs)) in groups.iter().enumerate() {
         let color = PALETTE[k % PALETTE.len()];
         let len = rs.iter().map(|r| r.curve.len()).min().unwrap_or(0);
@@ -77,14 +82,14 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
                 .collect();
             chart
                 .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18))))
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                .map_err(err)?;
         }
         chart
             .draw_series(LineSeries::new(
                 pts.iter().map(|p| (p.0, p.1)),
                 color.stroke_width(2),
             ))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .map_err(err)?
             .label(format!(
                 "{algo} ({} seed{})",
                 rs.len(),
@@ -101,8 +106,8 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         .label_font(("sans-serif", 13))
         .position(SeriesLabelPosition::UpperLeft)
         .draw()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
+    root.present().map_err(err)?;
     Ok(())
 }
 
@@ -125,7 +130,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
         .collect();
     let top = groups.values().map(|v| v.0 + v.1).fold(10.0, f64::max) * 1.15;
     let root = BitMapBackend::new(out, (900, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    root.fill(&WHITE).map_err(err)?;
     let n_algos = algos.len().max(1);
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -136,7 +141,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
         .x_label_area_size(36)
         .y_label_area_size(48)
         .build_cartesian_2d(-0.5..n_algos as f64 - 0.5, 0.0..top)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
     let names: Vec<String> = algos.iter().map(|a| a.to_string()).collect();
     chart
         .configure_mesh()
@@ -154,7 +159,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
         .y_label_formatter(&|y| format!("{y:.0}"))
         .label_style(("sans-serif", 13))
         .draw()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
     let width = 0.8 / scenarios.len().max(1) as f64;
     for (s, scenario) in scenarios.iter().enumerate() {
         let color = PALETTE[s % PALETTE.len()];
@@ -171,7 +176,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
             .draw_series(bars.iter().map(|&(x, m, _)| {
                 Rectangle::new([(x, 0.0), (x + width * 0.92, m)], color.filled())
             }))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            .map_err(err)?
             .label(scenario.to_string())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
         chart
@@ -182,7 +187,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
                     BLACK.stroke_width(1),
                 )
             }))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            .map_err(err)?;
     }
     chart
         .configure_series_labels()
@@ -191,7 +196,7 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
         .label_font(("sans-serif", 13))
         .position(SeriesLabelPosition::UpperRight)
         .draw()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .map_err(err)?;
+    root.present().map_err(err)?;
     Ok(())
 }
