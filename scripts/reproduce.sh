@@ -7,7 +7,8 @@
 #
 #   scripts/reproduce.sh                 # everything below, in this order
 #   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios learned regime long
-#                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes)
+#                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes;
+#                                        # ablations: HCCL's ablations, 3 seeds, not in the default)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
@@ -77,10 +78,24 @@ for part in $parts; do
           add "$root/learned/$algo" "$algo" "$seed" --scenario "$scenario" --targets learned $(regime "$algo")
         done
       done ;;
+    ablations)  # issue 9: which part of HCCL helps, on the default reward, 3 seeds each
+      for name in no_opponent no_hard no_soft no_scd no_tcd no_gcd; do
+        case $name in
+          no_opponent) a="hccl.opponent_reasoning=false" ;;
+          no_hard) a="hccl.hard_attention=false" ;;
+          no_soft) a="hccl.soft_attention=false" ;;
+          no_scd) a="hccl.lambda_scd=0" ;;
+          no_tcd) a="hccl.lambda_tcd=0" ;;
+          no_gcd) a="hccl.lambda_gcd=0" ;;
+        esac
+        for seed in 0 1 2; do
+          add "$root/ablations/$name" hccl "$seed" --scenario "$scenario" $(regime hccl) --set "$a"
+        done
+      done ;;
     regime)
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
       for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done ;;
-    *) echo "unknown part $part (table3 v0 scenarios learned regime long)"; exit 2 ;;
+    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
@@ -102,6 +117,11 @@ report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
 report "$records/s3-simple-$ver" "results/table3_s3$sfx"
 report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
+# HCCL's ablations beside the full method's Table 3 seeds (the same seeds 0-2 where recorded).
+abl=()
+[ -d "$records/ablations" ] && for d in "$records/ablations"/*; do abl+=("$d"); done
+[ -d "$records/table3/hccl" ] && abl+=("$records/table3/hccl")
+[ ${#abl[@]} -eq 0 ] || [ ! -d "$records/ablations" ] || "$bin" report --runs "${abl[@]}" --out "results/hccl_ablations_$ver" || true
 # Fig. 16: mean steps of VDN and HCCL (and every Table 3 learner) on each scenario.
 fig16=()
 for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver" "$records/learned"; do [ -d "$d" ] && fig16+=("$d"/*); done
