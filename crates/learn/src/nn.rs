@@ -1,12 +1,12 @@
 //! Small building blocks on burn: an MLP, seeded Xavier initialisation, polyak (soft) and
 //! hard target updates, global-norm gradient clipping, straight-through Gumbel-softmax and
-//! the Gaussian KL. Everything else (autodiff, LSTM, optimisers) is burn's own.
+//! the Gaussian KL, and tanh through the sigmoid. Everything else (autodiff, LSTM, optimisers) is burn's own.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
-use burn::tensor::activation::{relu, softmax};
+use burn::tensor::activation::{relu, sigmoid, softmax};
 use burn::tensor::TensorData;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
@@ -172,6 +172,15 @@ pub fn clip_grad_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_no
         module.visit(&mut s);
     }
     norm
+}
+
+/// `tanh(x) = 2·sigmoid(2x) − 1`, the same function through burn's sigmoid. burn flex's tanh
+/// calls libm's `tanhf` (an `expm1f` inside) once forward and again in the backward pass;
+/// CommNet spent ~45 % of its update there (perf), the sigmoid's `expf` is several times
+/// cheaper. Absolute error within a few ulp of 1 (tested against `tanh`, values and
+/// gradients), so tiny |x| lose relative precision, which no layer here needs.
+pub fn tanh_via_sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
 
 /// Straight-through Gumbel-softmax over the last dim: forward value `onehot(argmax(y))`,

@@ -15,7 +15,7 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::activation::{elu, log_softmax, relu, tanh};
+use burn::tensor::activation::{elu, log_softmax, relu};
 use burn::tensor::{Int, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -24,7 +24,9 @@ use roundup_env::rng::NormalStream;
 use crate::config::{Algo, TrainConfig};
 use crate::learner::Learner;
 use crate::metrics::Metrics;
-use crate::nn::{clip_grad_norm, soft_update, tensor2, to_vec, with_ids, xavier_init, Mlp};
+use crate::nn::{
+    clip_grad_norm, soft_update, tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
+};
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
@@ -109,7 +111,7 @@ impl CommNet {
                 .clone()
                 .matmul(h.clone().reshape([b, n, width]))
                 .reshape([b * n, width]);
-            h = tanh(ws.forward(h) + wc.forward(c));
+            h = tanh_via_sigmoid(ws.forward(h) + wc.forward(c));
         }
         self.head.forward(h)
     }

@@ -5,7 +5,8 @@ use burn::tensor::TensorData;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roundup_learn::nn::{
-    flat_params, gaussian_kl, gumbel_softmax_st, soft_update, tensor2, to_vec, xavier_init, Mlp,
+    flat_params, gaussian_kl, gumbel_softmax_st, soft_update, tanh_via_sigmoid, tensor2, to_vec,
+    xavier_init, Mlp,
 };
 use roundup_learn::q_learning::{QLearner, QMixer};
 use roundup_learn::replay::Batch;
@@ -28,6 +29,31 @@ fn soft_update_moves_parameters_by_exactly_tau() {
         for ((p0, p1), q) in x0.iter().zip(x1).zip(y) {
             assert!((p1 - (0.75 * p0 + 0.25 * q)).abs() < 1e-6);
         }
+    }
+}
+
+#[test]
+fn tanh_via_sigmoid_matches_burns_tanh_in_value_and_gradient() {
+    let d = device();
+    let xs: Vec<f32> = (-400..=400).map(|i| i as f32 * 0.05).collect();
+    let n = xs.len();
+    let x = || Tensor::<1>::from_data(TensorData::new(xs.clone(), [n]), &d).require_grad();
+    let (a, b) = (x(), x());
+    let ya = burn::tensor::activation::tanh(a.clone());
+    let yb = tanh_via_sigmoid(b.clone());
+    for (u, v) in to_vec(ya.clone()).iter().zip(to_vec(yb.clone())) {
+        assert!((u - v).abs() < 1e-6, "tanh {u} against {v}");
+    }
+    // Weighted sums, so that each element's gradient is checked, not only their total.
+    let w = Tensor::<1>::from_data(
+        TensorData::new(xs.iter().map(|v| v.cos()).collect::<Vec<f32>>(), [n]),
+        &d,
+    );
+    let ga = (ya * w.clone()).sum().backward();
+    let gb = (yb * w).sum().backward();
+    let (ga, gb) = (to_vec(a.grad(&ga).unwrap()), to_vec(b.grad(&gb).unwrap()));
+    for (u, v) in ga.iter().zip(gb) {
+        assert!((u - v).abs() < 1e-5, "gradient {u} against {v}");
     }
 }
 
