@@ -79,17 +79,11 @@ for part in $parts; do
         done
       done ;;
     ablations)  # issue 9: which part of HCCL helps, on the default reward, 3 seeds each
-      for name in no_opponent no_hard no_soft no_scd no_tcd no_gcd; do
-        case $name in
-          no_opponent) a="hccl.opponent_reasoning=false" ;;
-          no_hard) a="hccl.hard_attention=false" ;;
-          no_soft) a="hccl.soft_attention=false" ;;
-          no_scd) a="hccl.lambda_scd=0" ;;
-          no_tcd) a="hccl.lambda_tcd=0" ;;
-          no_gcd) a="hccl.lambda_gcd=0" ;;
-        esac
+      for ab in no_opponent:hccl.opponent_reasoning=false no_hard:hccl.hard_attention=false \
+                no_soft:hccl.soft_attention=false no_scd:hccl.lambda_scd=0 \
+                no_tcd:hccl.lambda_tcd=0 no_gcd:hccl.lambda_gcd=0; do
         for seed in 0 1 2; do
-          add "$root/ablations/$name" hccl "$seed" --scenario "$scenario" $(regime hccl) --set "$a"
+          add "$root/ablations/${ab%%:*}" hccl "$seed" --scenario "$scenario" $(regime hccl) --set "${ab#*:}"
         done
       done ;;
     regime)
@@ -117,11 +111,11 @@ report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
 report "$records/s3-simple-$ver" "results/table3_s3$sfx"
 report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
-# HCCL's ablations beside the full method's Table 3 seeds (the same seeds 0-2 where recorded).
-abl=()
-[ -d "$records/ablations" ] && for d in "$records/ablations"/*; do abl+=("$d"); done
-[ -d "$records/table3/hccl" ] && abl+=("$records/table3/hccl")
-[ ${#abl[@]} -eq 0 ] || [ ! -d "$records/ablations" ] || "$bin" report --runs "${abl[@]}" --out "results/hccl_ablations_$ver" || true
+# HCCL's ablations beside the full method's Table 3 runs.
+if [ -d "$records/ablations" ]; then
+  full=(); [ -d "$records/table3/hccl" ] && full=("$records/table3/hccl")
+  "$bin" report --runs "$records/ablations"/* "${full[@]}" --out "results/hccl_ablations_$ver" || true
+fi
 # Fig. 16: mean steps of VDN and HCCL (and every Table 3 learner) on each scenario.
 fig16=()
 for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver" "$records/learned"; do [ -d "$d" ] && fig16+=("$d"/*); done

@@ -1,6 +1,7 @@
 //! Small building blocks on burn: an MLP, seeded Xavier initialisation, polyak (soft) and
 //! hard target updates, global-norm gradient clipping, straight-through Gumbel-softmax and
-//! the Gaussian KL, and tanh through the sigmoid. Everything else (autodiff, LSTM, optimisers) is burn's own.
+//! the Gaussian KL, and tanh through the sigmoid. Everything else (autodiff, LSTM,
+//! optimisers) is burn's own.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::{Linear, LinearConfig};
