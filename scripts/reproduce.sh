@@ -101,11 +101,18 @@ printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
 # The tables come from the records with the current build (its report has the newest
 # tables and figures); the frozen campaign binary only where there is none.
 bin=target/release/roundup; [ -x "$bin" ] || bin=$root/bin/roundup
-report() { [ -d "$1" ] && "$bin" report --runs "$1"/* --out "$2" || true; }
+report() {  # RECORDS_DIR OUT_PREFIX [report args...]
+  local d=$1 out=$2; shift 2
+  [ -d "$d" ] && "$bin" report --runs "$d"/* --out "$out" "$@" || true
+}
+# Every learner beside HCCL, paired by seed (the seeds both have).
+hccl="hccl [$(regime hccl | sed 's/--set //')]"
 mkdir -p results
 # The default version's tables are results/table3.* etc.; another version's carry its suffix.
 sfx=""; [ "$ver" = v3 ] || sfx="_$ver"
-report "$records/table3" "results/table3$sfx"
+has_hccl() { ls "$1"/hccl/*/summary.json >/dev/null 2>&1; }
+t3=(); has_hccl "$records/table3" && t3=(--paired-with "$hccl")
+report "$records/table3" "results/table3$sfx" "${t3[@]}"
 report "$records/v0" "results/table3_v0$sfx"
 report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
 report "$records/s3-simple-$ver" "results/table3_s3$sfx"
@@ -113,8 +120,8 @@ report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
 # HCCL's ablations beside the full method's Table 3 runs.
 if [ -d "$records/ablations" ]; then
-  full=(); [ -d "$records/table3/hccl" ] && full=("$records/table3/hccl")
-  "$bin" report --runs "$records/ablations"/* "${full[@]}" --out "results/hccl_ablations_$ver" || true
+  full=() paired=(); has_hccl "$records/table3" && full=("$records/table3/hccl") paired=(--paired-with "$hccl")
+  "$bin" report --runs "$records/ablations"/* "${full[@]}" --out "results/hccl_ablations_$ver" "${paired[@]}" || true
 fi
 # Fig. 16: mean steps of VDN and HCCL (and every Table 3 learner) on each scenario.
 fig16=()

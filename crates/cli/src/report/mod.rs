@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use figures::{plot, plot_steps};
 use marl_eval::marl_eval_json;
 use runs::{find_runs, label, load, Run};
-use stats::{mean_ci, steps_by_group, steps_key};
+use stats::{mean_ci, paired_differences, steps_by_group, steps_key};
 
 /// Arguments of `roundup plot`.
 #[derive(Args, Debug)]
@@ -40,6 +40,13 @@ pub struct ReportArgs {
     /// PREFIX.marl_eval.json.
     #[arg(long)]
     pub out: PathBuf,
+    /// A group of the summary table (its `algo [variant]` label, e.g. `"hccl [train_every=8]"`)
+    /// to compare every other group with, paired by seed: the report then adds each group's
+    /// per-seed differences in final success and their mean ± 95 % CI. Pairing by seed takes
+    /// out what a seed does to both runs (the same evaluation episodes, the same start), which
+    /// the unpaired intervals of the summary table keep.
+    #[arg(long, value_name = "LABEL")]
+    pub paired_with: Option<String>,
 }
 
 /// `roundup plot`.
@@ -73,13 +80,9 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         }));
     }
     let png = a.out.with_extension("png");
-    plot(&runs, &png, "charts/success_rate")?;
     let steps_png = a.out.with_extension("steps.png");
-    plot_steps(&rows, &steps_png)?;
     let json_path = a.out.with_extension("json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
     let marl_path = a.out.with_extension("marl_eval.json");
-    std::fs::write(&marl_path, marl_eval_json(&done))?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let mut md = String::new();
     md.push_str(&format!(
@@ -116,6 +119,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     let scenarios: std::collections::BTreeSet<&str> =
         rows.iter().filter_map(|r| r["scenario"].as_str()).collect();
     let mut by_algo: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    // Final success by group and seed, for the paired comparison.
+    let mut by_seed: BTreeMap<String, BTreeMap<u64, f64>> = BTreeMap::new();
     // Each table group's key into `steps_by_group`.
     let mut group_of: BTreeMap<String, (String, String)> = BTreeMap::new();
     for r in &rows {
@@ -130,10 +135,14 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             key.clone(),
             steps_key(&text("algo"), &text("variant"), &scenario),
         );
-        by_algo
-            .entry(key)
-            .or_default()
-            .push(r["success_rate"].as_f64().unwrap_or(0.0));
+        let success = r["success_rate"].as_f64().unwrap_or(0.0);
+        if let Some(seed) = r["seed"].as_u64() {
+            by_seed
+                .entry(key.clone())
+                .or_default()
+                .insert(seed, success);
+        }
+        by_algo.entry(key).or_default().push(success);
     }
     let steps = steps_by_group(&rows);
     md.push_str(
@@ -158,6 +167,9 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             100.0 * m
         ));
     }
+    if let Some(base) = &a.paired_with {
+        md.push_str(&paired_table(&by_seed, base)?);
+    }
     let unfinished: Vec<String> = runs
         .iter()
         .filter(|r| r.summary.is_none())
@@ -174,6 +186,11 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         png.display(),
         steps_png.display()
     ));
+    // Written only now, so that a bad `--paired-with` leaves no half-made report behind.
+    plot(&runs, &png, "charts/success_rate")?;
+    plot_steps(&rows, &steps_png)?;
+    std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
+    std::fs::write(&marl_path, marl_eval_json(&done))?;
     let md_path = a.out.with_extension("md");
     std::fs::write(&md_path, md)?;
     println!(
@@ -185,4 +202,46 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         marl_path.display()
     );
     Ok(())
+}
+
+/// The markdown section of `--paired-with BASE`: every other group's final success minus
+/// BASE's, seed by seed, over the seeds both have.
+fn paired_table(by_seed: &BTreeMap<String, BTreeMap<u64, f64>>, base: &str) -> Result<String> {
+    let Some(base_runs) = by_seed.get(base) else {
+        anyhow::bail!(
+            "--paired-with {base:?}: no such group in this report; the groups are {:?}",
+            by_seed.keys().collect::<Vec<_>>()
+        );
+    };
+    let mut md = format!(
+        "\nPaired by seed against `{base}` (final success of the group minus `{base}`'s, on the seeds both have; points):\n\n| algo [variant] | seeds paired | per seed (seed: difference) | mean ± 95% CI (Student t) |\n|---|---|---|---|\n"
+    );
+    for (label, runs) in by_seed {
+        if label == base {
+            continue;
+        }
+        let d = paired_differences(runs, base_runs);
+        if d.is_empty() {
+            md.push_str(&format!("| {label} | 0 | no seed in common | – |\n"));
+            continue;
+        }
+        let per_seed: Vec<String> = d
+            .iter()
+            .map(|(s, x)| format!("{s}: {:+.1}", 100.0 * x))
+            .collect();
+        let xs: Vec<f64> = d.iter().map(|&(_, x)| x).collect();
+        let (m, ci) = mean_ci(&xs);
+        let ci = if xs.len() < 2 {
+            "(one seed, no interval)".to_string()
+        } else {
+            format!("± {:.1}", 100.0 * ci)
+        };
+        md.push_str(&format!(
+            "| {label} | {} | {} | {:+.1} {ci} |\n",
+            xs.len(),
+            per_seed.join(", "),
+            100.0 * m
+        ));
+    }
+    Ok(md)
 }

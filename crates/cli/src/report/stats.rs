@@ -70,6 +70,16 @@ pub(super) fn steps_by_group(
         .collect()
 }
 
+/// `(seed, a − b)` for every seed that both `a` and `b` have, in seed order.
+pub(super) fn paired_differences(
+    a: &BTreeMap<u64, f64>,
+    b: &BTreeMap<u64, f64>,
+) -> Vec<(u64, f64)> {
+    a.iter()
+        .filter_map(|(s, x)| b.get(s).map(|y| (*s, x - y)))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -87,6 +97,16 @@ mod tests {
         assert!((h - 2.776 * s / 5f64.sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[0.3]).1, 0.0, "one seed has no interval");
         assert_eq!(t975(100), 1.96);
+    }
+
+    #[test]
+    fn paired_differences_use_only_the_seeds_both_groups_have() {
+        let a: BTreeMap<u64, f64> = [(0, 0.665), (1, 0.61), (2, 0.515), (7, 0.9)].into();
+        let b: BTreeMap<u64, f64> = [(0, 0.615), (1, 0.55), (2, 0.62), (3, 0.615)].into();
+        let d = paired_differences(&a, &b);
+        assert_eq!(d.iter().map(|x| x.0).collect::<Vec<_>>(), [0, 1, 2]);
+        assert!((d[0].1 - 0.05).abs() < 1e-12 && (d[2].1 + 0.105).abs() < 1e-12);
+        assert!(paired_differences(&a, &BTreeMap::new()).is_empty());
     }
 
     #[test]
