@@ -350,6 +350,10 @@ pub struct HcclConfig {
     /// softmax over every comm neighbour times the 0/1 links, as eqs. 10–11 read, whose
     /// messages are smaller in training, with sampled links, than at evaluation).
     pub renormalise_messages: bool,
+    /// Every this many updates, log the gradient norm of each actor-loss term
+    /// (`diag/grad_actor_*`, from one extra pass per term; 0 = off). A diagnostic: the
+    /// updates themselves are the same with it on or off.
+    pub grad_terms_every: usize,
 }
 
 impl Default for HcclConfig {
@@ -371,6 +375,7 @@ impl Default for HcclConfig {
             hard_attention: true,
             soft_attention: true,
             renormalise_messages: false,
+            grad_terms_every: 0,
         }
     }
 }

@@ -563,3 +563,29 @@ fn predictor_labels_skip_a_target_rounded_up_at_this_step() {
         );
     }
 }
+
+/// The per-term gradient norms (issue 9, part 5) are a diagnostic: a learner that logs them
+/// updates exactly as one that does not.
+#[test]
+fn actor_term_gradient_norms_are_logged_without_changing_the_updates() {
+    let mut with = hccl_cfg();
+    with.hccl.grad_terms_every = 2;
+    let (mut env, mut probed) = env_and_learner(&with);
+    let (_, mut plain) = env_and_learner(&hccl_cfg());
+    let batch = small_batch(&mut env, 16);
+    for i in 0..3 {
+        let (mp, m) = (probed.update(&batch), plain.update(&batch));
+        for term in ["pg", "scd", "tcd", "rec", "prior"] {
+            let name = format!("diag/grad_actor_{term}");
+            let v = mp.get(&name).unwrap_or_else(|| panic!("{name} missing at update {i}"));
+            assert!(v.is_finite() && v >= 0.0, "{name} = {v}");
+            assert!(m.get(&name).is_none(), "{name} logged while off");
+        }
+        assert!(mp.get("diag/grad_actor_pg").unwrap() > 0.0);
+    }
+    env.reset(7).unwrap();
+    let (obs, comm) = (env.obs().to_vec(), env.comm().to_vec());
+    let lp = probed.policy_logits(&obs, &comm, None);
+    let l = plain.policy_logits(&obs, &comm, None);
+    assert_eq!(lp, l, "the probed learner's weights moved differently");
+}

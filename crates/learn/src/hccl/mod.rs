@@ -113,6 +113,9 @@ pub struct Hccl {
     updates: u64,
     /// Cumulative seconds per update phase.
     phase_s: PhaseTimes,
+    /// The last [`Hccl::actor_term_grad_norms`] (`hccl.grad_terms_every`), logged with every
+    /// update until the next.
+    term_norms: Vec<(&'static str, f64)>,
 }
 
 /// Names of the phases timed by [`Hccl::phase_seconds`], in execution order.
@@ -204,6 +207,7 @@ impl Hccl {
             partitioner: Partitioner::new(n, k.max(1)),
             updates: 0,
             phase_s: PhaseTimes::default(),
+            term_norms: vec![],
         }
     }
 
@@ -456,11 +460,48 @@ impl Hccl {
         }
     }
 
+    /// The norm over the actor's parameters of each actor-loss term's gradient, weighted as
+    /// in the actor loss: `diag/grad_actor_{pg,scd,tcd,rec,prior}` (issue 9, part 5: how much
+    /// of the clipped actor gradient is the policy gradient). Each term comes from its own
+    /// pass on `batch` with the current networks (burn keeps no graph for a second
+    /// backward), and the noise stream is put back, so the update that follows is the one
+    /// it would have been without this.
+    pub fn actor_term_grad_norms(&mut self, batch: &Batch) -> Vec<(&'static str, f64)> {
+        let saved = self.noise.clone();
+        let h = self.cfg.hccl.clone();
+        let terms: [(&'static str, f64, fn(LossTerms) -> Tensor<1>); 5] = [
+            ("diag/grad_actor_pg", 1.0, |t| t.pg),
+            ("diag/grad_actor_scd", h.lambda_scd, |t| t.scd),
+            ("diag/grad_actor_tcd", h.lambda_tcd, |t| t.tcd),
+            ("diag/grad_actor_rec", h.lambda_rec, |t| t.recon_local),
+            ("diag/grad_actor_prior", h.lambda_prior, |t| t.prior_local),
+        ];
+        let mut out = Vec::with_capacity(terms.len());
+        for (name, weight, pick) in terms {
+            self.noise = saved.clone();
+            let loss = pick(self.loss_terms(batch)).mul_scalar(weight);
+            let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets.actor);
+            out.push((
+                name,
+                clip_grad_norm(&self.nets.actor, &mut grads, f64::INFINITY),
+            ));
+        }
+        self.noise = saved;
+        out
+    }
+
     /// One HCCL update (spec §4.4); returns its metrics.
     pub fn update(&mut self, batch: &Batch) -> Metrics {
         let (b, n, dc) = (batch.size, self.n, self.cfg.hccl.cognition_dim);
         let d = self.device.clone();
         let mut m = Metrics::default();
+        let every = self.cfg.hccl.grad_terms_every as u64;
+        if every > 0 && self.updates % every == 0 {
+            self.term_norms = self.actor_term_grad_norms(batch);
+        }
+        for &(name, v) in &self.term_norms {
+            m.set(name, v);
+        }
         // 1. Predictor φ (its error before the step is the intrinsic signal).
         let t = Instant::now();
         let mut r_in = vec![];
