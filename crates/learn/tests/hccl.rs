@@ -577,7 +577,9 @@ fn actor_term_gradient_norms_are_logged_without_changing_the_updates() {
         let (mp, m) = (probed.update(&batch), plain.update(&batch));
         for term in ["pg", "scd", "tcd", "rec", "prior"] {
             let name = format!("diag/grad_actor_{term}");
-            let v = mp.get(&name).unwrap_or_else(|| panic!("{name} missing at update {i}"));
+            let v = mp
+                .get(&name)
+                .unwrap_or_else(|| panic!("{name} missing at update {i}"));
             assert!(v.is_finite() && v >= 0.0, "{name} = {v}");
             assert!(m.get(&name).is_none(), "{name} logged while off");
         }
