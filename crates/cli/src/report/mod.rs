@@ -150,12 +150,7 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     );
     for (algo, xs) in &by_algo {
         let (m, ci) = mean_ci(xs);
-        // One seed has no interval: say so rather than print ± 0.
-        let ci = if xs.len() < 2 {
-            "(one seed, no interval)".to_string()
-        } else {
-            format!("± {:.1}", 100.0 * ci)
-        };
+        let ci = ci_text(xs.len(), ci);
         let mean_steps = match steps.get(&group_of[algo]) {
             Some(&(m, _, 1)) => format!("{m:.1}"),
             Some(&(m, ci, _)) => format!("{m:.1} ± {ci:.1}"),
@@ -204,6 +199,16 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
     Ok(())
 }
 
+/// The ± half-width of a mean over `n` seeds, in points; one seed has no interval, which
+/// is said rather than printed as ± 0.
+fn ci_text(n: usize, ci: f64) -> String {
+    if n < 2 {
+        "(one seed, no interval)".to_string()
+    } else {
+        format!("± {:.1}", 100.0 * ci)
+    }
+}
+
 /// The markdown section of `--paired-with BASE`: every other group's final success minus
 /// BASE's, seed by seed, over the seeds both have.
 fn paired_table(by_seed: &BTreeMap<String, BTreeMap<u64, f64>>, base: &str) -> Result<String> {
@@ -231,11 +236,7 @@ fn paired_table(by_seed: &BTreeMap<String, BTreeMap<u64, f64>>, base: &str) -> R
             .collect();
         let xs: Vec<f64> = d.iter().map(|&(_, x)| x).collect();
         let (m, ci) = mean_ci(&xs);
-        let ci = if xs.len() < 2 {
-            "(one seed, no interval)".to_string()
-        } else {
-            format!("± {:.1}", 100.0 * ci)
-        };
+        let ci = ci_text(xs.len(), ci);
         md.push_str(&format!(
             "| {label} | {} | {} | {:+.1} {ci} |\n",
             xs.len(),

@@ -468,7 +468,7 @@ impl Hccl {
     /// it would have been without this.
     pub fn actor_term_grad_norms(&mut self, batch: &Batch) -> Vec<(&'static str, f64)> {
         let saved = self.noise.clone();
-        let h = self.cfg.hccl.clone();
+        let h = &self.cfg.hccl;
         let terms: [(&'static str, f64, fn(LossTerms) -> Tensor<1>); 5] = [
             ("diag/grad_actor_pg", 1.0, |t| t.pg),
             ("diag/grad_actor_scd", h.lambda_scd, |t| t.scd),
