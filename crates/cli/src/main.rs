@@ -3,6 +3,7 @@
 
 mod bench;
 mod calibrate;
+mod cmdline;
 mod imitate;
 mod render_run;
 mod report;

@@ -164,7 +164,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     let cfg = cfg.with_overrides(&a.overrides)?;
     let scenario =
         registry::roundup_scenario(&cfg.scenario)?.with_overrides(&a.scenario_overrides)?;
-    let command_line = std::env::args().collect::<Vec<_>>().join(" ");
+    let command_line = crate::cmdline::invocation();
     let bar = progress_bar(cfg.episodes);
     let summary = train(
         &cfg,
