@@ -12,6 +12,7 @@
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
+#   REPORT_ONLY=1 scripts/reproduce.sh   # no build, no runs: only the tables from the records
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
 # to replace it), so a rebuild while it goes does not mix builds.
@@ -30,9 +31,12 @@ root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios learned regime long"}
 records=${RECORDS:-results/campaign/$ver}
-[ -n "${DRY:-}" ] || cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
-[ -n "${DRY:-}" ] || mkdir -p "$root/bin"
-[ -n "${DRY:-}" ] || [ -x "$root/bin/roundup" ] && [ -z "${REFRESH_BIN:-}" ] || cp target/release/roundup "$root/bin/roundup"
+[ -n "${REPORT_ONLY:-}" ] && parts="" && DRY=""
+if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
+  cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
+  mkdir -p "$root/bin"
+  if [ ! -x "$root/bin/roundup" ] || [ -n "${REFRESH_BIN:-}" ]; then cp target/release/roundup "$root/bin/roundup"; fi
+fi
 # The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
 # docs/hccl.md and the paired check of the `regime` part).
 regime() {
@@ -94,7 +98,7 @@ for part in $parts; do
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
-printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
+[ ${#jobs[@]} -eq 0 ] || printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
   ARCHIVE='"$records"'/${out#'"$root"'/} scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
