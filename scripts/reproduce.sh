@@ -31,7 +31,7 @@ root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios learned regime long"}
 records=${RECORDS:-results/campaign/$ver}
-[ -n "${REPORT_ONLY:-}" ] && parts="" && DRY=""
+[ -z "${REPORT_ONLY:-}" ] || parts=""
 if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
   cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
   mkdir -p "$root/bin"
@@ -98,7 +98,7 @@ for part in $parts; do
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
-[ ${#jobs[@]} -eq 0 ] || printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-2}" -L 1 bash -c '
+printf '%s\n' "${jobs[@]}" | xargs -r -P "${LANES:-2}" -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
   ARCHIVE='"$records"'/${out#'"$root"'/} scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
