@@ -6,7 +6,7 @@
 # EXTRA="name|train args;..." adds variants.
 # Each finished run's record (no weights) goes to results/learnability/<variant>/<algo>/
 # (scripts/run_job.sh, ARCHIVE), so a fresh machine skips what is committed there.
-# Then:  roundup report --runs results/learnability/*/*/ --out results/learnability_records  (the trailing / keeps the grad_terms/ files out)
+# Then:  roundup report --runs results/learnability/*/* --out results/learnability_records
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p roundup || [ -x "${OUT:-runs/learnability}/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
