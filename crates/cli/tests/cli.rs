@@ -403,6 +403,45 @@ fn tiny_run(out: &std::path::Path) -> String {
 }
 
 #[test]
+fn report_carries_each_runs_pinned_share_into_its_tables() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-pinned-{}", std::process::id()));
+    let dir = tiny_run(&out);
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(std::path::Path::new(&dir).join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    let pinned = summary["final_eval"]["pinned_at_end"].as_f64().unwrap();
+    let prefix = out.join("report");
+    let r = roundup(&["report", "--runs", &dir, "--out", &prefix.to_string_lossy()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(prefix.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(rows[0]["pinned_at_end"].as_f64(), Some(pinned));
+    let md = std::fs::read_to_string(prefix.with_extension("md")).unwrap();
+    assert!(md.contains("| captured | pinned | mean steps |"), "{md}");
+    assert!(md.contains("| pinned at end, mean |"), "{md}");
+    let cell = format!("{:.1} %", 100.0 * pinned);
+    // The run's row: | algo | variant | scenario | seed | episodes | success | captured | pinned | ...
+    let row: Vec<&str> = md
+        .lines()
+        .find(|l| l.starts_with("| idqn |"))
+        .unwrap()
+        .split('|')
+        .collect();
+    assert_eq!(row[8].trim(), cell, "{md}");
+    // The group's row (two lines below the summary header) ends with the mean pinned share.
+    let lines: Vec<&str> = md.lines().collect();
+    let header = lines
+        .iter()
+        .position(|l| l.contains("pinned at end, mean"))
+        .unwrap();
+    let group: Vec<&str> = lines[header + 2].split('|').collect();
+    assert_eq!(group[group.len() - 2].trim(), cell, "{md}");
+    let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
 fn report_names_the_file_and_line_of_a_damaged_log_and_render_refuses_a_file_as_out() {
     let out = std::env::temp_dir().join(format!("roundup-cli-damaged-{}", std::process::id()));
     let dir = tiny_run(&out);
