@@ -145,6 +145,13 @@ pub struct TrainConfig {
     /// after them with γ^n (fewer at an episode's end; none at a terminal state). Scripted
     /// targets only.
     pub n_step: usize,
+    /// The reward each UAV is trained on (not in the paper; `false` = its own, eqs. 35-41):
+    /// with `true`, every UAV learns from the team's mean reward, one number for all, as
+    /// shared-reward cooperative tasks are set up in the MARL suites. It matters to the
+    /// learners that train each UAV on its own reward (IDQN, CommNet, MADDPG, HCCL); VDN,
+    /// NCC-VDN and QMIX train on the team sum already (for them it changes only rounding).
+    /// HCCL's intrinsic reward stays each UAV's own. Logged returns are the environment's.
+    pub team_reward: bool,
     /// Teacher episodes (not in the paper; 0 = off): every this many training episodes one
     /// is played by the scripted heuristic team instead of the learner; its transitions go
     /// to the replay like any other (the learners are off-policy), so successful roundups
@@ -219,6 +226,7 @@ impl Default for TrainConfig {
             checkpoint_every: 100,
             action_repeat: 1,
             n_step: 1,
+            team_reward: false,
             teacher_every: 0,
             teacher_until: 0,
             guide_episodes: 0,

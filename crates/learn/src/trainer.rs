@@ -370,6 +370,8 @@ fn run_loop(
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
     let mut macro_rewards = vec![0f32; n];
+    // With `team_reward`, the rewards the learner sees: the team's mean, for every UAV.
+    let mut shared = vec![0f32; n];
     // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes end
     // at episode boundaries, where checkpoints are taken, so it never holds a row then.
     let mut n_step = NStep::new(cfg.n_step);
@@ -462,7 +464,7 @@ fn run_loop(
                         state: &st,
                         comm: &comm,
                         actions: &actions,
-                        rewards: &macro_rewards,
+                        rewards: learner_rewards(cfg.team_reward, &macro_rewards, &mut shared),
                         next_obs: env.obs(),
                         next_state: env.state(),
                         next_comm: env.comm(),
@@ -497,7 +499,7 @@ fn run_loop(
                 state: &st,
                 comm: &comm,
                 actions: &actions,
-                rewards: env.rewards(),
+                rewards: learner_rewards(cfg.team_reward, env.rewards(), &mut shared),
                 next_obs: env.obs(),
                 next_state: env.state(),
                 next_comm: env.comm(),
@@ -621,6 +623,17 @@ fn run_loop(
     Ok(summary)
 }
 
+/// The rewards a replay row holds: each UAV's own, or with `team` the team's mean for every
+/// UAV (`TrainConfig::team_reward`), written into `shared`.
+fn learner_rewards<'a>(team: bool, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
+    if !team {
+        return own;
+    }
+    let mean = (own.iter().map(|&r| r as f64).sum::<f64>() / own.len().max(1) as f64) as f32;
+    shared.iter_mut().for_each(|r| *r = mean);
+    shared
+}
+
 fn success_rate(recent: &VecDeque<bool>) -> f64 {
     recent.iter().filter(|&&s| s).count() as f64 / recent.len().max(1) as f64
 }
@@ -634,5 +647,20 @@ fn component_metric(name: &str) -> &'static str {
         "shape" => "rewards/shape",
         "pin" => "rewards/pin",
         _ => "rewards/succ",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::learner_rewards;
+
+    #[test]
+    fn team_reward_gives_every_uav_the_mean_and_keeps_the_sum() {
+        let own = [1.0f32, -3.0, 0.5, 2.5];
+        let mut shared = [9.0f32; 4];
+        assert_eq!(learner_rewards(false, &own, &mut shared), &own);
+        let team = learner_rewards(true, &own, &mut shared).to_vec();
+        assert_eq!(team, vec![0.25f32; 4]);
+        assert_eq!(team.iter().sum::<f32>(), own.iter().sum::<f32>());
     }
 }

@@ -339,3 +339,40 @@ fn a_warm_start_from_a_cloned_policy_acts_as_the_clone_and_bad_files_name_the_fi
     assert!(err.contains("init_weights"), "{err}");
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn team_reward_reaches_the_updates_of_an_individual_reward_learner() {
+    let root = std::env::temp_dir().join(format!("roundup-team-reward-{}", std::process::id()));
+    let mut scenario = roundup_scenario("s2-simple-v3").unwrap();
+    scenario.max_steps = 20;
+    let td = |team_reward: bool| {
+        let cfg = TrainConfig {
+            algo: Algo::Idqn,
+            episodes: 4,
+            warmup: 40,
+            batch_size: 16,
+            buffer_size: 1000,
+            eval_every: 4,
+            eval_episodes: 1,
+            final_eval_episodes: 1,
+            team_reward,
+            ..Default::default()
+        };
+        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .unwrap();
+        let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+        (
+            series(&csv, "losses/td"),
+            series(&csv, "charts/episode_return"),
+        )
+    };
+    let (own_td, own_ret) = td(false);
+    let (team_td, team_ret) = td(true);
+    assert!(!own_td.is_empty());
+    assert_ne!(own_td, team_td, "the team's mean is what the TD errors see");
+    // The first two episodes (the warm-up) are played before any update: the same returns.
+    assert_eq!(own_ret[..2], team_ret[..2]);
+    let _ = std::fs::remove_dir_all(root);
+}
