@@ -145,13 +145,14 @@ pub struct TrainConfig {
     /// after them with γ^n (fewer at an episode's end; none at a terminal state). Scripted
     /// targets only.
     pub n_step: usize,
-    /// The reward each UAV is trained on (not in the paper; `false` = its own, eqs. 35-41):
-    /// with `true`, every UAV learns from the team's mean reward, one number for all, as
-    /// shared-reward cooperative tasks are set up in the MARL suites. It matters to the
+    /// The share of the team's reward in the reward each UAV is trained on (not in the
+    /// paper; 0 = its own, eqs. 35-41): every UAV learns from `(1 − w)·r_i + w·mean_j r_j`,
+    /// so `1` (or `true`) is the shared reward of cooperative MARL suites. It matters to the
     /// learners that train each UAV on its own reward (IDQN, CommNet, MADDPG, HCCL); VDN,
     /// NCC-VDN and QMIX train on the team sum already (for them it changes only rounding).
     /// HCCL's intrinsic reward stays each UAV's own. Logged returns are the environment's.
-    pub team_reward: bool,
+    #[serde(deserialize_with = "share_or_bool")]
+    pub team_reward: f64,
     /// Teacher episodes (not in the paper; 0 = off): every this many training episodes one
     /// is played by the scripted heuristic team instead of the learner; its transitions go
     /// to the replay like any other (the learners are off-policy), so successful roundups
@@ -226,7 +227,7 @@ impl Default for TrainConfig {
             checkpoint_every: 100,
             action_repeat: 1,
             n_step: 1,
-            team_reward: false,
+            team_reward: 0.0,
             teacher_every: 0,
             teacher_until: 0,
             guide_episodes: 0,
@@ -431,6 +432,20 @@ fn move_flat_keys(table: &mut toml::Table) {
     }
 }
 
+/// A share in [0, 1], or a boolean for 0 / 1 (the first runs wrote `team_reward = true`).
+fn share_or_bool<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum ShareOrBool {
+        Share(f64),
+        Flag(bool),
+    }
+    Ok(match ShareOrBool::deserialize(d)? {
+        ShareOrBool::Share(w) => w,
+        ShareOrBool::Flag(b) => b as u8 as f64,
+    })
+}
+
 fn bad(field: &str, value: impl std::fmt::Display, allowed: &str) -> LearnError {
     LearnError::InvalidConfig {
         field: field.into(),
@@ -568,6 +583,13 @@ impl TrainConfig {
                 "action_repeat",
                 self.action_repeat,
                 "1 with learned targets (they decide every step)",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.team_reward) {
+            return Err(bad(
+                "team_reward",
+                self.team_reward,
+                "a number in [0, 1] (or true / false)",
             ));
         }
         if !(1..=100).contains(&self.n_step) {

@@ -370,7 +370,7 @@ fn run_loop(
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
     let mut macro_rewards = vec![0f32; n];
-    // With `team_reward`, the rewards the learner sees: the team's mean, for every UAV.
+    // With `team_reward` > 0, the rewards the learner sees: each UAV's blended with the mean.
     let mut shared = vec![0f32; n];
     // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes end
     // at episode boundaries, where checkpoints are taken, so it never holds a row then.
@@ -623,14 +623,16 @@ fn run_loop(
     Ok(summary)
 }
 
-/// The rewards a replay row holds: each UAV's own, or with `team` the team's mean for every
-/// UAV (`TrainConfig::team_reward`), written into `shared`.
-fn learner_rewards<'a>(team: bool, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
-    if !team {
+/// The rewards a replay row holds: each UAV's own, or with a team share `w > 0`
+/// (`TrainConfig::team_reward`) `(1 − w)·r_i + w·mean_j r_j`, written into `shared`.
+fn learner_rewards<'a>(w: f64, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
+    if w == 0.0 {
         return own;
     }
-    let mean = (own.iter().map(|&r| r as f64).sum::<f64>() / own.len().max(1) as f64) as f32;
-    shared.iter_mut().for_each(|r| *r = mean);
+    let mean = own.iter().map(|&r| r as f64).sum::<f64>() / own.len().max(1) as f64;
+    for (s, &r) in shared.iter_mut().zip(own) {
+        *s = ((1.0 - w) * r as f64 + w * mean) as f32;
+    }
     shared
 }
 
@@ -655,12 +657,15 @@ mod tests {
     use super::learner_rewards;
 
     #[test]
-    fn team_reward_gives_every_uav_the_mean_and_keeps_the_sum() {
+    fn team_reward_blends_each_uavs_reward_with_the_mean_and_keeps_the_sum() {
         let own = [1.0f32, -3.0, 0.5, 2.5];
         let mut shared = [9.0f32; 4];
-        assert_eq!(learner_rewards(false, &own, &mut shared), &own);
-        let team = learner_rewards(true, &own, &mut shared).to_vec();
+        assert_eq!(learner_rewards(0.0, &own, &mut shared), &own);
+        let team = learner_rewards(1.0, &own, &mut shared).to_vec();
         assert_eq!(team, vec![0.25f32; 4]);
         assert_eq!(team.iter().sum::<f32>(), own.iter().sum::<f32>());
+        // Half and half: halfway between each UAV's own reward and the mean.
+        let blend = learner_rewards(0.5, &own, &mut shared).to_vec();
+        assert_eq!(blend, vec![0.625f32, -1.375, 0.375, 1.375]);
     }
 }

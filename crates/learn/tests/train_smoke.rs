@@ -345,7 +345,7 @@ fn team_reward_reaches_the_updates_of_an_individual_reward_learner() {
     let root = std::env::temp_dir().join(format!("roundup-team-reward-{}", std::process::id()));
     let mut scenario = roundup_scenario("s2-simple-v3").unwrap();
     scenario.max_steps = 20;
-    let td = |team_reward: bool| {
+    let td = |team_reward: f64| {
         let cfg = TrainConfig {
             algo: Algo::Idqn,
             episodes: 4,
@@ -368,8 +368,8 @@ fn team_reward_reaches_the_updates_of_an_individual_reward_learner() {
             series(&csv, "charts/episode_return"),
         )
     };
-    let (own_td, own_ret) = td(false);
-    let (team_td, team_ret) = td(true);
+    let (own_td, own_ret) = td(0.0);
+    let (team_td, team_ret) = td(1.0);
     assert!(!own_td.is_empty());
     assert_ne!(own_td, team_td, "the team's mean is what the TD errors see");
     // The first two episodes (the warm-up) are played before any update: the same returns.
