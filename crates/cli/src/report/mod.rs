@@ -82,8 +82,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             "algo": r.algo, "variant": r.variant, "scenario": r.scenario, "seed": r.seed, "episodes": s["episodes"],
             "success_rate": ev["success_rate"], "mean_steps": ev["mean_steps"], "wall_s": s["wall_s"],
             "targets_captured": ev["mean_captured"],
-            // The failure that dominates the actor-critic learners (results/learnability.md):
-            // episodes that end with an active target pressed against a wall.
+            // The failure that dominates the learners trained on each UAV's own reward
+            // (results/learnability.md): episodes that end with a target pressed against a wall.
             "pinned_at_end": ev["pinned_at_end"],
             "train_success_last100": s["train_success_last100"], "updates": s["updates"],
             "run_dir": r.dir.display().to_string(),
@@ -173,10 +173,8 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
             None => "–".into(),
         };
         let pinned = match pinned_by_algo.get(algo) {
-            Some(ps) if !ps.is_empty() => {
-                format!("{:.1} %", 100.0 * ps.iter().sum::<f64>() / ps.len() as f64)
-            }
-            _ => "–".into(),
+            Some(ps) => format!("{:.1} %", 100.0 * mean_ci(ps).0),
+            None => "–".into(),
         };
         md.push_str(&format!(
             "| {algo} | {} | {:.1} % {ci} | {mean_steps} | {pinned} |\n",
