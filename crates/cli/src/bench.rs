@@ -34,8 +34,9 @@ pub struct UpdateBench {
     #[arg(long, default_value_t = 200)]
     pub iters: usize,
     /// Which part to run: `all`, `mlp` (the JAX anchor MLP cases and the matmul rate),
-    /// `bilstm` (cases e1 and e1') or `algos` (the per-algorithm updates); for profiling one part.
-    #[arg(long, default_value = "all", value_parser = ["all", "mlp", "bilstm", "algos"])]
+    /// `bilstm` (cases e1 and e1'), `algos` (the per-algorithm updates) or `act` (the
+    /// per-algorithm joint act of one rollout step); for profiling one part.
+    #[arg(long, default_value = "all", value_parser = ["all", "mlp", "bilstm", "algos", "act"])]
     pub only: String,
     /// Finish with one JSON line.
     #[arg(long)]
@@ -261,9 +262,11 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
         println!("| {name} | {us:.0} | – | – |");
         cases.insert(name.into(), us.into());
     }
-    println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
+    if part("algos") {
+        println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
+    }
     let mut algos_us = serde_json::Map::new();
-    for algo in algos.into_iter().filter(|_| part("algos")) {
+    for algo in algos.iter().copied().filter(|_| part("algos")) {
         if algo == Algo::Hccl {
             let (us, phases) = hccl_breakdown(a.iters.clamp(1, 100), &d);
             let parts: Vec<String> = roundup_learn::hccl::PHASES
@@ -285,10 +288,22 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
         println!("| {} | {us:.0} |", algo.name());
         algos_us.insert(algo.name().into(), us.into());
     }
+    let mut act = serde_json::Map::new();
+    if part("act") {
+        println!("\n| algo | µs per joint act, training (stochastic) | greedy (evaluation) |\n|---|---|---|");
+        for &algo in &algos {
+            let [train, greedy] = act_us(algo, a.iters, &d);
+            println!("| {} | {train:.0} | {greedy:.0} |", algo.name());
+            act.insert(
+                algo.name().into(),
+                serde_json::json!({"train": train, "greedy": greedy}),
+            );
+        }
+    }
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"bench": "update", "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us})
+            serde_json::json!({"bench": "update", "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us, "act_us": act})
         );
     }
     Ok(())

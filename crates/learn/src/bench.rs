@@ -63,6 +63,44 @@ pub fn update_us(algo: Algo, iters: usize, device: &Device) -> f64 {
     })
 }
 
+/// Median µs of one joint act (all UAVs of one env, the rollout's call per step) of `algo` at
+/// the default config on the `s2-simple-v3` sizes: `[stochastic (training), greedy (evaluation)]`,
+/// over observations of a random-policy episode.
+pub fn act_us(algo: Algo, iters: usize, device: &Device) -> [f64; 2] {
+    let cfg = TrainConfig {
+        algo,
+        ..Default::default()
+    };
+    let scenario = roundup_env::registry::roundup_scenario("s2-simple-v3").expect("registered");
+    let mut env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let l = build(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
+    let n = env.n_uavs();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut frames: Vec<(Vec<f32>, Vec<u8>)> = vec![];
+    env.reset(3).expect("reset");
+    let mut actions = vec![0u8; n];
+    for t in 0..64 {
+        frames.push((env.obs().to_vec(), env.comm().to_vec()));
+        actions
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, a)| *a = ((i * 3 + t) % 5) as u8);
+        if env.step(&actions).expect("step").done() {
+            env.reset(4 + t as u64).expect("reset");
+        }
+    }
+    let mut time = |epsilon: f64| {
+        for (o, c) in frames.iter().take(8) {
+            l.act(o, c, epsilon, &mut rng, &mut actions);
+        }
+        median_us(iters, |i| {
+            let (o, c) = &frames[i % frames.len()];
+            l.act(o, c, epsilon, &mut rng, &mut actions);
+        })
+    };
+    [time(0.1), time(0.0)]
+}
+
 fn median_us(iters: usize, mut f: impl FnMut(usize)) -> f64 {
     let mut t: Vec<f64> = (0..iters)
         .map(|i| {

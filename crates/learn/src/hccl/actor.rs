@@ -131,6 +131,20 @@ impl HcclActor {
         noise: Option<&ActorNoise>,
         flags: CommFlags,
     ) -> ActorOut {
+        self.forward_with(x, comm, preds, noise, flags, None)
+    }
+
+    /// [`HcclActor::forward`] with the Bi-LSTM's weights already in the fused kernel's
+    /// layout (`pair: Some`, made by [`PairWeights::of`] from this actor's `hard_lstm`).
+    pub(crate) fn forward_with(
+        &self,
+        x: Tensor<2>,
+        comm: Tensor<3>,
+        preds: Tensor<2>,
+        noise: Option<&ActorNoise>,
+        flags: CommFlags,
+        pair: Option<&PairWeights>,
+    ) -> ActorOut {
         let [b, n, _] = comm.dims();
         let device = comm.device();
         let (js, pairs) = others(n, &device);
@@ -140,7 +154,10 @@ impl HcclActor {
         let c_ij = off_diagonal(comm, &pairs); // [B, N, N−1]
                                                // Hard attention (eqs. 8–9).
         let links = if flags.hard {
-            let seq = pair_bilstm(&self.hard_lstm, h.clone(), c_ij.clone());
+            let seq = match pair {
+                Some(w) => pair_bilstm_fused_with(w, h.clone(), c_ij.clone()),
+                None => pair_bilstm(&self.hard_lstm, h.clone(), c_ij.clone()),
+            };
             let lh2 = seq.dims()[2];
             let logits: Tensor<4> = self
                 .hard_head

@@ -45,7 +45,7 @@ impl Learner for Hccl {
         self.nets.actor = self.nets.actor.clone().frozen_unless(self.flags());
         self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, 1.0);
         self.target.critic = soft_update(self.target.critic.clone(), &self.nets.critic, 1.0);
-        self.acting = self.nets.valid();
+        self.refresh_acting();
         Ok(())
     }
 
@@ -79,7 +79,7 @@ impl Learner for Hccl {
         let mut optims = optims;
         let mut next = || optims.next().expect("one optimiser per name");
         (self.actor_optim, self.critic_optim, self.pred_optim) = (next(), next(), next());
-        self.acting = self.nets.valid();
+        self.refresh_acting();
         self.updates = state.updates;
         self.noise = state.noise.restore();
         Ok(())
@@ -91,4 +91,129 @@ impl Learner for Hccl {
 struct HcclState {
     updates: u64,
     noise: RngState,
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use roundup_env::registry::roundup_scenario;
+
+    use super::*;
+    use crate::config::Algo;
+    use crate::replay::{ReplayBuffer, TransitionRef};
+
+    /// The logits of the acting copy with inputs on the training (autodiff) device and the
+    /// Bi-LSTM weights laid out afresh: the acting path before it ran on autodiff-free
+    /// inputs and cached weights.
+    fn training_copy_logits(h: &Hccl, obs: &[f32], comm: &[u8], seed: Option<u64>) -> Vec<f32> {
+        let (n, od) = (h.n, h.od);
+        let d = &h.device;
+        let x = tensor2(&with_ids(obs, n, n, od), n, od + n, d);
+        let c = Tensor::<3>::from_data(
+            TensorData::new(comm.iter().map(|&v| v as f32).collect(), [1, n, n]),
+            d,
+        );
+        let (preds, _) = h.policy_preds(&h.acting.predictor, obs, d);
+        let noise = seed.map(|s| {
+            let mut rng = ChaCha8Rng::seed_from_u64(s);
+            ActorNoise::draw(&mut rng, 1, n, h.cfg.hccl.cognition_dim, d)
+        });
+        let out = h
+            .acting
+            .actor
+            .forward(x, c, preds.detach(), noise.as_ref(), h.flags());
+        to_vec(out.logits)
+    }
+
+    /// Regression (the acting speed-up): acting on autodiff-free copies and inputs with
+    /// cached fused weights gives the logits of the old path (inputs on the autodiff device,
+    /// weights laid out per pass) up to float rounding — autodiff's ops feed burn-flex's
+    /// matmuls other layouts, so a few logits differ in the last digit — before and after an
+    /// update (a stale cache would be off by the update's change), greedy and sampled, with
+    /// and without hard attention.
+    #[test]
+    fn acting_without_autodiff_inputs_gives_the_same_logits() {
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(b) {
+                assert!(
+                    (x - y).abs() <= 1e-6 * (1.0 + y.abs()),
+                    "{what}: {x} against {y}"
+                );
+            }
+        };
+        for hard in [true, false] {
+            let mut cfg = TrainConfig {
+                algo: Algo::Hccl,
+                ..Default::default()
+            };
+            cfg.hccl.hard_attention = hard;
+            let mut env = RoundupEnv::new(roundup_scenario("s2-simple-v3").unwrap()).unwrap();
+            let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
+            let mut h = Hccl::new(
+                &cfg,
+                &env,
+                &crate::cpu_device(),
+                ChaCha8Rng::seed_from_u64(5),
+            );
+            let mut rb = ReplayBuffer::new(100, n, od, sd);
+            let mut rng = ChaCha8Rng::seed_from_u64(4);
+            let mut actions = vec![0u8; n];
+            env.reset(1).unwrap();
+            let mut frames = vec![];
+            for _ in 0..40 {
+                let (o, s, c) = (
+                    env.obs().to_vec(),
+                    env.state().to_vec(),
+                    env.comm().to_vec(),
+                );
+                env.random_actions(&mut rng, &mut actions);
+                env.step(&actions).unwrap();
+                rb.push(&TransitionRef {
+                    obs: &o,
+                    state: &s,
+                    comm: &c,
+                    actions: &actions,
+                    rewards: env.rewards(),
+                    next_obs: env.obs(),
+                    next_state: env.state(),
+                    next_comm: env.comm(),
+                    discount: 0.9,
+                });
+                frames.push((o, c));
+            }
+            let mut batch = Batch::default();
+            let mut before: Vec<f32> = vec![];
+            for round in 0..2 {
+                let mut now = vec![];
+                for (o, c) in frames.iter().step_by(13) {
+                    let greedy = h.policy_logits(o, c, None);
+                    close(&greedy, &training_copy_logits(&h, o, c, None), "greedy");
+                    let sampled = h.policy_logits(o, c, Some(&mut ChaCha8Rng::seed_from_u64(9)));
+                    close(
+                        &sampled,
+                        &training_copy_logits(&h, o, c, Some(9)),
+                        "sampled",
+                    );
+                    now.extend(greedy);
+                }
+                if round == 1 {
+                    let moved = now
+                        .iter()
+                        .zip(&before)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f32::max);
+                    assert!(
+                        moved > 1e-4,
+                        "the update moved the logits by {moved} only (hard {hard})"
+                    );
+                }
+                before = now;
+                for _ in 0..3 {
+                    rb.sample_into(&mut rng, 16, &mut batch);
+                    h.update(&batch);
+                }
+            }
+        }
+    }
 }

@@ -105,6 +105,9 @@ pub struct Hccl {
     nets: HcclNets,
     target: HcclTargets,
     acting: HcclNets,
+    /// The acting actor's Bi-LSTM weights in the fused layout (made at each weight refresh;
+    /// `None` where the fused kernel does not run or hard attention is off).
+    acting_pair: Option<PairWeights>,
     actor_optim: ModuleOptimizer,
     critic_optim: ModuleOptimizer,
     pred_optim: ModuleOptimizer,
@@ -189,7 +192,7 @@ impl Hccl {
             critic: nets.critic.clone(),
         };
         let target = soft_update(target.clone(), &target, 1.0);
-        Self {
+        let mut hccl = Self {
             cfg: cfg.clone(),
             n,
             k,
@@ -198,6 +201,7 @@ impl Hccl {
             l_over_rdet: (sc.world.half_width / sc.uav.detection_range) as f32,
             device: device.clone(),
             acting: nets.valid(),
+            acting_pair: None,
             target,
             nets,
             actor_optim: AdamConfig::new().init(),
@@ -208,7 +212,17 @@ impl Hccl {
             updates: 0,
             phase_s: PhaseTimes::default(),
             term_norms: vec![],
-        }
+        };
+        hccl.refresh_acting();
+        hccl
+    }
+
+    /// The acting copies from the current weights (after an update or a load).
+    fn refresh_acting(&mut self) {
+        self.acting = self.nets.valid();
+        let inner = self.device.clone().inner();
+        self.acting_pair = (self.flags().hard && crate::fused::supported(&inner))
+            .then(|| PairWeights::of(&self.acting.actor.hard_lstm, self.cfg.hidden));
     }
 
     fn flags(&self) -> CommFlags {
@@ -226,15 +240,22 @@ impl Hccl {
 
     /// The policy inputs from the predictor `[R, 5K]`: predicted next states (0 if not visible)
     /// and the visibility mask; zeros without opponent reasoning.
-    fn policy_preds(&self, predictor: &Predictor, obs: &[f32]) -> (Tensor<2>, Option<Tensor<3>>) {
+    /// The inputs are made on `device`: the training device, or its inner (autodiff-free)
+    /// device for a pass of the acting copies that needs no graph.
+    fn policy_preds(
+        &self,
+        predictor: &Predictor,
+        obs: &[f32],
+        device: &Device,
+    ) -> (Tensor<2>, Option<Tensor<3>>) {
         let (n, k, od) = (self.n, self.k, self.od);
         let rows = obs.len() / od;
         if !self.cfg.hccl.opponent_reasoning {
-            return (Tensor::zeros([rows, 5 * k], &self.device), None);
+            return (Tensor::zeros([rows, 5 * k], device), None);
         }
         let p = pred_inputs(obs, od, n, k);
-        let pred = predictor.forward(&p, n, k, &self.device);
-        let mask = tensor2(&p.target_mask, rows, k, &self.device);
+        let pred = predictor.forward(&p, n, k, device);
+        let mask = tensor2(&p.target_mask, rows, k, device);
         let flat = Tensor::cat(vec![pred.clone().detach().reshape([rows, 4 * k]), mask], 1);
         (flat, Some(pred))
     }
@@ -258,18 +279,24 @@ impl Hccl {
         rng: Option<&mut ChaCha8Rng>,
     ) -> (Vec<f32>, ActorOut) {
         let (n, od) = (self.n, self.od);
-        let d = &self.device;
+        // The acting copies hold no autodiff tensors; inputs on the training (autodiff)
+        // device would still record every op of the pass (the same numbers, ~2× the time).
+        let d = &self.device.clone().inner();
         let x = tensor2(&with_ids(obs, n, n, od), n, od + n, d);
         let c = Tensor::<3>::from_data(
             TensorData::new(comm.iter().map(|&v| v as f32).collect(), [1, n, n]),
             d,
         );
-        let (preds, _) = self.policy_preds(&self.acting.predictor, obs);
+        let (preds, _) = self.policy_preds(&self.acting.predictor, obs, d);
         let noise = rng.map(|rng| ActorNoise::draw(rng, 1, n, self.cfg.hccl.cognition_dim, d));
-        let out = self
-            .acting
-            .actor
-            .forward(x, c, preds, noise.as_ref(), self.flags());
+        let out = self.acting.actor.forward_with(
+            x,
+            c,
+            preds,
+            noise.as_ref(),
+            self.flags(),
+            self.acting_pair.as_ref(),
+        );
         (to_vec(out.logits.clone()), out)
     }
 
@@ -378,17 +405,26 @@ impl Hccl {
         let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
         let rows = b * n;
         let d = self.device.clone();
+        // The passes that need no gradient (the predictor's for the policy inputs, the target
+        // actor's at t+1) run on autodiff-free copies and inputs: the same numbers without
+        // recording every op.
+        let inner = d.clone().inner();
         let acting_pred = self.nets.predictor.valid();
         // Predictions at t come from the predictor pass of this update (before its step).
-        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs).0);
-        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs);
-        let t3 = |v: &[f32], c: usize| {
-            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
+        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs, &inner).0);
+        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs, &inner);
+        let t3 = |v: &[f32], c: usize, d: &Device| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), d)
         };
         let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
-        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
-        let comm = t3(&batch.comm, n);
-        let comm_next = t3(&batch.next_comm, n);
+        let x_next = tensor2(
+            &with_ids(&batch.next_obs, rows, n, od),
+            rows,
+            od + n,
+            &inner,
+        );
+        let comm = t3(&batch.comm, n, &d);
+        let comm_next = t3(&batch.next_comm, n, &inner);
         let noise = self.actor_noise(b);
         let ao = self.nets.actor.forward(
             x,
@@ -397,10 +433,13 @@ impl Hccl {
             Some(&noise),
             self.flags(),
         );
-        let next =
-            self.target
-                .actor
-                .forward(x_next, comm_next, preds_next.detach(), None, self.flags());
+        let next = self.target.actor.valid().forward(
+            x_next,
+            comm_next,
+            preds_next.detach(),
+            None,
+            self.flags(),
+        );
         let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
         let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
         self.group_sizes(&labels, b, m);
@@ -421,8 +460,8 @@ impl Hccl {
         };
         let ctx = Ctx {
             b,
-            obs: t3(&batch.obs, od),
-            obs_next: t3(&batch.next_obs, od),
+            obs: t3(&batch.obs, od, &d),
+            obs_next: t3(&batch.next_obs, od, &d),
             comm,
             state: tensor2(&batch.state, b, sd, &d),
             state_next: tensor2(&batch.next_state, b, sd, &d),
@@ -629,7 +668,7 @@ impl Hccl {
             &self.nets.critic,
             self.cfg.maddpg.tau,
         );
-        self.acting = self.nets.valid();
+        self.refresh_acting();
         self.updates += 1;
         self.phase_s.targets += t.elapsed().as_secs_f64();
         m

@@ -139,47 +139,77 @@ pub fn pair_bilstm(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
 /// [`pair_bilstm`] with the recurrence in one fused operation ([`crate::fused`], burn-flex):
 /// the pre-activations of all steps are gathered in one `select` per direction.
 pub(crate) fn pair_bilstm_fused(lstm: &BiLstm, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
+    let hd = h.dims()[2];
+    pair_bilstm_fused_with(&PairWeights::of(lstm, hd), h, links)
+}
+
+/// The hard-attention Bi-LSTM's weights in the fused kernel's layout. Made in a few ops
+/// (each a node of the autodiff graph in training); the acting copy keeps one per weight
+/// refresh, since re-laying the weights out took half of a rollout step's actor pass.
+#[derive(Debug, Clone)]
+pub(crate) struct PairWeights {
+    /// Input projection `[H, 16L]`: own half, then partner half (direction-major, then gate).
+    proj: Tensor<2>,
+    /// Both directions' biases `[1, 16L]` (zeros on the partner half).
+    bias: Tensor<2>,
+    /// Block-diagonal recurrent weights `[2L, 4L]`.
+    hidden: Tensor<2>,
+}
+
+impl PairWeights {
+    /// The layout of `lstm` for inputs of `hd` features per agent (its input is `2·hd`).
+    pub(crate) fn of(lstm: &BiLstm, hd: usize) -> Self {
+        let (fw, rv) = (gate_list(&lstm.forward), gate_list(&lstm.reverse));
+        let l = fw[0].hidden_transform.weight.dims()[1];
+        let eight_l = 8 * l;
+        let device = fw[0].hidden_transform.weight.device();
+        let both = |f: &dyn Fn(&GateController) -> Tensor<2>| -> Vec<Tensor<2>> {
+            fw.iter().chain(rv.iter()).map(f).collect()
+        };
+        let input = Tensor::cat(both(&|g| g.input_transform.weight.val()), 1); // [2H, 8L]
+        let proj = Tensor::cat(
+            vec![
+                input.clone().slice(s![0..hd, ..]),
+                input.slice(s![hd..2 * hd, ..]),
+            ],
+            1,
+        ); // [H, 16L]: own half, partner half
+        let recurrent = |gates: &[GateController; 4]| {
+            Tensor::cat(
+                gates
+                    .iter()
+                    .map(|g| g.hidden_transform.weight.val())
+                    .collect(),
+                1,
+            )
+        };
+        let hidden = Tensor::cat(vec![recurrent(&fw), recurrent(&rv)], 0); // [2L, 4L]
+        let bias_of = |lin: &Linear| -> Tensor<2> {
+            lin.bias
+                .as_ref()
+                .map(|b| b.val())
+                .unwrap_or_else(|| Tensor::zeros([l], &device))
+                .reshape([1, l])
+        };
+        let bias = Tensor::cat(both(&|g| bias_of(&g.input_transform)), 1)
+            + Tensor::cat(both(&|g| bias_of(&g.hidden_transform)), 1);
+        let bias = Tensor::cat(vec![bias, Tensor::zeros([1, eight_l], &device)], 1);
+        Self { proj, bias, hidden }
+    }
+}
+
+/// [`pair_bilstm_fused`] on weights already laid out ([`PairWeights::of`]).
+pub(crate) fn pair_bilstm_fused_with(w: &PairWeights, h: Tensor<3>, links: Tensor<3>) -> Tensor<3> {
     let [b, n, hd] = h.dims();
     let t_len = n - 1;
-    let device = h.device();
-    // The weights in the kernel's layout (direction-major, then gate), in few ops: each op
-    // is a node of the autodiff graph.
-    let (fw, rv) = (gate_list(&lstm.forward), gate_list(&lstm.reverse));
-    let l = fw[0].hidden_transform.weight.dims()[1];
-    let eight_l = 8 * l;
-    let both = |f: &dyn Fn(&GateController) -> Tensor<2>| -> Vec<Tensor<2>> {
-        fw.iter().chain(rv.iter()).map(f).collect()
-    };
-    let input = Tensor::cat(both(&|g| g.input_transform.weight.val()), 1); // [2H, 8L]
-    let proj = Tensor::cat(
-        vec![
-            input.clone().slice(s![0..hd, ..]),
-            input.slice(s![hd..2 * hd, ..]),
-        ],
-        1,
-    ); // [H, 16L]: own half, partner half
-    let recurrent = |gates: &[GateController; 4]| {
-        Tensor::cat(
-            gates
-                .iter()
-                .map(|g| g.hidden_transform.weight.val())
-                .collect(),
-            1,
-        )
-    };
-    let hidden = Tensor::cat(vec![recurrent(&fw), recurrent(&rv)], 0); // [2L, 4L]
-    let bias_of = |lin: &Linear| -> Tensor<2> {
-        lin.bias
-            .as_ref()
-            .map(|b| b.val())
-            .unwrap_or_else(|| Tensor::zeros([l], &device))
-            .reshape([1, l])
-    };
-    let bias = Tensor::cat(both(&|g| bias_of(&g.input_transform)), 1)
-        + Tensor::cat(both(&|g| bias_of(&g.hidden_transform)), 1);
-    let bias = Tensor::cat(vec![bias, Tensor::zeros([1, eight_l], &device)], 1);
-    let p: Tensor<3> = (h.reshape([b * n, hd]).matmul(proj) + bias).reshape([b, n, 2 * eight_l]);
-    crate::fused::pair_bilstm_scan(p, links, hidden).reshape([b * n, t_len, 2 * l])
+    let sixteen_l = w.proj.dims()[1];
+    let p: Tensor<3> =
+        (h.reshape([b * n, hd]).matmul(w.proj.clone()) + w.bias.clone()).reshape([b, n, sixteen_l]);
+    crate::fused::pair_bilstm_scan(p, links, w.hidden.clone()).reshape([
+        b * n,
+        t_len,
+        sixteen_l / 8,
+    ])
 }
 
 /// [`pair_bilstm`] composed of burn ops (any backend; the reference for the fused kernel).
