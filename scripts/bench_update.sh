@@ -34,6 +34,12 @@ if phases:
     print("\nHCCL update, mean µs per phase:\n\n| phase | µs |\n|---|---|")
     for name, us in phases.items():
         print(f"| {name} | {us:.0f} |")
+acts = ours.get("act_us") or {}
+if acts:
+    print("\n| algo | µs per joint act, training (stochastic) | greedy (evaluation) |\n|---|---|---|")
+    for algo, t in acts.items():
+        print(f"| {algo} | {t['train']:.0f} | {t['greedy']:.0f} |")
+if phases:
     print("\nCase e1 is JAX's Bi-LSTM training step (T 5, input 128, hidden 32, B 384); e1' is the same "
           "computation in HCCL's form (64 × 6 agents, pair inputs [h_i; h_j] projected once per agent, "
           "`hccl::pair_bilstm`), compared with the same JAX figure.")
