@@ -21,7 +21,7 @@ fn randn(noise: &mut NormalStream, len: usize) -> Vec<f32> {
 }
 
 /// A pool of 16 random S2-sized batches (varied batches avoid denormal drift).
-fn batches(size: usize, n: usize, od: usize, sd: usize) -> Vec<Batch> {
+pub(crate) fn batches(size: usize, n: usize, od: usize, sd: usize) -> Vec<Batch> {
     let mut noise = NormalStream::new(ChaCha8Rng::seed_from_u64(7));
     (0..16)
         .map(|k| Batch {

@@ -100,29 +100,12 @@ mod tests {
 
     use super::*;
     use crate::config::Algo;
-    use crate::replay::{ReplayBuffer, TransitionRef};
 
-    /// The logits of the acting copy with inputs on the training (autodiff) device and the
-    /// Bi-LSTM weights laid out afresh: the acting path before it ran on autodiff-free
-    /// inputs and cached weights.
-    fn training_copy_logits(h: &Hccl, obs: &[f32], comm: &[u8], seed: Option<u64>) -> Vec<f32> {
-        let (n, od) = (h.n, h.od);
-        let d = &h.device;
-        let x = tensor2(&with_ids(obs, n, n, od), n, od + n, d);
-        let c = Tensor::<3>::from_data(
-            TensorData::new(comm.iter().map(|&v| v as f32).collect(), [1, n, n]),
-            d,
-        );
-        let (preds, _) = h.policy_preds(&h.acting.predictor, obs, d);
-        let noise = seed.map(|s| {
-            let mut rng = ChaCha8Rng::seed_from_u64(s);
-            ActorNoise::draw(&mut rng, 1, n, h.cfg.hccl.cognition_dim, d)
-        });
-        let out = h
-            .acting
-            .actor
-            .forward(x, c, preds.detach(), noise.as_ref(), h.flags());
-        to_vec(out.logits)
+    /// The logits on the old acting route: inputs on the training (autodiff) device, the
+    /// Bi-LSTM's weights laid out in the pass.
+    fn old_route_logits(h: &Hccl, obs: &[f32], comm: &[u8], seed: Option<u64>) -> Vec<f32> {
+        let mut rng = seed.map(ChaCha8Rng::seed_from_u64);
+        h.policy_pass_on(obs, comm, rng.as_mut(), &h.device, None).0
     }
 
     /// Regression (the acting speed-up): acting on autodiff-free copies and inputs with
@@ -156,45 +139,24 @@ mod tests {
                 &crate::cpu_device(),
                 ChaCha8Rng::seed_from_u64(5),
             );
-            let mut rb = ReplayBuffer::new(100, n, od, sd);
             let mut rng = ChaCha8Rng::seed_from_u64(4);
             let mut actions = vec![0u8; n];
             env.reset(1).unwrap();
             let mut frames = vec![];
             for _ in 0..40 {
-                let (o, s, c) = (
-                    env.obs().to_vec(),
-                    env.state().to_vec(),
-                    env.comm().to_vec(),
-                );
+                frames.push((env.obs().to_vec(), env.comm().to_vec()));
                 env.random_actions(&mut rng, &mut actions);
                 env.step(&actions).unwrap();
-                rb.push(&TransitionRef {
-                    obs: &o,
-                    state: &s,
-                    comm: &c,
-                    actions: &actions,
-                    rewards: env.rewards(),
-                    next_obs: env.obs(),
-                    next_state: env.state(),
-                    next_comm: env.comm(),
-                    discount: 0.9,
-                });
-                frames.push((o, c));
             }
-            let mut batch = Batch::default();
+            let pool = crate::bench::batches(16, n, od, sd);
             let mut before: Vec<f32> = vec![];
             for round in 0..2 {
                 let mut now = vec![];
                 for (o, c) in frames.iter().step_by(13) {
                     let greedy = h.policy_logits(o, c, None);
-                    close(&greedy, &training_copy_logits(&h, o, c, None), "greedy");
+                    close(&greedy, &old_route_logits(&h, o, c, None), "greedy");
                     let sampled = h.policy_logits(o, c, Some(&mut ChaCha8Rng::seed_from_u64(9)));
-                    close(
-                        &sampled,
-                        &training_copy_logits(&h, o, c, Some(9)),
-                        "sampled",
-                    );
+                    close(&sampled, &old_route_logits(&h, o, c, Some(9)), "sampled");
                     now.extend(greedy);
                 }
                 if round == 1 {
@@ -209,9 +171,8 @@ mod tests {
                     );
                 }
                 before = now;
-                for _ in 0..3 {
-                    rb.sample_into(&mut rng, 16, &mut batch);
-                    h.update(&batch);
+                for b in pool.iter().take(3) {
+                    h.update(b);
                 }
             }
         }

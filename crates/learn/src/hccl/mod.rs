@@ -272,16 +272,31 @@ impl Hccl {
         self.policy_pass(obs, comm, rng).0
     }
 
+    /// The acting copies' pass. They hold no autodiff tensors; inputs on the training
+    /// (autodiff) device would still record every op of the pass (the same numbers up to
+    /// float rounding, ~2× the time), and the cached fused layout saves re-laying the
+    /// Bi-LSTM's weights out at every step.
     fn policy_pass(
         &self,
         obs: &[f32],
         comm: &[u8],
         rng: Option<&mut ChaCha8Rng>,
     ) -> (Vec<f32>, ActorOut) {
+        let inner = self.device.clone().inner();
+        self.policy_pass_on(obs, comm, rng, &inner, self.acting_pair.as_ref())
+    }
+
+    /// [`Self::policy_pass`] with the inputs on `d` and the Bi-LSTM's layout `pair` (`None`:
+    /// laid out in the pass).
+    fn policy_pass_on(
+        &self,
+        obs: &[f32],
+        comm: &[u8],
+        rng: Option<&mut ChaCha8Rng>,
+        d: &Device,
+        pair: Option<&PairWeights>,
+    ) -> (Vec<f32>, ActorOut) {
         let (n, od) = (self.n, self.od);
-        // The acting copies hold no autodiff tensors; inputs on the training (autodiff)
-        // device would still record every op of the pass (the same numbers, ~2× the time).
-        let d = &self.device.clone().inner();
         let x = tensor2(&with_ids(obs, n, n, od), n, od + n, d);
         let c = Tensor::<3>::from_data(
             TensorData::new(comm.iter().map(|&v| v as f32).collect(), [1, n, n]),
@@ -289,14 +304,10 @@ impl Hccl {
         );
         let (preds, _) = self.policy_preds(&self.acting.predictor, obs, d);
         let noise = rng.map(|rng| ActorNoise::draw(rng, 1, n, self.cfg.hccl.cognition_dim, d));
-        let out = self.acting.actor.forward_with(
-            x,
-            c,
-            preds,
-            noise.as_ref(),
-            self.flags(),
-            self.acting_pair.as_ref(),
-        );
+        let out = self
+            .acting
+            .actor
+            .forward_with(x, c, preds, noise.as_ref(), self.flags(), pair);
         (to_vec(out.logits.clone()), out)
     }
 
@@ -405,26 +416,17 @@ impl Hccl {
         let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
         let rows = b * n;
         let d = self.device.clone();
-        // The passes that need no gradient (the predictor's for the policy inputs, the target
-        // actor's at t+1) run on autodiff-free copies and inputs: the same numbers without
-        // recording every op.
-        let inner = d.clone().inner();
         let acting_pred = self.nets.predictor.valid();
         // Predictions at t come from the predictor pass of this update (before its step).
-        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs, &inner).0);
-        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs, &inner);
-        let t3 = |v: &[f32], c: usize, d: &Device| {
-            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), d)
+        let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs, &d).0);
+        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs, &d);
+        let t3 = |v: &[f32], c: usize| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
         };
         let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
-        let x_next = tensor2(
-            &with_ids(&batch.next_obs, rows, n, od),
-            rows,
-            od + n,
-            &inner,
-        );
-        let comm = t3(&batch.comm, n, &d);
-        let comm_next = t3(&batch.next_comm, n, &inner);
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
+        let comm = t3(&batch.comm, n);
+        let comm_next = t3(&batch.next_comm, n);
         let noise = self.actor_noise(b);
         let ao = self.nets.actor.forward(
             x,
@@ -433,13 +435,10 @@ impl Hccl {
             Some(&noise),
             self.flags(),
         );
-        let next = self.target.actor.valid().forward(
-            x_next,
-            comm_next,
-            preds_next.detach(),
-            None,
-            self.flags(),
-        );
+        let next =
+            self.target
+                .actor
+                .forward(x_next, comm_next, preds_next.detach(), None, self.flags());
         let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
         let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
         self.group_sizes(&labels, b, m);
@@ -460,8 +459,8 @@ impl Hccl {
         };
         let ctx = Ctx {
             b,
-            obs: t3(&batch.obs, od, &d),
-            obs_next: t3(&batch.next_obs, od, &d),
+            obs: t3(&batch.obs, od),
+            obs_next: t3(&batch.next_obs, od),
             comm,
             state: tensor2(&batch.state, b, sd, &d),
             state_next: tensor2(&batch.next_state, b, sd, &d),
