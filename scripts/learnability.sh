@@ -61,6 +61,7 @@ variants=(
   "v3_hccl_rec1_cons1e3|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set hccl.lambda_scd=0.001 --set hccl.lambda_tcd=0.001 --set train_every=8 --set hccl.grad_terms_every=500"
   "v3_hccl_renorm|--scenario s2-simple-v3 --set hccl.renormalise_messages=true --set train_every=8"
   "v3_hccl_gamma95|--scenario s2-simple-v3 --set gamma=0.95 --set train_every=8"
+  "v3_hccl_curr500|--scenario s2-simple-v3 --set curriculum_episodes=500 --set train_every=8"
   "v3_idqn|--scenario s2-simple-v3"
   "v3_idqn_team|--scenario s2-simple-v3 --set team_reward=true"
   "v3_idqn_team05|--scenario s2-simple-v3 --set team_reward=0.5"
