@@ -118,8 +118,13 @@ has_hccl() { ls "$1"/hccl/*/summary.json >/dev/null 2>&1; }
 t3=(); has_hccl "$records/table3" && t3=(--paired-with "$hccl")
 report "$records/table3" "results/table3$sfx" "${t3[@]}"
 report "$records/v0" "results/table3_v0$sfx"
-report "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
-report "$records/s3-simple-$ver" "results/table3_s3$sfx"
+# The scenario tables pair VDN with HCCL by seed too, where HCCL has runs there.
+for s in s2-complex s3-simple; do
+  d=$records/$s-$ver out=results/table3_${s/-simple/}$sfx
+  out=${out/s2-complex/s2_complex}
+  p=(); has_hccl "$d" && p=(--paired-with "$hccl")
+  report "$d" "$out" "${p[@]}"
+done
 report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
 # HCCL's ablations beside the full method's Table 3 runs.
