@@ -115,16 +115,14 @@ mkdir -p results
 # The default version's tables are results/table3.* etc.; another version's carry its suffix.
 sfx=""; [ "$ver" = v3 ] || sfx="_$ver"
 has_hccl() { ls "$1"/hccl/*/summary.json >/dev/null 2>&1; }
-t3=(); has_hccl "$records/table3" && t3=(--paired-with "$hccl")
-report "$records/table3" "results/table3$sfx" "${t3[@]}"
+# Table 3 and the scenario tables pair every learner with HCCL by seed, where HCCL has runs.
+report_paired() {  # RECORDS_DIR OUT_PREFIX
+  if has_hccl "$1"; then report "$1" "$2" --paired-with "$hccl"; else report "$1" "$2"; fi
+}
+report_paired "$records/table3" "results/table3$sfx"
 report "$records/v0" "results/table3_v0$sfx"
-# The scenario tables pair VDN with HCCL by seed too, where HCCL has runs there.
-for s in s2-complex s3-simple; do
-  d=$records/$s-$ver out=results/table3_${s/-simple/}$sfx
-  out=${out/s2-complex/s2_complex}
-  p=(); has_hccl "$d" && p=(--paired-with "$hccl")
-  report "$d" "$out" "${p[@]}"
-done
+report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
+report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx"
 report "$records/regime" "results/regime$sfx"
 report "$records/long" "results/long_run$sfx"
 # HCCL's ablations beside the full method's Table 3 runs.
