@@ -246,6 +246,14 @@ pub struct RewardConfig {
     /// pinned, and backing off lets the walls' push free it (results/learnability.md, the
     /// corner deadlock).
     pub pin_penalty: f64,
+    /// Weight of a potential-based shaping that pays for moving targets off the walls (not
+    /// in the paper; 0 = off): every UAV receives `wall_shaping_weight·(shaping_gamma·Φ(s') −
+    /// Φ(s))`, Φ(s) = −Σ over active targets of how far past the walls' onset (80 % of the
+    /// half width, where the walls start pushing a target back) each coordinate is, 0 there
+    /// and 1 at the wall. A target that flees deterministically stays pinned at a wall while
+    /// a UAV presses it (results/learnability.md, "Obstacles or the escape strategy?"); this
+    /// pays the team at once for letting it off and charges it for pressing it on.
+    pub wall_shaping_weight: f64,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -276,6 +284,7 @@ impl Default for RewardConfig {
             round_ring_gap_deg: 240.0,
             round_wall_margin: 0.0,
             pin_penalty: 0.0,
+            wall_shaping_weight: 0.0,
         }
     }
 }
@@ -539,6 +548,7 @@ impl ScenarioConfig {
             ("reward.round_ring_radius", r.round_ring_radius),
             ("reward.round_wall_margin", r.round_wall_margin),
             ("reward.pin_penalty", r.pin_penalty),
+            ("reward.wall_shaping_weight", r.wall_shaping_weight),
         ] {
             non_negative(f, v)?;
         }

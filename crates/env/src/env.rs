@@ -27,7 +27,7 @@ use crate::physics::{
 use crate::reward::{boundary, enclosure_quality, Components};
 use crate::rng::{stream, uniform, NormalStream, Stream};
 use crate::roundup::is_rounded_up;
-use crate::targets::escape_force;
+use crate::targets::{escape_force, WALL_ONSET_FRAC};
 
 /// Number of discrete actions: no-op, −x, +x, −y, +y (spec A7).
 pub const N_ACTIONS: usize = 5;
@@ -98,6 +98,8 @@ pub struct RoundupEnv {
     ringed: Vec<bool>,
     /// Φ of the enclosure shaping at the current state (0 when shaping is off).
     potential: f64,
+    /// Φ_wall of the wall shaping at the current state (0 when it is off).
+    wall_potential: f64,
 }
 
 impl RoundupEnv {
@@ -152,6 +154,7 @@ impl RoundupEnv {
             round_ok: vec![true; n],
             ringed: vec![false; k],
             potential: 0.0,
+            wall_potential: 0.0,
             cfg,
         })
     }
@@ -178,8 +181,31 @@ impl RoundupEnv {
         self.refresh_neighbours();
         self.captured_mask.iter_mut().for_each(|c| *c = false);
         self.potential = self.enclosure_potential();
+        self.wall_potential = self.wall_potential();
         self.observe();
         Ok(())
+    }
+
+    /// Φ_wall(s) of the wall shaping: −Σ over targets active and not rounded up at this step
+    /// of how far past the walls' onset each of its coordinates is (0 at 80 % of the half
+    /// width, where the walls start pushing a target back, 1 at the wall); 0 when
+    /// `reward.wall_shaping_weight` is 0.
+    fn wall_potential(&self) -> f64 {
+        if self.cfg.reward.wall_shaping_weight == 0.0 {
+            return 0.0;
+        }
+        let l = self.cfg.world.half_width;
+        let onset = WALL_ONSET_FRAC * l;
+        let mut phi = 0.0;
+        for j in 0..self.k {
+            if self.active[j] && !self.captured_mask[j] {
+                let p = self.bodies.pos[self.n + j];
+                for x in p {
+                    phi -= ((x.abs() - onset) / (l - onset)).clamp(0.0, 1.0);
+                }
+            }
+        }
+        phi
     }
 
     /// Φ(s) of the enclosure shaping: −Σ over targets active and not rounded up at this
@@ -462,6 +488,16 @@ impl RoundupEnv {
         let shape = self.cfg.reward.enclose_weight
             * (self.cfg.reward.shaping_gamma * phi_next - self.potential);
         self.potential = phi_next;
+        // The wall shaping is added only when on, so that runs without it keep their bits.
+        let shape = if self.cfg.reward.wall_shaping_weight == 0.0 {
+            shape
+        } else {
+            let wall_next = self.wall_potential();
+            let wall = self.cfg.reward.wall_shaping_weight
+                * (self.cfg.reward.shaping_gamma * wall_next - self.wall_potential);
+            self.wall_potential = wall_next;
+            shape + wall
+        };
         let (n, k, m) = (self.n, self.k, self.m);
         let r = &self.cfg.reward;
         let round_r2 = self.cfg.roundup.radius * self.cfg.roundup.radius;
@@ -951,6 +987,7 @@ impl RoundupEnv {
         self.bodies.pos[n + k..].copy_from_slice(obstacle_pos);
         self.refresh_neighbours();
         self.potential = self.enclosure_potential();
+        self.wall_potential = self.wall_potential();
         self.observe();
         Ok(())
     }

@@ -25,8 +25,9 @@ pub struct Components {
     /// Eq. 40: bonus when all targets are rounded up (unweighted, the same for every UAV);
     /// with `success_on = each`, the bonus times the targets rounded up at this step.
     pub succ: f64,
-    /// Potential-based enclosure shaping `w_enc·(γ·Φ(s') − Φ(s))` (not in the paper; 0
-    /// unless `reward.enclose_weight > 0`, see [`enclosure_potential`]). Already weighted.
+    /// Potential-based shaping: the enclosure term `w_enc·(γ·Φ(s') − Φ(s))` (see
+    /// [`enclosure_potential`]) plus the wall term of `reward.wall_shaping_weight` (not in
+    /// the paper; 0 unless either weight is > 0). Already weighted.
     pub shape: f64,
     /// −`reward.pin_penalty` for each active target pinned at a wall (within
     /// `reward.round_wall_margin` of it) whose perception range this UAV is in: the UAVs

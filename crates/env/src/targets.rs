@@ -12,7 +12,7 @@ use crate::config::{RandomScope, ScenarioConfig, TargetStrategy};
 use crate::rng::normal;
 
 /// Where the walls start pushing a target back (spec §4.1.4: |p| > 1.6 of the 2.0 arena).
-const WALL_ONSET_FRAC: f64 = 0.8;
+pub(crate) const WALL_ONSET_FRAC: f64 = 0.8;
 
 /// The escape force of a target at `pos`, given (at least) the UAVs within its perception
 /// range, in index order, and the obstacle positions.

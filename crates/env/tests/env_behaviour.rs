@@ -633,3 +633,53 @@ fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
     let err = RoundupEnv::new(c).unwrap_err().to_string();
     assert!(err.contains("reward.pin_penalty"), "{err}");
 }
+
+/// The UAVs' shaping after one step in which target 0, at (−1, 1.8) below the top wall,
+/// is driven by `action` (0 still, 3 = −y away from the wall, 4 = +y into it).
+fn wall_shaping_after(weight: f64, action: u8) -> Vec<f64> {
+    let mut c = s2();
+    c.uav.noise_std = 0.0;
+    c.target.strategy = roundup_env::TargetStrategy::External;
+    c.reward.wall_shaping_weight = weight;
+    let mut env = RoundupEnv::new(c).unwrap();
+    env.reset(1).unwrap();
+    let uavs = [
+        [1.0, 1.0],
+        [1.2, 1.0],
+        [1.4, 1.0],
+        [1.0, -0.5],
+        [1.2, -0.5],
+        [1.4, -0.5],
+    ];
+    env.set_kinematics(
+        &uavs,
+        &[[0.0, 0.0]; 6],
+        &[[-1.0, 1.8], [0.0, 0.0]],
+        &[[0.0; 2]; 2],
+        &[[0.0, -1.0], [1.5, -1.5]],
+    )
+    .unwrap();
+    env.step_with_targets(&[0; 6], &[action, 0]).unwrap();
+    env.components().iter().map(|c| c.shape).collect()
+}
+
+#[test]
+fn wall_shaping_pays_for_a_target_leaving_the_wall_and_is_zero_when_off() {
+    for action in [0, 3, 4] {
+        assert!(wall_shaping_after(0.0, action).iter().all(|&s| s == 0.0));
+    }
+    let [still, away, into] = [0, 3, 4].map(|a| wall_shaping_after(2.0, a));
+    for s in [&still, &away, &into] {
+        assert!(
+            s.iter().all(|&x| x == s[0]),
+            "the same for every UAV: {s:?}"
+        );
+    }
+    // γΦ' − Φ: a target held 0.5 past the onset pays (1 − γ)·0.5·w; moving it off the wall
+    // pays more, pressing it on less.
+    assert!((still[0] - 0.1 * 0.5 * 2.0).abs() < 0.02, "{still:?}");
+    assert!(
+        away[0] > still[0] && still[0] > into[0],
+        "{away:?} {still:?} {into:?}"
+    );
+}
