@@ -74,6 +74,19 @@ pub struct EvalArgs {
     /// heuristic on the same episodes: does the reward prefer what the learner does?
     #[arg(long)]
     pub against_heuristic: bool,
+    /// Diagnostic (not the learner's own play): once an active target has been pinned within
+    /// `reward.round_wall_margin` (0.05 if 0) of a wall for this many steps, every UAV within
+    /// `--unpin-reach` of it backs straight off for `--unpin-steps` steps
+    /// (`roundup_env::unpin`): would a joint back-off free pinned targets? 0 = off.
+    #[arg(long, default_value_t = 0)]
+    pub unpin_after: usize,
+    /// Steps each back-off lasts (with `--unpin-after`).
+    #[arg(long, default_value_t = 10)]
+    pub unpin_steps: usize,
+    /// UAVs within this distance of a pinned target back off (with `--unpin-after`; the
+    /// targets' perception range is 0.5).
+    #[arg(long, default_value_t = 0.75)]
+    pub unpin_reach: f64,
     /// Finish with one JSON line: success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
@@ -234,13 +247,46 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             trained_on.obstacles
         );
     }
-    let ev = evaluate_repeat(
-        learner.as_ref(),
-        targets.as_deref(),
-        &scenario,
-        a.episodes,
-        run_cfg.action_repeat,
-    )?;
+    let mut unpin_overrides = None;
+    let ev = if a.unpin_after > 0 {
+        let margin = match scenario.reward.round_wall_margin {
+            m if m > 0.0 => m,
+            _ => 0.05,
+        };
+        let mut unpin = roundup_env::unpin::UnpinBackoff::new(
+            a.unpin_after,
+            a.unpin_steps,
+            margin,
+            a.unpin_reach,
+        )?;
+        let k = run_cfg.action_repeat.max(1);
+        let mut last = vec![0u8; scenario.uavs];
+        let ev = roundup_learn::eval::evaluate_policy(
+            &scenario,
+            a.episodes,
+            targets.as_deref(),
+            &mut |env, rng, out| {
+                if env.t() == 0 {
+                    unpin.reset(env);
+                }
+                if env.t() % k == 0 {
+                    learner.act(env.obs(), env.comm(), 0.0, rng, &mut last);
+                }
+                out.copy_from_slice(&last);
+                unpin.apply(env, out);
+            },
+        )?;
+        unpin_overrides = Some(unpin.overrides());
+        ev
+    } else {
+        evaluate_repeat(
+            learner.as_ref(),
+            targets.as_deref(),
+            &scenario,
+            a.episodes,
+            run_cfg.action_repeat,
+        )?
+    };
     println!("run           {}", a.run.display());
     println!("scenario      {}", scenario.id);
     println!("success_rate  {:.3}", ev.success_rate);
@@ -256,6 +302,15 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         "pinned        {:.3} of episodes end with an active target pressed against a wall",
         ev.pinned_at_end
     );
+    if let Some(n) = unpin_overrides {
+        println!(
+            "unpin         after {} pinned steps, {} steps back within {}: {n} UAV-steps overridden ({:.1} per episode)",
+            a.unpin_after,
+            a.unpin_steps,
+            a.unpin_reach,
+            n as f64 / a.episodes as f64
+        );
+    }
     let mut compare = serde_json::Value::Null;
     if a.against_heuristic {
         if targets.is_some() {
@@ -314,7 +369,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "unpin_overrides": unpin_overrides, "against_heuristic": compare})
         );
     }
     Ok(())

@@ -27,6 +27,7 @@ pub mod rng;
 pub mod roundup;
 pub mod scripted;
 pub mod targets;
+pub mod unpin;
 
 pub use batch::BatchEnv;
 pub use config::{ScenarioConfig, SuccessOn, TargetStrategy};

@@ -171,6 +171,23 @@ pub struct TrainConfig {
     pub guide_episodes: usize,
     /// Guided starts: the longest head start, at episode 0 (steps).
     pub guide_steps: usize,
+    /// Joint back-off exploration (not in the paper; 0 = off; results/learnability.md,
+    /// "Would backing off free them?"): over the first this many training episodes, an
+    /// episode is played with [`roundup_env::unpin::UnpinBackoff`] with probability
+    /// `1 − episode/unpin_episodes`: once an active target has been pinned at a wall
+    /// (within `reward.round_wall_margin`, 0.05 if that is 0) for `unpin_after` steps, every
+    /// UAV within `unpin_reach` of it backs straight off for `unpin_steps` steps, the joint
+    /// move that frees a target fleeing deterministically and that per-UAV noise almost
+    /// never makes. The played (overridden) actions go to the replay; evaluations are the
+    /// learner's alone.
+    pub unpin_episodes: usize,
+    /// Joint back-off: pinned steps before the UAVs back off.
+    pub unpin_after: usize,
+    /// Joint back-off: steps each back-off lasts.
+    pub unpin_steps: usize,
+    /// Joint back-off: UAVs within this distance of the pinned target back off (the
+    /// targets' perception range is 0.5).
+    pub unpin_reach: f64,
     /// Warm start (not in the paper; "" = off): the learner's weights (and its target
     /// networks') are loaded from this file before the first episode: the `model.safetensors`
     /// of a run of the same algorithm and sizes, or a behaviour-cloned policy written by
@@ -232,6 +249,10 @@ impl Default for TrainConfig {
             teacher_until: 0,
             guide_episodes: 0,
             guide_steps: 100,
+            unpin_episodes: 0,
+            unpin_after: 10,
+            unpin_steps: 10,
+            unpin_reach: 0.75,
             init_weights: String::new(),
             max_memory_mib: 0,
             curriculum_episodes: 1000,
@@ -630,6 +651,29 @@ impl TrainConfig {
                 "0 with learned targets (the guide plays against scripted targets)",
             ));
         }
+        if self.unpin_episodes > 0 {
+            if self.unpin_after == 0 {
+                return Err(bad(
+                    "unpin_after",
+                    self.unpin_after,
+                    "an integer >= 1 when unpin_episodes > 0",
+                ));
+            }
+            if self.unpin_steps == 0 {
+                return Err(bad(
+                    "unpin_steps",
+                    self.unpin_steps,
+                    "an integer >= 1 when unpin_episodes > 0",
+                ));
+            }
+            if !(self.unpin_reach > 0.0 && self.unpin_reach.is_finite()) {
+                return Err(bad(
+                    "unpin_reach",
+                    self.unpin_reach,
+                    "a number > 0 when unpin_episodes > 0",
+                ));
+            }
+        }
         if self.buffer_size < self.warmup {
             return Err(bad("buffer_size", self.buffer_size, "an integer >= warmup"));
         }
@@ -651,6 +695,14 @@ impl TrainConfig {
         }
         let cap = self.guide_steps as f64 * (1.0 - episode as f64 / self.guide_episodes as f64);
         (u * cap).floor() as usize
+    }
+
+    /// Whether training episode `episode` (0-based) is played with the joint back-off, for
+    /// a draw `u` in [0, 1): with probability `1 − episode/unpin_episodes`, never after.
+    pub fn is_unpin_episode(&self, episode: usize, u: f64) -> bool {
+        self.unpin_episodes > 0
+            && episode < self.unpin_episodes
+            && u < 1.0 - episode as f64 / self.unpin_episodes as f64
     }
 
     /// The targets' perception range at training episode `episode` (0-based) under the

@@ -347,6 +347,9 @@ fn checkpoint(
 /// Salt of the guided-start draws' seeds (`guide_episodes`), apart from every other stream.
 const GUIDE_SALT: u64 = 0x6775_6964_655f_7374;
 
+/// Salt of the joint back-off draws (`unpin_episodes`), apart from every other stream.
+const UNPIN_SALT: u64 = 0x756e_7069_6e5f_6261;
+
 #[allow(clippy::too_many_arguments)]
 fn run_loop(
     cfg: &TrainConfig,
@@ -369,6 +372,20 @@ fn run_loop(
     let steps_before = state.env_steps;
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
+    let mut unpin = if cfg.unpin_episodes > 0 {
+        let margin = match scenario.reward.round_wall_margin {
+            m if m > 0.0 => m,
+            _ => 0.05,
+        };
+        Some(roundup_env::unpin::UnpinBackoff::new(
+            cfg.unpin_after,
+            cfg.unpin_steps,
+            margin,
+            cfg.unpin_reach,
+        )?)
+    } else {
+        None
+    };
     let mut macro_rewards = vec![0f32; n];
     // With `team_reward` > 0, the rewards the learner sees: each UAV's blended with the mean.
     let mut shared = vec![0f32; n];
@@ -404,6 +421,20 @@ fn run_loop(
         if teaching || head_start > 0 {
             roundup_env::scripted::Team::reset(&mut teacher, &env);
         }
+        // Joint back-off: drawn from (seed, episode), so a resumed run draws the same.
+        let unpinning = unpin.as_mut().filter(|_| {
+            let u = stream(
+                mix_seed(cfg.seed ^ UNPIN_SALT, episode as u64),
+                Stream::Policy,
+            )
+            .random::<f64>();
+            cfg.is_unpin_episode(episode, u)
+        });
+        let overrides_before = unpinning.as_ref().map_or(0, |u| u.overrides());
+        let mut unpinning = unpinning.map(|u| {
+            u.reset(&env);
+            u
+        });
         let eps = cfg.epsilon(episode);
         let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
         let success = loop {
@@ -414,6 +445,9 @@ fn run_loop(
                 roundup_env::scripted::Team::act(&mut teacher, &env, &mut actions);
             } else {
                 learner.act(&obs, &comm, eps, &mut explore, &mut actions);
+            }
+            if let Some(u) = unpinning.as_deref_mut() {
+                u.apply(&env, &mut actions);
             }
             let out = match targets.as_mut() {
                 Some(t) => {
@@ -545,6 +579,10 @@ fn run_loop(
         }
         if cfg.guide_episodes > 0 {
             m.set("charts/guide_steps", head_start.min(env.t()) as f64);
+        }
+        if cfg.unpin_episodes > 0 {
+            let overridden = unpinning.as_ref().map_or(0, |u| u.overrides()) - overrides_before;
+            m.set("charts/unpin_overrides", overridden as f64);
         }
         m.set(
             "charts/targets_captured",

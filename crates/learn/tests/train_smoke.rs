@@ -376,3 +376,73 @@ fn team_reward_reaches_the_updates_of_an_individual_reward_learner() {
     assert_eq!(own_ret[..2], team_ret[..2]);
     let _ = std::fs::remove_dir_all(root);
 }
+
+#[test]
+fn unpin_exploration_thins_out_and_is_validated() {
+    let cfg = TrainConfig {
+        unpin_episodes: 10,
+        ..Default::default()
+    };
+    assert!(cfg.is_unpin_episode(0, 0.999));
+    assert!(cfg.is_unpin_episode(5, 0.4));
+    assert!(!cfg.is_unpin_episode(5, 0.6));
+    assert!(!cfg.is_unpin_episode(10, 0.0), "over after unpin_episodes");
+    assert!(
+        !TrainConfig::default().is_unpin_episode(0, 0.0),
+        "off by default"
+    );
+    for (field, bad) in [
+        (
+            "unpin_after",
+            TrainConfig {
+                unpin_after: 0,
+                ..cfg.clone()
+            },
+        ),
+        (
+            "unpin_reach",
+            TrainConfig {
+                unpin_reach: f64::NAN,
+                ..cfg.clone()
+            },
+        ),
+    ] {
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
+
+    // In a run the back-off overrides actions: with a wall margin of 1.9 every target counts
+    // as pinned, so it fires at every step from the first on.
+    let root = std::env::temp_dir().join(format!("roundup-unpin-{}", std::process::id()));
+    let scenario = roundup_scenario("s2-simple-v3")
+        .unwrap()
+        .with_overrides(&["reward.round_wall_margin=1.9".to_string()])
+        .unwrap();
+    let cfg = TrainConfig {
+        algo: Algo::Vdn,
+        episodes: 6,
+        warmup: 40,
+        batch_size: 16,
+        buffer_size: 5000,
+        eval_every: 6,
+        eval_episodes: 1,
+        final_eval_episodes: 1,
+        checkpoint_every: 0,
+        curriculum_episodes: 0,
+        unpin_episodes: 1000,
+        unpin_after: 1,
+        unpin_steps: 200,
+        unpin_reach: 10.0,
+        ..Default::default()
+    };
+    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap();
+    let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+    let overrides = series(&csv, "charts/unpin_overrides");
+    assert_eq!(overrides.len(), 6);
+    // The first episode is always an unpin episode (probability 1 at episode 0).
+    assert!(overrides[0] > 0.0, "{overrides:?}");
+    std::fs::remove_dir_all(&root).ok();
+}

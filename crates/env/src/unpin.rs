@@ -1,0 +1,203 @@
+//! A diagnostic override that frees targets pinned at a wall (results/learnability.md,
+//! "Would backing off free them?").
+//!
+//! A target of the `simple` escape flees deterministically from every UAV within its
+//! perception range, so a team that presses it into a wall keeps it there: no UAV can get
+//! behind it, and the roundup test (spec A3) needs the target inside the UAVs' hull. The
+//! target leaves the wall only when every UAV within its perception range backs off at once.
+//! [`UnpinBackoff`] makes that joint move on top of any team's actions: once an active target
+//! has been pinned for `after` steps, every UAV within `reach` of it moves straight away from
+//! it for `steps` steps. Played at evaluation time on a trained team, it measures whether the
+//! deadlock is one of exploration (the move frees the target and the team rounds it up) or of
+//! the task (the target is pinned again).
+
+use crate::env::{RoundupEnv, N_ACTIONS};
+use crate::error::{invalid, Result};
+use crate::physics::action_direction;
+
+/// Backs the UAVs off targets pinned at a wall; see the module docs.
+#[derive(Debug, Clone)]
+pub struct UnpinBackoff {
+    after: usize,
+    steps: usize,
+    margin: f64,
+    reach: f64,
+    pinned_for: Vec<usize>,
+    backing: Vec<usize>,
+    overrides: usize,
+}
+
+impl UnpinBackoff {
+    /// Backs off after `after` ≥ 1 pinned steps, for `steps` ≥ 1 steps. A target is pinned
+    /// within `margin` > 0 of a wall; UAVs within `reach` > 0 of it back off.
+    pub fn new(after: usize, steps: usize, margin: f64, reach: f64) -> Result<Self> {
+        if after == 0 {
+            return Err(invalid("unpin.after", after, ">= 1 steps"));
+        }
+        if steps == 0 {
+            return Err(invalid("unpin.steps", steps, ">= 1 steps"));
+        }
+        if !(margin > 0.0 && margin.is_finite()) {
+            return Err(invalid("unpin.margin", margin, "> 0 (finite)"));
+        }
+        if !(reach > 0.0 && reach.is_finite()) {
+            return Err(invalid("unpin.reach", reach, "> 0 (finite)"));
+        }
+        Ok(Self {
+            after,
+            steps,
+            margin,
+            reach,
+            pinned_for: Vec::new(),
+            backing: Vec::new(),
+            overrides: 0,
+        })
+    }
+
+    /// Forgets the episode; call after every `reset`.
+    pub fn reset(&mut self, env: &RoundupEnv) {
+        self.pinned_for = vec![0; env.n_targets()];
+        self.backing = vec![0; env.n_targets()];
+    }
+
+    /// UAV-steps overridden since construction.
+    pub fn overrides(&self) -> usize {
+        self.overrides
+    }
+
+    /// Replaces the actions of the UAVs that must back off; the others are left as they are.
+    pub fn apply(&mut self, env: &RoundupEnv, actions: &mut [u8]) {
+        if self.pinned_for.len() != env.n_targets() {
+            self.reset(env);
+        }
+        let wall = env.config().world.half_width;
+        let uavs = env.uav_pos();
+        let mut overridden = vec![false; uavs.len()];
+        for (j, (q, &active)) in env.target_pos().iter().zip(env.active()).enumerate() {
+            if !active {
+                self.pinned_for[j] = 0;
+                self.backing[j] = 0;
+                continue;
+            }
+            let pinned = wall - q[0].abs() < self.margin || wall - q[1].abs() < self.margin;
+            self.pinned_for[j] = if pinned { self.pinned_for[j] + 1 } else { 0 };
+            if self.backing[j] == 0 && self.pinned_for[j] >= self.after {
+                self.backing[j] = self.steps;
+            }
+            if self.backing[j] == 0 {
+                continue;
+            }
+            self.backing[j] -= 1;
+            if self.backing[j] == 0 {
+                self.pinned_for[j] = 0;
+            }
+            for (i, p) in uavs.iter().enumerate() {
+                let away = [p[0] - q[0], p[1] - q[1]];
+                let d = away[0].hypot(away[1]);
+                if d >= self.reach || overridden[i] {
+                    continue;
+                }
+                // A UAV on top of the target backs off toward the arena's centre.
+                let away = if d > 1e-9 { away } else { [-q[0], -q[1]] };
+                actions[i] = (1..N_ACTIONS as u8)
+                    .max_by(|&a, &b| {
+                        let (da, db) = (action_direction(a), action_direction(b));
+                        (da[0] * away[0] + da[1] * away[1])
+                            .total_cmp(&(db[0] * away[0] + db[1] * away[1]))
+                    })
+                    .unwrap_or(0);
+                overridden[i] = true;
+                self.overrides += 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::registry::roundup_scenario;
+
+    fn env_with(target: [f64; 2], uav: [f64; 2]) -> RoundupEnv {
+        let cfg = roundup_scenario("s2-simple-v3").unwrap();
+        let mut env = RoundupEnv::new(cfg).unwrap();
+        env.reset(7).unwrap();
+        let n = env.n_uavs();
+        let k = env.n_targets();
+        let mut uavs = vec![[0.0, -1.5]; n];
+        for (i, u) in uavs.iter_mut().enumerate() {
+            u[0] = -1.5 + 0.4 * i as f64;
+        }
+        uavs[0] = uav;
+        let mut targets = vec![[-1.0, 1.0]; k];
+        targets[0] = target;
+        let obstacles = env.obstacle_pos().to_vec();
+        env.set_kinematics(
+            &uavs,
+            &vec![[0.0; 2]; n],
+            &targets,
+            &vec![[0.0; 2]; k],
+            &obstacles,
+        )
+        .unwrap();
+        env
+    }
+
+    #[test]
+    fn pinned_target_makes_the_near_uav_back_off_after_the_delay() {
+        // Target at the right wall, UAV 0 just left of it: backing off means −x (action 1).
+        let env = env_with([2.0, 0.0], [1.7, 0.0]);
+        let mut unpin = UnpinBackoff::new(3, 5, 0.05, 0.75).unwrap();
+        unpin.reset(&env);
+        let n = env.n_uavs();
+        for step in 0..3 {
+            let mut actions = vec![2u8; n];
+            unpin.apply(&env, &mut actions);
+            let expect = if step < 2 { 2 } else { 1 };
+            assert_eq!(actions[0], expect, "step {step}");
+            // UAVs far from the target keep their actions.
+            assert!(actions[1..].iter().all(|&a| a == 2));
+        }
+        assert_eq!(unpin.overrides(), 1);
+    }
+
+    #[test]
+    fn target_off_the_wall_overrides_nothing() {
+        let env = env_with([0.5, 0.0], [0.2, 0.0]);
+        let mut unpin = UnpinBackoff::new(1, 5, 0.05, 0.75).unwrap();
+        unpin.reset(&env);
+        let mut actions = vec![4u8; env.n_uavs()];
+        for _ in 0..10 {
+            unpin.apply(&env, &mut actions);
+        }
+        assert!(actions.iter().all(|&a| a == 4));
+        assert_eq!(unpin.overrides(), 0);
+    }
+
+    #[test]
+    fn backing_off_lasts_its_steps_then_waits_again() {
+        let env = env_with([0.0, -2.0], [0.0, -1.8]);
+        let mut unpin = UnpinBackoff::new(2, 3, 0.05, 0.75).unwrap();
+        unpin.reset(&env);
+        let n = env.n_uavs();
+        let mut backed = Vec::new();
+        for _ in 0..10 {
+            let mut actions = vec![0u8; n];
+            unpin.apply(&env, &mut actions);
+            backed.push(actions[0] == 4); // away from the bottom wall is +y
+        }
+        // Waits 1 step, backs off 3 (steps 2–4), waits again 1, backs off 3 (steps 6–8), ...
+        assert_eq!(
+            backed,
+            [false, true, true, true, false, true, true, true, false, true]
+        );
+    }
+
+    #[test]
+    fn bad_parameters_name_the_field() {
+        let e = UnpinBackoff::new(0, 5, 0.05, 0.75).unwrap_err().to_string();
+        assert!(e.contains("unpin.after"), "{e}");
+        let e = UnpinBackoff::new(1, 5, 0.0, 0.75).unwrap_err().to_string();
+        assert!(e.contains("unpin.margin"), "{e}");
+    }
+}
