@@ -249,14 +249,10 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     }
     let mut unpin_overrides = None;
     let ev = if a.unpin_after > 0 {
-        let margin = match scenario.reward.round_wall_margin {
-            m if m > 0.0 => m,
-            _ => 0.05,
-        };
-        let mut unpin = roundup_env::unpin::UnpinBackoff::new(
+        let mut unpin = roundup_env::unpin::UnpinBackoff::for_scenario(
+            &scenario,
             a.unpin_after,
             a.unpin_steps,
-            margin,
             a.unpin_reach,
         )?;
         let k = run_cfg.action_repeat.max(1);

@@ -54,6 +54,21 @@ impl UnpinBackoff {
         })
     }
 
+    /// [`UnpinBackoff::new`] with the margin of `scenario`'s pinned test: its
+    /// `reward.round_wall_margin`, or 0.05 where that is 0 (off).
+    pub fn for_scenario(
+        scenario: &crate::ScenarioConfig,
+        after: usize,
+        steps: usize,
+        reach: f64,
+    ) -> Result<Self> {
+        let margin = match scenario.reward.round_wall_margin {
+            m if m > 0.0 => m,
+            _ => 0.05,
+        };
+        Self::new(after, steps, margin, reach)
+    }
+
     /// Forgets the episode; call after every `reset`.
     pub fn reset(&mut self, env: &RoundupEnv) {
         self.pinned_for = vec![0; env.n_targets()];
@@ -191,6 +206,23 @@ mod tests {
             backed,
             [false, true, true, true, false, true, true, true, false, true]
         );
+    }
+
+    #[test]
+    fn the_scenario_margin_says_which_targets_are_pinned() {
+        // 0.2 off the right wall: pinned under a margin of 0.3, not under the default 0.05.
+        let env = env_with([1.8, 0.0], [1.5, 0.0]);
+        let wide = env
+            .config()
+            .with_overrides(&["reward.round_wall_margin=0.3".to_string()])
+            .unwrap();
+        for (scenario, expect) in [(wide, 1u8), (env.config().clone(), 2u8)] {
+            let mut unpin = UnpinBackoff::for_scenario(&scenario, 1, 5, 0.75).unwrap();
+            unpin.reset(&env);
+            let mut actions = vec![2u8; env.n_uavs()];
+            unpin.apply(&env, &mut actions);
+            assert_eq!(actions[0], expect);
+        }
     }
 
     #[test]

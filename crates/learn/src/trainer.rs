@@ -373,14 +373,10 @@ fn run_loop(
     let full_perception = scenario.target.perception_range;
     let mut teacher = roundup_env::scripted::HeuristicTeam::new();
     let mut unpin = if cfg.unpin_episodes > 0 {
-        let margin = match scenario.reward.round_wall_margin {
-            m if m > 0.0 => m,
-            _ => 0.05,
-        };
-        Some(roundup_env::unpin::UnpinBackoff::new(
+        Some(roundup_env::unpin::UnpinBackoff::for_scenario(
+            scenario,
             cfg.unpin_after,
             cfg.unpin_steps,
-            margin,
             cfg.unpin_reach,
         )?)
     } else {
