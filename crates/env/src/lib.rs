@@ -7,7 +7,8 @@
 //!
 //! * [`RoundupEnv`]: one environment; [`BatchEnv`]: B environments stepped together.
 //! * [`ScenarioConfig`]: every constant, loadable from TOML; [`registry`]: versioned ids.
-//! * [`scripted`]: the `random` and `heuristic` UAV teams.
+//! * [`scripted`]: the `random` and `heuristic` UAV teams; [`unpin`]: a joint back-off
+//!   from targets pinned at a wall, played over any team's actions.
 //! * [`mpe_tag`]: MPE `simple_tag`, reproducing `mpe2` 1.1.1 exactly (parity-tested).
 //!
 //! This crate has no neural-network dependency, so its tests build in seconds.
