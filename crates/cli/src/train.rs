@@ -5,7 +5,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate_repeat, load_trained, resume, train, Progress, RunSummary};
+use roundup_learn::trainer::{load_trained, resume, train, Progress, RunSummary};
 use roundup_learn::{Algo, TrainConfig};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -247,42 +247,37 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             trained_on.obstacles
         );
     }
-    let mut unpin_overrides = None;
-    let ev = if a.unpin_after > 0 {
-        let mut unpin = roundup_env::unpin::UnpinBackoff::for_scenario(
-            &scenario,
-            a.unpin_after,
-            a.unpin_steps,
-            a.unpin_reach,
-        )?;
-        let k = run_cfg.action_repeat.max(1);
-        let mut last = vec![0u8; scenario.uavs];
-        let ev = roundup_learn::eval::evaluate_policy(
-            &scenario,
-            a.episodes,
-            targets.as_deref(),
-            &mut |env, rng, out| {
+    // The diagnostic back-off (`--unpin-after`) plays over the learner's held decision.
+    let mut unpin = (a.unpin_after > 0)
+        .then(|| {
+            roundup_env::unpin::UnpinBackoff::for_scenario(
+                &scenario,
+                a.unpin_after,
+                a.unpin_steps,
+                a.unpin_reach,
+            )
+        })
+        .transpose()?;
+    let k = run_cfg.action_repeat.max(1);
+    let mut decision = vec![0u8; scenario.uavs];
+    let ev = roundup_learn::eval::evaluate_policy(
+        &scenario,
+        a.episodes,
+        targets.as_deref(),
+        &mut |env, rng, out| {
+            if env.t() % k == 0 {
+                learner.act(env.obs(), env.comm(), 0.0, rng, &mut decision);
+            }
+            out.copy_from_slice(&decision);
+            if let Some(u) = unpin.as_mut() {
                 if env.t() == 0 {
-                    unpin.reset(env);
+                    u.reset(env);
                 }
-                if env.t() % k == 0 {
-                    learner.act(env.obs(), env.comm(), 0.0, rng, &mut last);
-                }
-                out.copy_from_slice(&last);
-                unpin.apply(env, out);
-            },
-        )?;
-        unpin_overrides = Some(unpin.overrides());
-        ev
-    } else {
-        evaluate_repeat(
-            learner.as_ref(),
-            targets.as_deref(),
-            &scenario,
-            a.episodes,
-            run_cfg.action_repeat,
-        )?
-    };
+                u.apply(env, out);
+            }
+        },
+    )?;
+    let unpin_overrides = unpin.as_ref().map(|u| u.overrides());
     println!("run           {}", a.run.display());
     println!("scenario      {}", scenario.id);
     println!("success_rate  {:.3}", ev.success_rate);

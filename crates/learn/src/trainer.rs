@@ -418,7 +418,7 @@ fn run_loop(
             roundup_env::scripted::Team::reset(&mut teacher, &env);
         }
         // Joint back-off: drawn from (seed, episode), so a resumed run draws the same.
-        let unpinning = unpin.as_mut().filter(|_| {
+        let mut unpinning = unpin.as_mut().filter(|_| {
             let u = stream(
                 mix_seed(cfg.seed ^ UNPIN_SALT, episode as u64),
                 Stream::Policy,
@@ -426,11 +426,10 @@ fn run_loop(
             .random::<f64>();
             cfg.is_unpin_episode(episode, u)
         });
-        let overrides_before = unpinning.as_ref().map_or(0, |u| u.overrides());
-        let mut unpinning = unpinning.map(|u| {
+        let overrides_before = unpinning.as_deref().map_or(0, |u| u.overrides());
+        if let Some(u) = unpinning.as_deref_mut() {
             u.reset(&env);
-            u
-        });
+        }
         let eps = cfg.epsilon(episode);
         let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
         let success = loop {
