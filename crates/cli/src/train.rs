@@ -247,6 +247,17 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             trained_on.obstacles
         );
     }
+    let calls = |s: &roundup_env::ScenarioConfig| s.uav.backoff_call_steps > 0;
+    if calls(&scenario) != calls(&trained_on) {
+        bail!(
+            "the run was trained with uav.backoff_call_steps = {} ({} actions per UAV) but the evaluation scenario {} has {}: evaluate with a call action exactly where the policy has one (e.g. --scenario-set uav.backoff_call_steps={})",
+            trained_on.uav.backoff_call_steps,
+            roundup_env::N_ACTIONS + calls(&trained_on) as usize,
+            scenario.id,
+            scenario.uav.backoff_call_steps,
+            trained_on.uav.backoff_call_steps
+        );
+    }
     // The diagnostic back-off (`--unpin-after`) plays over the learner's held decision.
     let mut unpin = (a.unpin_after > 0)
         .then(|| {
@@ -293,6 +304,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         "pinned        {:.3} of episodes end with an active target pressed against a wall",
         ev.pinned_at_end
     );
+    if calls(&scenario) {
+        println!(
+            "backoff calls {:.1} UAV-steps per episode moved by called back-offs",
+            ev.backoff_moves
+        );
+    }
     if let Some(n) = unpin_overrides {
         println!(
             "unpin         after {} pinned steps, {} steps back within {}: {n} UAV-steps overridden ({:.1} per episode)",
@@ -360,7 +377,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "unpin_overrides": unpin_overrides, "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "against_heuristic": compare})
         );
     }
     Ok(())

@@ -88,6 +88,17 @@ pub struct UavConfig {
     pub detection_range: f64,
     /// R_comm: a UAV sees and talks to other UAVs within this range (1.5).
     pub comm_range: f64,
+    /// Steps of a joint back-off a UAV may call with a sixth action
+    /// ([`crate::env::CALL_BACKOFF`]): when it calls and an active target within
+    /// `backoff_call_reach` of it is pinned at a wall, every UAV within that reach of the
+    /// target moves straight away from it for this many steps (module `unpin`; not in the
+    /// paper; results/learnability.md, "A back-off the policy calls"). 0 = off: the five
+    /// actions of spec A7.
+    pub backoff_call_steps: usize,
+    /// Reach of a called back-off (0.75: outside the targets' perception range of 0.5 with
+    /// a margin); at most `comm_range / 2`, so every UAV it moves is within R_comm of the
+    /// caller, who is within the reach of the same target.
+    pub backoff_call_reach: f64,
 }
 
 impl Default for UavConfig {
@@ -99,6 +110,8 @@ impl Default for UavConfig {
             noise_std: 0.3,
             detection_range: 1.5,
             comm_range: 1.5,
+            backoff_call_steps: 0,
+            backoff_call_reach: 0.75,
         }
     }
 }
@@ -500,6 +513,19 @@ impl ScenarioConfig {
         non_negative("uav.noise_std", u.noise_std)?;
         positive("uav.detection_range", u.detection_range)?;
         positive("uav.comm_range", u.comm_range)?;
+        if u.backoff_call_steps > 0 {
+            positive("uav.backoff_call_reach", u.backoff_call_reach)?;
+            if u.backoff_call_reach > u.comm_range / 2.0 {
+                return Err(invalid(
+                    "uav.backoff_call_reach",
+                    u.backoff_call_reach,
+                    &format!(
+                        "a number in (0, uav.comm_range / 2 = {}] (every UAV a call moves must hear it)",
+                        u.comm_range / 2.0
+                    ),
+                ));
+            }
+        }
         let t = &self.target;
         positive("target.radius", t.radius)?;
         positive("target.safe_distance", t.safe_distance)?;

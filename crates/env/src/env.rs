@@ -29,8 +29,13 @@ use crate::rng::{stream, uniform, NormalStream, Stream};
 use crate::roundup::is_rounded_up;
 use crate::targets::{escape_force, WALL_ONSET_FRAC};
 
-/// Number of discrete actions: no-op, −x, +x, −y, +y (spec A7).
+/// Number of discrete move actions: no-op, −x, +x, −y, +y (spec A7).
 pub const N_ACTIONS: usize = 5;
+
+/// The sixth action of scenarios with `uav.backoff_call_steps > 0`: call a joint back-off
+/// from a pinned target within reach (see [`RoundupEnv::n_actions`], module `unpin`). The
+/// caller does not move on the step it calls, unless the call starts a back-off.
+pub const CALL_BACKOFF: u8 = N_ACTIONS as u8;
 
 /// Maximum rejection-sampling tries per entity at reset.
 const PLACEMENT_TRIES: usize = 10_000;
@@ -100,6 +105,14 @@ pub struct RoundupEnv {
     potential: f64,
     /// Φ_wall of the wall shaping at the current state (0 when it is off).
     wall_potential: f64,
+    /// Steps left of each target's called back-off (`uav.backoff_call_steps`).
+    backoff_left: Vec<usize>,
+    /// The move each UAV made at the last step (a call resolved, a back-off applied).
+    moves: Vec<u8>,
+    /// Each UAV's action of the last step as a learner should credit it.
+    taken: Vec<u8>,
+    /// UAV-steps moved by called back-offs in this episode.
+    backoff_moves: usize,
 }
 
 impl RoundupEnv {
@@ -155,6 +168,10 @@ impl RoundupEnv {
             ringed: vec![false; k],
             potential: 0.0,
             wall_potential: 0.0,
+            backoff_left: vec![0; k],
+            moves: vec![0; n],
+            taken: vec![0; n],
+            backoff_moves: 0,
             cfg,
         })
     }
@@ -168,6 +185,10 @@ impl RoundupEnv {
         self.place(&mut rng)?;
         self.t = 0;
         self.finished = false;
+        self.backoff_left.iter_mut().for_each(|b| *b = 0);
+        self.moves.iter_mut().for_each(|a| *a = 0);
+        self.taken.iter_mut().for_each(|a| *a = 0);
+        self.backoff_moves = 0;
         self.active.iter_mut().for_each(|a| *a = true);
         self.captured_at.iter_mut().for_each(|c| *c = None);
         for j in 0..self.k {
@@ -305,7 +326,8 @@ impl RoundupEnv {
         Ok(())
     }
 
-    /// Advances one step with the scripted target strategy. `uav_actions[i]` ∈ 0..5.
+    /// Advances one step with the scripted target strategy. `uav_actions[i]` ∈
+    /// 0..[`Self::n_actions`].
     pub fn step(&mut self, uav_actions: &[u8]) -> Result<StepOutcome> {
         if self.cfg.target.strategy == TargetStrategy::External {
             return Err(EnvError::InvalidAction {
@@ -324,7 +346,7 @@ impl RoundupEnv {
         uav_actions: &[u8],
         target_actions: &[u8],
     ) -> Result<StepOutcome> {
-        check_actions("target", target_actions, self.k)?;
+        check_actions("target", target_actions, self.k, N_ACTIONS)?;
         self.step_inner(uav_actions, Some(target_actions))
     }
 
@@ -336,8 +358,9 @@ impl RoundupEnv {
         if self.finished {
             return Err(EnvError::EpisodeOver);
         }
-        check_actions("uav", uav_actions, self.n)?;
-        self.apply_actions(uav_actions, target_actions);
+        check_actions("uav", uav_actions, self.n, self.n_actions())?;
+        self.resolve_calls(uav_actions);
+        self.apply_actions(target_actions);
         add_contact_forces(
             &mut self.bodies,
             &mut self.contact_sweep,
@@ -373,12 +396,70 @@ impl RoundupEnv {
         })
     }
 
+    /// Phase 0: the moves of this step (`moves`) and what each UAV is credited with
+    /// (`taken`). Without `uav.backoff_call_steps` both are the actions. With it, a
+    /// [`CALL_BACKOFF`] starts a back-off of every active target within
+    /// `uav.backoff_call_reach` of the caller that is pinned at a wall and not backed off
+    /// already; while a target's back-off lasts, every UAV within the reach of it moves straight
+    /// away from it (module `unpin`), and is credited with that move unless it called at this
+    /// step. A call that starts nothing is a no-op.
+    fn resolve_calls(&mut self, uav_actions: &[u8]) {
+        self.taken.copy_from_slice(uav_actions);
+        self.moves.copy_from_slice(uav_actions);
+        let steps = self.cfg.uav.backoff_call_steps;
+        if steps == 0 {
+            return;
+        }
+        let (n, reach) = (self.n, self.cfg.uav.backoff_call_reach);
+        let (wall, margin) = (
+            self.cfg.world.half_width,
+            crate::unpin::pin_margin(&self.cfg),
+        );
+        let (uavs, rest) = self.bodies.pos.split_at(n);
+        let targets = &rest[..self.k];
+        let within = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < reach;
+        for (j, q) in targets.iter().enumerate() {
+            if !self.active[j] {
+                self.backoff_left[j] = 0;
+                continue;
+            }
+            if self.backoff_left[j] == 0
+                && crate::unpin::is_pinned(*q, wall, margin)
+                && uavs
+                    .iter()
+                    .zip(uav_actions)
+                    .any(|(p, &a)| a == CALL_BACKOFF && within(*p, *q))
+            {
+                self.backoff_left[j] = steps;
+            }
+        }
+        for m in self.moves.iter_mut().filter(|m| **m == CALL_BACKOFF) {
+            *m = 0;
+        }
+        let mut moved = 0;
+        for (i, p) in uavs.iter().enumerate() {
+            // The first backed-off target within reach (by index) sets the direction.
+            let from = (0..self.k).find(|&j| self.backoff_left[j] > 0 && within(*p, targets[j]));
+            if let Some(j) = from {
+                self.moves[i] = crate::unpin::away_action(*p, targets[j]);
+                if uav_actions[i] != CALL_BACKOFF {
+                    self.taken[i] = self.moves[i];
+                }
+                moved += 1;
+            }
+        }
+        self.backoff_moves += moved;
+        for b in self.backoff_left.iter_mut() {
+            *b = b.saturating_sub(1);
+        }
+    }
+
     /// Phase 1: action forces (with the noise ε of eq. 35 on UAVs) and target escape forces.
-    fn apply_actions(&mut self, uav_actions: &[u8], target_actions: Option<&[u8]>) {
+    fn apply_actions(&mut self, target_actions: Option<&[u8]>) {
         let (n, k, m) = (self.n, self.k, self.m);
         let accel_u = self.cfg.uav.accel;
         let noise = self.cfg.uav.noise_std;
-        for (i, &a) in uav_actions.iter().enumerate() {
+        for (i, &a) in self.moves.iter().enumerate() {
             let d = action_direction(a);
             let mut f = [accel_u * d[0], accel_u * d[1]];
             if noise > 0.0 {
@@ -874,6 +955,21 @@ impl RoundupEnv {
     pub fn components(&self) -> &[Components] {
         &self.components
     }
+    /// Number of UAV actions: [`N_ACTIONS`] moves, and [`CALL_BACKOFF`] where
+    /// `uav.backoff_call_steps > 0`.
+    pub fn n_actions(&self) -> usize {
+        N_ACTIONS + (self.cfg.uav.backoff_call_steps > 0) as usize
+    }
+    /// Each UAV's action of the last step as a learner should store it: the action it chose,
+    /// except that a UAV moved by a called back-off is credited with the move it made (unless
+    /// it called at that step). The actions themselves where no back-off is called.
+    pub fn taken_actions(&self) -> &[u8] {
+        &self.taken
+    }
+    /// UAV-steps moved by called back-offs in this episode.
+    pub fn backoff_moves(&self) -> usize {
+        self.backoff_moves
+    }
     /// Communication adjacency, row-major `[N, N]`, 1 if within R_comm (diagonal 0).
     pub fn comm(&self) -> &[u8] {
         &self.comm
@@ -1000,7 +1096,7 @@ impl RoundupEnv {
     }
 }
 
-fn check_actions(who: &'static str, actions: &[u8], want: usize) -> Result<()> {
+fn check_actions(who: &'static str, actions: &[u8], want: usize, allowed: usize) -> Result<()> {
     if actions.len() != want {
         return Err(EnvError::InvalidAction {
             who,
@@ -1010,11 +1106,11 @@ fn check_actions(who: &'static str, actions: &[u8], want: usize) -> Result<()> {
     if let Some((i, a)) = actions
         .iter()
         .enumerate()
-        .find(|(_, a)| **a as usize >= N_ACTIONS)
+        .find(|(_, a)| **a as usize >= allowed)
     {
         return Err(EnvError::InvalidAction {
             who,
-            detail: format!("action[{i}] = {a}, allowed 0..{N_ACTIONS}"),
+            detail: format!("action[{i}] = {a}, allowed 0..{allowed}"),
         });
     }
     Ok(())

@@ -15,6 +15,37 @@ use crate::env::{RoundupEnv, N_ACTIONS};
 use crate::error::{invalid, Result};
 use crate::physics::action_direction;
 
+/// The margin of the pinned test of `scenario`: its `reward.round_wall_margin`, or 0.05 where
+/// that is 0 (off).
+pub fn pin_margin(scenario: &crate::ScenarioConfig) -> f64 {
+    match scenario.reward.round_wall_margin {
+        m if m > 0.0 => m,
+        _ => 0.05,
+    }
+}
+
+/// Whether a target at `q` is pinned: within `margin` of a wall of half width `wall`.
+pub fn is_pinned(q: [f64; 2], wall: f64, margin: f64) -> bool {
+    wall - q[0].abs() < margin || wall - q[1].abs() < margin
+}
+
+/// The move action of a UAV at `p` that goes most straight away from a target at `q`; a UAV
+/// on top of the target backs off toward the arena's centre.
+pub fn away_action(p: [f64; 2], q: [f64; 2]) -> u8 {
+    let away = [p[0] - q[0], p[1] - q[1]];
+    let away = if away[0].hypot(away[1]) > 1e-9 {
+        away
+    } else {
+        [-q[0], -q[1]]
+    };
+    (1..N_ACTIONS as u8)
+        .max_by(|&a, &b| {
+            let (da, db) = (action_direction(a), action_direction(b));
+            (da[0] * away[0] + da[1] * away[1]).total_cmp(&(db[0] * away[0] + db[1] * away[1]))
+        })
+        .unwrap_or(0)
+}
+
 /// Backs the UAVs off targets pinned at a wall; see the module docs.
 #[derive(Debug, Clone)]
 pub struct UnpinBackoff {
@@ -62,11 +93,7 @@ impl UnpinBackoff {
         steps: usize,
         reach: f64,
     ) -> Result<Self> {
-        let margin = match scenario.reward.round_wall_margin {
-            m if m > 0.0 => m,
-            _ => 0.05,
-        };
-        Self::new(after, steps, margin, reach)
+        Self::new(after, steps, pin_margin(scenario), reach)
     }
 
     /// Forgets the episode; call after every `reset`.
@@ -94,7 +121,7 @@ impl UnpinBackoff {
                 self.backing[j] = 0;
                 continue;
             }
-            let pinned = wall - q[0].abs() < self.margin || wall - q[1].abs() < self.margin;
+            let pinned = is_pinned(*q, wall, self.margin);
             self.pinned_for[j] = if pinned { self.pinned_for[j] + 1 } else { 0 };
             if self.backing[j] == 0 && self.pinned_for[j] >= self.after {
                 self.backing[j] = self.steps;
@@ -107,20 +134,11 @@ impl UnpinBackoff {
                 self.pinned_for[j] = 0;
             }
             for (i, p) in uavs.iter().enumerate() {
-                let away = [p[0] - q[0], p[1] - q[1]];
-                let d = away[0].hypot(away[1]);
+                let d = (p[0] - q[0]).hypot(p[1] - q[1]);
                 if d >= self.reach || overridden[i] {
                     continue;
                 }
-                // A UAV on top of the target backs off toward the arena's centre.
-                let away = if d > 1e-9 { away } else { [-q[0], -q[1]] };
-                actions[i] = (1..N_ACTIONS as u8)
-                    .max_by(|&a, &b| {
-                        let (da, db) = (action_direction(a), action_direction(b));
-                        (da[0] * away[0] + da[1] * away[1])
-                            .total_cmp(&(db[0] * away[0] + db[1] * away[1]))
-                    })
-                    .unwrap_or(0);
+                actions[i] = away_action(*p, *q);
                 overridden[i] = true;
                 self.overrides += 1;
             }
@@ -134,7 +152,10 @@ mod tests {
     use crate::registry::roundup_scenario;
 
     fn env_with(target: [f64; 2], uav: [f64; 2]) -> RoundupEnv {
-        let cfg = roundup_scenario("s2-simple-v3").unwrap();
+        env_of(roundup_scenario("s2-simple-v3").unwrap(), target, uav)
+    }
+
+    fn env_of(cfg: crate::ScenarioConfig, target: [f64; 2], uav: [f64; 2]) -> RoundupEnv {
         let mut env = RoundupEnv::new(cfg).unwrap();
         env.reset(7).unwrap();
         let n = env.n_uavs();
@@ -231,5 +252,72 @@ mod tests {
         assert!(e.contains("unpin.after"), "{e}");
         let e = UnpinBackoff::new(1, 5, 0.0, 0.75).unwrap_err().to_string();
         assert!(e.contains("unpin.margin"), "{e}");
+    }
+    fn calling_env(target: [f64; 2], uav: [f64; 2], steps: usize) -> RoundupEnv {
+        let cfg = roundup_scenario("s2-simple-v3")
+            .unwrap()
+            .with_overrides(&[format!("uav.backoff_call_steps={steps}")])
+            .unwrap();
+        env_of(cfg, target, uav)
+    }
+
+    #[test]
+    fn a_call_at_a_pinned_target_backs_off_every_uav_within_reach_for_its_steps() {
+        // Target at the right wall, UAV 0 just left of it: backing off is −x (action 1).
+        let mut env = calling_env([2.0, 0.0], [1.7, 0.0], 3);
+        let n = env.n_uavs();
+        assert_eq!(env.n_actions(), N_ACTIONS + 1);
+        let mut actions = vec![2u8; n];
+        actions[0] = crate::env::CALL_BACKOFF;
+        let mut backed = Vec::new();
+        for _ in 0..5 {
+            env.step(&actions).unwrap();
+            backed.push(env.taken_actions()[0]);
+            actions[0] = 2; // pushes toward the wall unless moved
+        }
+        // The call is credited as a call, the two held steps with the move they made.
+        assert_eq!(backed, [crate::env::CALL_BACKOFF, 1, 1, 2, 2]);
+        assert_eq!(env.backoff_moves(), 3);
+        // UAVs out of reach were never moved.
+        assert_eq!(env.taken_actions()[1..], vec![2u8; n - 1][..]);
+    }
+
+    #[test]
+    fn a_call_without_a_pinned_target_in_reach_is_a_no_op() {
+        let mut env = calling_env([0.5, 0.0], [0.2, 0.0], 5);
+        let mut actions = vec![0u8; env.n_uavs()];
+        actions[0] = crate::env::CALL_BACKOFF;
+        let before = env.uav_pos()[0];
+        env.step(&actions).unwrap();
+        assert_eq!(env.backoff_moves(), 0);
+        assert_eq!(env.taken_actions()[0], crate::env::CALL_BACKOFF);
+        // No force but the noise moved it: far less than a move action would.
+        let after = env.uav_pos()[0];
+        assert!(
+            (after[0] - before[0]).abs() < 0.01,
+            "{before:?} -> {after:?}"
+        );
+    }
+
+    #[test]
+    fn the_call_action_is_refused_where_it_is_off_and_its_reach_is_bounded() {
+        let mut env = env_with([2.0, 0.0], [1.7, 0.0]);
+        let mut actions = vec![0u8; env.n_uavs()];
+        actions[0] = crate::env::CALL_BACKOFF;
+        let e = env.step(&actions).unwrap_err().to_string();
+        assert!(e.contains("allowed 0..5"), "{e}");
+        let e = env
+            .config()
+            .with_overrides(&[
+                "uav.backoff_call_steps=10".to_string(),
+                "uav.backoff_call_reach=0.9".to_string(),
+            ])
+            .and_then(|c| c.validate())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("uav.backoff_call_reach") && e.contains("0.75"),
+            "{e}"
+        );
     }
 }

@@ -66,7 +66,7 @@ pub fn evaluate_policy(
     let no_comm = vec![0u8; k * k];
     let mut rng = stream(EVAL_SEED, Stream::Policy);
     let (mut wins, mut steps, mut ret, mut captured) = (0usize, 0usize, 0.0, 0usize);
-    let mut pinned = 0usize;
+    let (mut pinned, mut backoff_moves) = (0usize, 0usize);
     let wall = scenario.world.half_width - 1e-9;
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
@@ -88,6 +88,7 @@ pub fn evaluate_policy(
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             if out.done() {
                 captured += env.captured_at().iter().filter(|c| c.is_some()).count();
+                backoff_moves += env.backoff_moves();
                 if out.terminal {
                     wins += 1;
                     steps += env.t();
@@ -110,6 +111,7 @@ pub fn evaluate_policy(
         mean_return: ret / episodes.max(1) as f64,
         mean_captured: captured as f64 / episodes.max(1) as f64,
         pinned_at_end: pinned as f64 / episodes.max(1) as f64,
+        backoff_moves: backoff_moves as f64 / episodes.max(1) as f64,
     })
 }
 

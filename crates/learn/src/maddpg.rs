@@ -31,8 +31,6 @@ use crate::nn::{
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
-const A: usize = roundup_env::N_ACTIONS;
-
 /// Actor and critic.
 #[derive(Module, Debug)]
 pub struct MaddpgNets {
@@ -46,6 +44,8 @@ pub struct MaddpgNets {
 pub struct Maddpg {
     cfg: TrainConfig,
     n: usize,
+    /// Actions per agent.
+    a: usize,
     od: usize,
     sd: usize,
     device: Device,
@@ -59,10 +59,11 @@ pub struct Maddpg {
 }
 
 impl Maddpg {
-    /// A learner for `n` agents.
+    /// A learner for `n` agents with `a` actions each.
     pub fn new(
         cfg: &TrainConfig,
         n: usize,
+        a: usize,
         od: usize,
         sd: usize,
         device: &Device,
@@ -70,8 +71,8 @@ impl Maddpg {
     ) -> Self {
         let (h, hc) = (cfg.hidden, cfg.maddpg.critic_hidden);
         let nets = MaddpgNets {
-            actor: Mlp::new(&[od + n, h, h, A], device),
-            critic: Mlp::new(&[sd + A * n + n, hc, hc, 1], device),
+            actor: Mlp::new(&[od + n, h, h, a], device),
+            critic: Mlp::new(&[sd + a * n + n, hc, hc, 1], device),
         };
         let mut noise = init_rng.clone();
         noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
@@ -80,6 +81,7 @@ impl Maddpg {
         Self {
             cfg: cfg.clone(),
             n,
+            a,
             od,
             sd,
             device: device.clone(),
@@ -113,22 +115,22 @@ impl Maddpg {
 
     /// Critic input when every agent is judged on the same joint action `[B, 5N]`.
     fn critic_input(&self, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
-        let (b, n) = (state.dims()[0], self.n);
+        let (b, n, na) = (state.dims()[0], self.n, self.a);
         let rows = joint
-            .reshape([b, 1, A * n])
+            .reshape([b, 1, na * n])
             .repeat_dim(1, n)
-            .reshape([b * n, A * n]);
+            .reshape([b * n, na * n]);
         self.critic_rows(state, rows)
     }
 }
 
 impl Learner for Maddpg {
     fn act(&self, obs: &[f32], _comm: &[u8], epsilon: f64, rng: &mut ChaCha8Rng, out: &mut [u8]) {
-        let (n, od) = (self.n, self.od);
+        let (n, od, na) = (self.n, self.od, self.a);
         let x = tensor2(&with_ids(obs, n, n, od), n, od + n, &self.device);
         let logits = to_vec(self.acting.forward(x));
         for (i, a) in out.iter_mut().enumerate() {
-            let row = &logits[i * A..(i + 1) * A];
+            let row = &logits[i * na..(i + 1) * na];
             let u: f64 = rng.random::<f64>();
             *a = if epsilon > 0.0 {
                 // Sample from softmax(ℓ) (the Gumbel sample of the rollout).
@@ -136,7 +138,7 @@ impl Learner for Maddpg {
                 let p: Vec<f64> = row.iter().map(|&l| ((l - m) as f64).exp()).collect();
                 let total: f64 = p.iter().sum();
                 let mut acc = 0.0;
-                let mut pick = A - 1;
+                let mut pick = na - 1;
                 for (k, pk) in p.iter().enumerate() {
                     acc += pk / total;
                     if u < acc {
@@ -146,7 +148,7 @@ impl Learner for Maddpg {
                 }
                 pick as u8
             } else {
-                (0..A)
+                (0..na)
                     .max_by(|&x, &y| row[x].total_cmp(&row[y]))
                     .unwrap_or(0) as u8
             };
@@ -154,19 +156,19 @@ impl Learner for Maddpg {
     }
 
     fn update(&mut self, batch: &Batch) -> Metrics {
-        let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
+        let (b, n, od, sd, na) = (batch.size, self.n, self.od, self.sd, self.a);
         let rows = b * n;
         let d = self.device.clone();
         let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
         let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
         let s = tensor2(&batch.state, b, sd, &d);
         let s_next = tensor2(&batch.next_state, b, sd, &d);
-        let a_buf = tensor2(&one_hot(&batch.actions), b, A * n, &d);
+        let a_buf = tensor2(&one_hot(&batch.actions, na), b, na * n, &d);
         // Critic.
-        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &d);
         let a_next = gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0)
             .detach()
-            .reshape([b, A * n]);
+            .reshape([b, na * n]);
         let q_next: Tensor<2> = self
             .target
             .critic
@@ -189,14 +191,14 @@ impl Learner for Maddpg {
             .step(self.cfg.lr, self.nets.critic.clone(), grads);
         // Actor: replace agent i's buffer action by its ST Gumbel sample, per agent row.
         let logits = self.nets.actor.forward(x); // [B·N, 5]
-        let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
-        let a_pi: Tensor<3> = gumbel_softmax_st(logits.clone(), g, 1.0).reshape([b, n, A]);
+        let g = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &d);
+        let a_pi: Tensor<3> = gumbel_softmax_st(logits.clone(), g, 1.0).reshape([b, n, na]);
         // joint_i = buffer joint with block i replaced: [B, N(i), N(j), 5].
         let eye: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
-        let buf: Tensor<4> = a_buf.reshape([b, 1, n, A]);
-        let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
+        let buf: Tensor<4> = a_buf.reshape([b, 1, n, na]);
+        let mine: Tensor<4> = a_pi.reshape([b, n, 1, na]);
         let joint: Tensor<2> =
-            (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * A]);
+            (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * na]);
         let critic_in = self.critic_rows(s, joint);
         let q_pi = self.nets.critic.forward(critic_in);
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);

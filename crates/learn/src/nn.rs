@@ -246,9 +246,9 @@ pub fn with_ids(obs: &[f32], rows: usize, n: usize, od: usize) -> Vec<f32> {
     x
 }
 
-/// One-hot rows `[len, 5]` of discrete actions (the joint-action inputs of the critics).
-pub fn one_hot(actions: &[u8]) -> Vec<f32> {
-    let a = roundup_env::N_ACTIONS;
+/// One-hot rows `[len, a]` of discrete actions in `0..a` (the joint-action inputs of the
+/// critics).
+pub fn one_hot(actions: &[u8], a: usize) -> Vec<f32> {
     let mut v = vec![0.0; actions.len() * a];
     for (r, &x) in actions.iter().enumerate() {
         v[r * a + x as usize] = 1.0;

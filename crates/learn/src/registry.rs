@@ -35,7 +35,15 @@ pub fn build(
         Algo::Idqn | Algo::CommNet => value(Mixer::None),
         Algo::Vdn | Algo::NccVdn => value(Mixer::Sum),
         Algo::Qmix => value(Mixer::Qmix),
-        Algo::Maddpg => Box::new(Maddpg::new(cfg, n, od, sd, device, init_rng)),
+        Algo::Maddpg => Box::new(Maddpg::new(
+            cfg,
+            n,
+            env.n_actions(),
+            od,
+            sd,
+            device,
+            init_rng,
+        )),
         Algo::Hccl => Box::new(crate::hccl::Hccl::new(cfg, env, device, init_rng)),
     }
 }
@@ -57,6 +65,7 @@ pub fn build_target_learner(
     Box::new(Maddpg::new(
         &target_config(cfg),
         env.n_targets(),
+        roundup_env::N_ACTIONS,
         env.target_obs_dim(),
         env.state_dim(),
         device,

@@ -57,6 +57,10 @@ pub struct EvalResult {
     /// stays there (absent, read as 0, in runs made before it was recorded).
     #[serde(default)]
     pub pinned_at_end: f64,
+    /// Mean UAV-steps per episode moved by back-offs the team called
+    /// (`uav.backoff_call_steps`; 0 without the call action or in older runs).
+    #[serde(default)]
+    pub backoff_moves: f64,
 }
 
 /// What a finished run reports (also written to `summary.json`).

@@ -23,7 +23,7 @@ use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{TargetMode, TrainConfig};
+use crate::config::{Algo, TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
 pub use crate::eval::{evaluate, evaluate_repeat, evaluate_with, EVAL_SEED};
 use crate::learner::Learner;
@@ -164,6 +164,7 @@ pub fn train(
     cfg.validate()?;
     let scenario = &scenario_for(cfg, scenario);
     check_memory(cfg, scenario)?;
+    check_call_action(cfg, scenario)?;
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
@@ -344,6 +345,32 @@ fn checkpoint(
     })
 }
 
+/// The sixth action of `uav.backoff_call_steps` is learnt by the actor–critic learners only
+/// (the value learners' heads have the five moves), one decision per step.
+fn check_call_action(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
+    if scenario.uav.backoff_call_steps == 0 {
+        return Ok(());
+    }
+    if !matches!(cfg.algo, Algo::Hccl | Algo::Maddpg) {
+        return Err(LearnError::InvalidConfig {
+            field: "uav.backoff_call_steps".into(),
+            value: scenario.uav.backoff_call_steps.to_string(),
+            allowed: format!(
+                "0 with algo {:?} (the call action is learnt by hccl and maddpg)",
+                cfg.algo
+            ),
+        });
+    }
+    if cfg.action_repeat > 1 || cfg.unpin_episodes > 0 {
+        return Err(LearnError::InvalidConfig {
+            field: "uav.backoff_call_steps".into(),
+            value: scenario.uav.backoff_call_steps.to_string(),
+            allowed: "0 with action_repeat > 1 or unpin_episodes > 0".into(),
+        });
+    }
+    Ok(())
+}
+
 /// Salt of the guided-start draws' seeds (`guide_episodes`), apart from every other stream.
 const GUIDE_SALT: u64 = 0x6775_6964_655f_7374;
 
@@ -516,6 +543,8 @@ fn run_loop(
                 }
                 None => env.step(&actions)?,
             };
+            // What the UAVs did, as the replay credits it (a called back-off moves UAVs).
+            actions.copy_from_slice(env.taken_actions());
             state.env_steps += 1;
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
             for c in env.components() {
@@ -574,6 +603,9 @@ fn run_loop(
         }
         if cfg.guide_episodes > 0 {
             m.set("charts/guide_steps", head_start.min(env.t()) as f64);
+        }
+        if scenario.uav.backoff_call_steps > 0 {
+            m.set("charts/backoff_moves", env.backoff_moves() as f64);
         }
         if cfg.unpin_episodes > 0 {
             let overridden = unpinning.as_ref().map_or(0, |u| u.overrides()) - overrides_before;

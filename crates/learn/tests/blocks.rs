@@ -255,7 +255,15 @@ fn maddpg_updates_are_finite_and_fit_the_critic() {
         algo: Algo::Maddpg,
         ..Default::default()
     };
-    let mut l = Maddpg::new(&cfg, 6, 47, 41, &device(), ChaCha8Rng::seed_from_u64(0));
+    let mut l = Maddpg::new(
+        &cfg,
+        6,
+        roundup_env::N_ACTIONS,
+        47,
+        41,
+        &device(),
+        ChaCha8Rng::seed_from_u64(0),
+    );
     let batch = toy_batch(32, 6, 47, 41);
     let first = l.update(&batch);
     let mut last = first.clone();

@@ -242,7 +242,7 @@ fn links_and_soft_weights_respect_the_comm_mask() {
     let d = cpu_device();
     let cfg = hccl_cfg();
     let (n, od, k, b) = (6, 47, 2, 4);
-    let actor = HcclActor::new(&cfg, n, od, k, &d);
+    let actor = HcclActor::new(&cfg, n, od, k, roundup_env::N_ACTIONS, &d);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let x = Tensor::<2>::from_data(
         TensorData::new(values(&mut rng, b * n * (od + n)), [b * n, od + n]),

@@ -446,3 +446,42 @@ fn unpin_exploration_thins_out_and_is_validated() {
     assert!(overrides[0] > 0.0, "{overrides:?}");
     std::fs::remove_dir_all(&root).ok();
 }
+
+#[test]
+fn the_call_action_trains_the_actor_critics_and_is_refused_for_the_value_learners() {
+    let root = std::env::temp_dir().join(format!("roundup-call-{}", std::process::id()));
+    let mut scenario = roundup_scenario("s2-simple-v3")
+        .unwrap()
+        .with_overrides(&["uav.backoff_call_steps=10".to_string()])
+        .unwrap();
+    scenario.max_steps = 30;
+    for algo in Algo::ALL {
+        let cfg = TrainConfig {
+            algo,
+            episodes: 2,
+            warmup: 40,
+            batch_size: 16,
+            buffer_size: 1000,
+            eval_every: 2,
+            eval_episodes: 2,
+            final_eval_episodes: 2,
+            ..Default::default()
+        };
+        let out = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+            std::ops::ControlFlow::Continue(())
+        });
+        match algo {
+            Algo::Hccl | Algo::Maddpg => {
+                let s = out.unwrap();
+                assert!(s.updates > 0, "{algo:?}");
+                let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+                assert!(csv.contains("charts/backoff_moves"), "{algo:?}");
+            }
+            _ => {
+                let e = out.unwrap_err().to_string();
+                assert!(e.contains("uav.backoff_call_steps"), "{algo:?}: {e}");
+            }
+        }
+    }
+    std::fs::remove_dir_all(&root).ok();
+}

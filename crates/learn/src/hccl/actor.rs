@@ -71,7 +71,14 @@ pub struct ActorOut {
 
 impl HcclActor {
     /// An actor for `n` UAVs with observations of `od` entries and `k` targets.
-    pub fn new(cfg: &TrainConfig, n: usize, od: usize, k: usize, device: &Device) -> Self {
+    pub fn new(
+        cfg: &TrainConfig,
+        n: usize,
+        od: usize,
+        k: usize,
+        a: usize,
+        device: &Device,
+    ) -> Self {
         let (h, att, lh, c) = (
             cfg.hidden,
             cfg.hccl.attention_dim,
@@ -91,7 +98,7 @@ impl HcclActor {
             cog_mu: lin(h, c),
             cog_logstd: lin(h, c),
             cog_decoder: Mlp::new(&[c, h, od], device),
-            policy: Mlp::new(&[h + att + c + 5 * k, h, A], device),
+            policy: Mlp::new(&[h + att + c + 5 * k, h, a], device),
         }
     }
 

@@ -29,17 +29,24 @@ pub struct CriticOut {
 }
 
 impl HcclCritic {
-    /// A critic for `n` UAVs, observation `od`, state `sd`.
-    pub fn new(cfg: &TrainConfig, n: usize, od: usize, sd: usize, device: &Device) -> Self {
+    /// A critic for `n` UAVs with `a` actions each, observation `od`, state `sd`.
+    pub fn new(
+        cfg: &TrainConfig,
+        n: usize,
+        od: usize,
+        sd: usize,
+        a: usize,
+        device: &Device,
+    ) -> Self {
         let (hc, h, c) = (cfg.maddpg.critic_hidden, cfg.hidden, cfg.hccl.cognition_dim);
         let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         Self {
-            l1: lin(sd + A * n + n, hc),
+            l1: lin(sd + a * n + n, hc),
             l2: lin(hc, hc),
-            cog_in: lin(n * od + A * n + 2 * n, h),
+            cog_in: lin(n * od + a * n + 2 * n, h),
             cog_mu: lin(h, c),
             cog_logstd: lin(h, c),
-            cog_decoder: Mlp::new(&[c, h, od + A], device),
+            cog_decoder: Mlp::new(&[c, h, od + a], device),
             q_head: Mlp::new(&[hc + c, h, 1], device),
         }
     }
@@ -59,6 +66,7 @@ impl HcclCritic {
         let device = obs.device();
         let sd = state.dims()[1];
         let rows = b * n;
+        let a = joint.dims()[1] / n;
         let ids: Tensor<2> = Tensor::<2>::eye(n, &device)
             .reshape([1, n, n])
             .repeat_dim(0, b)
@@ -76,8 +84,8 @@ impl HcclCritic {
         let g4: Tensor<4> = groups.clone().reshape([b, n, n, 1]);
         let go: Tensor<2> =
             (g4.clone() * obs.clone().reshape([b, 1, n, od])).reshape([rows, n * od]);
-        let joint3: Tensor<4> = joint.reshape([b, n, n, A]);
-        let ga: Tensor<2> = (joint3.clone() * g4).reshape([rows, n * A]);
+        let joint3: Tensor<4> = joint.reshape([b, n, n, a]);
+        let ga: Tensor<2> = (joint3.clone() * g4).reshape([rows, n * a]);
         let gi: Tensor<2> = groups.reshape([rows, n]);
         let zg = relu(self.cog_in.forward(Tensor::cat(vec![go, ga, gi, ids], 1)));
         let mu = self.cog_mu.forward(zg.clone());
@@ -88,7 +96,7 @@ impl HcclCritic {
         };
         let recon = self.cog_decoder.forward(cog.clone());
         let eye: Tensor<4> = Tensor::<2>::eye(n, &device).reshape([1, n, n, 1]);
-        let own_action: Tensor<2> = (joint3 * eye).sum_dim(2).reshape([rows, A]);
+        let own_action: Tensor<2> = (joint3 * eye).sum_dim(2).reshape([rows, a]);
         let recon_target = Tensor::cat(vec![obs.reshape([rows, od]), own_action], 1).detach();
         let q = self.q_head.forward(Tensor::cat(vec![e, cog], 1));
         CriticOut {

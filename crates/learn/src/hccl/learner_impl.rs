@@ -10,16 +10,17 @@ impl Learner for Hccl {
         } else {
             self.policy_logits(obs, comm, None)
         };
+        let n_a = self.a;
         for (i, a) in out.iter_mut().enumerate() {
-            let row = &logits[i * A..(i + 1) * A];
+            let row = &logits[i * n_a..(i + 1) * n_a];
             *a = if stochastic {
                 // The Gumbel-max sample of softmax(ℓ) (the rollout's exploration).
-                let g = gumbel_noise(rng, A);
-                (0..A)
+                let g = gumbel_noise(rng, n_a);
+                (0..n_a)
                     .max_by(|&x, &y| (row[x] + g[x]).total_cmp(&(row[y] + g[y])))
                     .unwrap_or(0) as u8
             } else {
-                (0..A)
+                (0..n_a)
                     .max_by(|&x, &y| row[x].total_cmp(&row[y]))
                     .unwrap_or(0) as u8
             };

@@ -199,17 +199,17 @@ impl Hccl {
         global_mu: Tensor<2>,
         global_logstd: Tensor<2>,
     ) -> ActorTerms {
-        let (b, n, od) = (c.b, self.n, self.od);
+        let (b, n, od, a) = (c.b, self.n, self.od, self.a);
         let rows = b * n;
         let d = self.device.clone();
-        let g = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
-        let a_pi: Tensor<3> = gumbel_softmax_st(out.logits.clone(), g, 1.0).reshape([b, n, A]);
+        let g = tensor2(&gumbel_noise(&mut self.noise, rows * a), rows, a, &d);
+        let a_pi: Tensor<3> = gumbel_softmax_st(out.logits.clone(), g, 1.0).reshape([b, n, a]);
         // Agent i's row: the buffer joint action with block i replaced by its own sample.
         let eye4: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
-        let buf: Tensor<4> = c.actions.clone().reshape([b, 1, n, A]);
-        let mine: Tensor<4> = a_pi.reshape([b, n, 1, A]);
+        let buf: Tensor<4> = c.actions.clone().reshape([b, 1, n, a]);
+        let mine: Tensor<4> = a_pi.reshape([b, n, 1, a]);
         let joint: Tensor<2> =
-            (buf.clone() - buf * eye4.clone() + mine * eye4).reshape([rows, n * A]);
+            (buf.clone() - buf * eye4.clone() + mine * eye4).reshape([rows, n * a]);
         // Frozen copy: L_PG moves θ only, so the critic's weight gradients are not computed.
         let q_pi = self
             .nets

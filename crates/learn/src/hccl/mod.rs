@@ -59,8 +59,6 @@ use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoi
 use crate::replay::Batch;
 use crate::Device;
 
-const A: usize = roundup_env::N_ACTIONS;
-
 mod actor;
 mod critic;
 mod learner_impl;
@@ -98,6 +96,8 @@ pub struct Hccl {
     cfg: TrainConfig,
     n: usize,
     k: usize,
+    /// Actions per UAV (the environment's `n_actions`).
+    a: usize,
     od: usize,
     sd: usize,
     l_over_rdet: f32,
@@ -175,8 +175,8 @@ impl Hccl {
         );
         let sc = env.config();
         let nets = HcclNets {
-            actor: HcclActor::new(cfg, n, od, k, device),
-            critic: HcclCritic::new(cfg, n, od, sd, device),
+            actor: HcclActor::new(cfg, n, od, k, env.n_actions(), device),
+            critic: HcclCritic::new(cfg, n, od, sd, env.n_actions(), device),
             predictor: Predictor::new(cfg.hccl.gat_dim, device),
         };
         let mut noise = init_rng.clone();
@@ -196,6 +196,7 @@ impl Hccl {
             cfg: cfg.clone(),
             n,
             k,
+            a: env.n_actions(),
             od,
             sd,
             l_over_rdet: (sc.world.half_width / sc.uav.detection_range) as f32,
@@ -372,11 +373,11 @@ impl Hccl {
     /// Every agent row judged on the same joint action `[B, 5N]` → `[B·N, 5N]`.
     fn same_joint(&self, joint: Tensor<2>) -> Tensor<2> {
         let b = joint.dims()[0];
-        let n = self.n;
+        let (n, a) = (self.n, self.a);
         joint
-            .reshape([b, 1, A * n])
+            .reshape([b, 1, a * n])
             .repeat_dim(1, n)
-            .reshape([b * n, A * n])
+            .reshape([b * n, a * n])
     }
 
     fn actor_noise(&mut self, b: usize) -> ActorNoise {
@@ -442,10 +443,11 @@ impl Hccl {
         let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
         let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
         self.group_sizes(&labels, b, m);
-        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * A), rows, A, &d);
+        let a = self.a;
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * a), rows, a, &d);
         let a_next = gumbel_softmax_st(next.logits, g_next, 1.0)
             .detach()
-            .reshape([b, A * n]);
+            .reshape([b, a * n]);
         let sign = (self.cfg.hccl.intrinsic_sign * self.cfg.hccl.lambda_in) as f32;
         let r: Vec<f32> = if r_in.is_empty() {
             batch.rewards.clone()
@@ -464,7 +466,7 @@ impl Hccl {
             comm,
             state: tensor2(&batch.state, b, sd, &d),
             state_next: tensor2(&batch.next_state, b, sd, &d),
-            actions: tensor2(&one_hot(&batch.actions), b, A * n, &d),
+            actions: tensor2(&one_hot(&batch.actions, a), b, a * n, &d),
             actions_next: a_next,
             groups,
             groups_next,
