@@ -80,8 +80,19 @@ pub struct CommNet {
 }
 
 impl CommNet {
-    /// A CommNet with `rounds` communication rounds.
+    /// A CommNet with `rounds` communication rounds and the five move actions.
     pub fn new(input: usize, hidden: usize, rounds: usize, device: &Device) -> Self {
+        Self::with_actions(input, hidden, rounds, roundup_env::N_ACTIONS, device)
+    }
+
+    /// A CommNet with `rounds` communication rounds and `actions` Q-values per agent.
+    pub fn with_actions(
+        input: usize,
+        hidden: usize,
+        rounds: usize,
+        actions: usize,
+        device: &Device,
+    ) -> Self {
         Self {
             encoder: LinearConfig::new(input, hidden).init(device),
             self_w: (0..rounds)
@@ -94,7 +105,7 @@ impl CommNet {
                         .init(device)
                 })
                 .collect(),
-            head: LinearConfig::new(hidden, roundup_env::N_ACTIONS).init(device),
+            head: LinearConfig::new(hidden, actions).init(device),
         }
     }
 
@@ -144,12 +155,14 @@ pub struct NccOut {
 }
 
 impl NccNet {
-    /// An NCC agent for inputs of size `input` reconstructing observations of size `obs_dim`.
+    /// An NCC agent for inputs of size `input` reconstructing observations of size `obs_dim`,
+    /// with `actions` Q-values per agent.
     pub fn new(
         input: usize,
         obs_dim: usize,
         hidden: usize,
         cognition: usize,
+        actions: usize,
         device: &Device,
     ) -> Self {
         let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
@@ -160,7 +173,7 @@ impl NccNet {
             mu_head: lin(hidden, cognition),
             logstd_head: lin(hidden, cognition),
             out: lin(hidden + cognition, hidden),
-            q_head: lin(hidden, roundup_env::N_ACTIONS),
+            q_head: lin(hidden, actions),
             decoder: Mlp::new(&[cognition, hidden, hidden, obs_dim], device),
         }
     }
@@ -258,6 +271,8 @@ pub struct QLearner {
     mixer: Mixer,
     cfg: TrainConfig,
     n: usize,
+    /// Actions per agent.
+    a: usize,
     obs_dim: usize,
     device: Device,
     nets: QNets,
@@ -278,8 +293,9 @@ fn comm_tensor(comm: &[f32], b: usize, n: usize, device: &Device) -> Tensor<3> {
 }
 
 impl QLearner {
-    /// A learner for `n` agents with the given mixer (the agent network follows `cfg.algo`:
-    /// CommNet, NCC or the MLP); weights are Xavier-initialised from `init_rng`.
+    /// A learner for `n` agents with the five move actions and the given mixer (the agent
+    /// network follows `cfg.algo`: CommNet, NCC or the MLP); weights are Xavier-initialised
+    /// from `init_rng`.
     pub fn new(
         cfg: &TrainConfig,
         mixer_kind: Mixer,
@@ -289,24 +305,42 @@ impl QLearner {
         device: &Device,
         init_rng: ChaCha8Rng,
     ) -> Self {
+        let a = roundup_env::N_ACTIONS;
+        Self::with_actions(cfg, mixer_kind, n, a, obs_dim, state_dim, device, init_rng)
+    }
+
+    /// [`QLearner::new`] with `a` actions per agent (the environment's `n_actions`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_actions(
+        cfg: &TrainConfig,
+        mixer_kind: Mixer,
+        n: usize,
+        a: usize,
+        obs_dim: usize,
+        state_dim: usize,
+        device: &Device,
+        init_rng: ChaCha8Rng,
+    ) -> Self {
         let h = cfg.hidden;
         let mixer = (mixer_kind == Mixer::Qmix)
             .then(|| QMixer::new(n, state_dim, cfg.qmix.embed, cfg.qmix.hyper, device));
         let agent = match cfg.algo {
-            Algo::CommNet => {
-                AgentNet::CommNet(CommNet::new(obs_dim + n, h, cfg.commnet.rounds, device))
-            }
+            Algo::CommNet => AgentNet::CommNet(CommNet::with_actions(
+                obs_dim + n,
+                h,
+                cfg.commnet.rounds,
+                a,
+                device,
+            )),
             Algo::NccVdn => AgentNet::Ncc(NccNet::new(
                 obs_dim + n,
                 obs_dim,
                 h,
                 cfg.ncc.cognition_dim,
+                a,
                 device,
             )),
-            _ => AgentNet::Mlp(Mlp::new(
-                &[obs_dim + n, h, h, roundup_env::N_ACTIONS],
-                device,
-            )),
+            _ => AgentNet::Mlp(Mlp::new(&[obs_dim + n, h, h, a], device)),
         };
         let nets = QNets { agent, mixer };
         // One stream for the weights, a second (same seed, next stream id) for NCC's ε.
@@ -318,6 +352,7 @@ impl QLearner {
             mixer: mixer_kind,
             cfg: cfg.clone(),
             n,
+            a,
             obs_dim,
             device: device.clone(),
             acting: nets.valid(),
@@ -349,12 +384,12 @@ impl QLearner {
         for (i, a) in out.iter_mut().enumerate() {
             // Draw the exploration coin for every agent so the stream does not depend on ε.
             let explore = rng.random::<f64>() < epsilon;
-            let random = rng.random_range(0..roundup_env::N_ACTIONS as u8);
+            let random = rng.random_range(0..self.a as u8);
             *a = if explore {
                 random
             } else {
-                let row = &q[i * 5..(i + 1) * 5];
-                (0..5)
+                let row = &q[i * self.a..(i + 1) * self.a];
+                (0..self.a)
                     .max_by(|&x, &y| row[x].total_cmp(&row[y]))
                     .unwrap_or(0) as u8
             };

@@ -21,10 +21,11 @@ pub fn build(
 ) -> Box<dyn Learner> {
     let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
     let value = |mixer| -> Box<dyn Learner> {
-        Box::new(QLearner::new(
+        Box::new(QLearner::with_actions(
             cfg,
             mixer,
             n,
+            env.n_actions(),
             od,
             sd,
             device,

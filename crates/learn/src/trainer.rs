@@ -23,7 +23,7 @@ use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Algo, TargetMode, TrainConfig};
+use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
 pub use crate::eval::{evaluate, evaluate_repeat, evaluate_with, EVAL_SEED};
 use crate::learner::Learner;
@@ -345,21 +345,11 @@ fn checkpoint(
     })
 }
 
-/// The sixth action of `uav.backoff_call_steps` is learnt by the actor–critic learners only
-/// (the value learners' heads have the five moves), one decision per step.
+/// The sixth action of `uav.backoff_call_steps` is one decision per step, credited as the
+/// environment says (`taken_actions`): not with held decisions or the scripted back-off.
 fn check_call_action(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
     if scenario.uav.backoff_call_steps == 0 {
         return Ok(());
-    }
-    if !matches!(cfg.algo, Algo::Hccl | Algo::Maddpg) {
-        return Err(LearnError::InvalidConfig {
-            field: "uav.backoff_call_steps".into(),
-            value: scenario.uav.backoff_call_steps.to_string(),
-            allowed: format!(
-                "0 with algo {:?} (the call action is learnt by hccl and maddpg)",
-                cfg.algo
-            ),
-        });
     }
     if cfg.action_repeat > 1 || cfg.unpin_episodes > 0 {
         return Err(LearnError::InvalidConfig {

@@ -448,7 +448,7 @@ fn unpin_exploration_thins_out_and_is_validated() {
 }
 
 #[test]
-fn the_call_action_trains_the_actor_critics_and_is_refused_for_the_value_learners() {
+fn every_learner_trains_with_the_call_action_but_not_with_held_decisions() {
     let root = std::env::temp_dir().join(format!("roundup-call-{}", std::process::id()));
     let mut scenario = roundup_scenario("s2-simple-v3")
         .unwrap()
@@ -467,21 +467,23 @@ fn the_call_action_trains_the_actor_critics_and_is_refused_for_the_value_learner
             final_eval_episodes: 2,
             ..Default::default()
         };
-        let out = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
             std::ops::ControlFlow::Continue(())
-        });
-        match algo {
-            Algo::Hccl | Algo::Maddpg => {
-                let s = out.unwrap();
-                assert!(s.updates > 0, "{algo:?}");
-                let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
-                assert!(csv.contains("charts/backoff_moves"), "{algo:?}");
-            }
-            _ => {
-                let e = out.unwrap_err().to_string();
-                assert!(e.contains("uav.backoff_call_steps"), "{algo:?}: {e}");
-            }
-        }
+        })
+        .unwrap();
+        assert!(s.updates > 0, "{algo:?}");
+        let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
+        assert!(csv.contains("charts/backoff_moves"), "{algo:?}");
     }
+    let held = TrainConfig {
+        action_repeat: 2,
+        ..Default::default()
+    };
+    let e = train(&held, &scenario, &root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("uav.backoff_call_steps"), "{e}");
     std::fs::remove_dir_all(&root).ok();
 }
