@@ -175,6 +175,11 @@ impl Env {
     fn n_uavs(&self) -> usize {
         self.env.n_uavs()
     }
+    /// Actions per UAV: 5 moves, 6 with the call action (`uav.backoff_call_steps`).
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.env.n_actions()
+    }
     #[getter]
     fn n_targets(&self) -> usize {
         self.env.n_targets()
@@ -207,6 +212,7 @@ impl Env {
 struct VectorEnv {
     batch: BatchEnv,
     n: usize,
+    a: usize,
     od: usize,
     sd: usize,
 }
@@ -227,6 +233,7 @@ impl VectorEnv {
         Ok(Self {
             batch: BatchEnv::new(&cfg, num_envs, seed, parallel).map_err(err)?,
             n: proto.n_uavs(),
+            a: proto.n_actions(),
             od: proto.obs_dim(),
             sd: proto.state_dim(),
         })
@@ -272,6 +279,11 @@ impl VectorEnv {
     #[getter]
     fn n_uavs(&self) -> usize {
         self.n
+    }
+    /// Actions per UAV: 5 moves, 6 with the call action (`uav.backoff_call_steps`).
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.a
     }
     #[getter]
     fn obs_dim(&self) -> usize {

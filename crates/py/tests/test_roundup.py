@@ -203,3 +203,15 @@ def test_a_pickled_env_is_a_fresh_env_of_the_same_scenario():
     o1, _ = env.reset(seed=4)
     o2, _ = copy.reset(seed=4)
     assert all(np.array_equal(o1[a], o2[a]) for a in env.agents)
+
+
+def test_the_call_action_widens_the_action_spaces():
+    env = roundup.parallel_env("s2-simple-v3", {"uav.backoff_call_steps": 10})
+    assert env.action_space("uav_0").n == roundup.N_ACTIONS + 1
+    env.reset(seed=0)
+    env.step({a: 5 for a in env.agents})  # a call with no pinned target is a no-op
+    with pytest.raises(ValueError, match=r"\[0, 6\)"):
+        env.step({a: 6 for a in env.agents})
+    venv = roundup.VectorEnv("s2-simple-v3", num_envs=2, overrides={"uav.backoff_call_steps": 10})
+    assert list(venv.single_action_space.nvec) == [6] * venv.n_agents
+    assert roundup.parallel_env("s2-simple-v3").action_space("uav_0").n == roundup.N_ACTIONS

@@ -64,7 +64,8 @@ def _overrides(overrides: Optional[Dict[str, Any]], kwargs: Dict[str, Any]) -> L
 class RoundupParallelEnv(ParallelEnv):
     """A roundup scenario as a PettingZoo `ParallelEnv`: agents `uav_0 … uav_{N-1}`, Box
     observations (the spec's per-UAV layout, `obs_dim` floats), Discrete(5) actions (stay,
-    +x, −x, +y, −y), individual rewards (eq. 36). An episode ends for every agent at once:
+    −x, +x, −y, +y; Discrete(6) with the call action of `uav.backoff_call_steps`),
+    individual rewards (eq. 36). An episode ends for every agent at once:
     terminated when all targets are rounded up, truncated at the time limit.
 
     `infos[agent]` carries `comm` (the agent's row of the communication adjacency), `visible`
@@ -95,7 +96,7 @@ class RoundupParallelEnv(ParallelEnv):
         n = self._env.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(n)]
         self.agents: List[str] = []
-        self._n, self._od = n, self._env.obs_dim
+        self._n, self._od, self._na = n, self._env.obs_dim, self._env.n_actions
         self._seed_rng = np.random.default_rng()
         self.metadata = dict(self.metadata, name=f"roundup_{self._env.scenario_id}")
 
@@ -110,7 +111,7 @@ class RoundupParallelEnv(ParallelEnv):
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Discrete:
-        return spaces.Discrete(N_ACTIONS)
+        return spaces.Discrete(self._na)
 
     @property
     def scenario_id(self) -> str:
@@ -164,8 +165,8 @@ class RoundupParallelEnv(ParallelEnv):
             if agent not in actions:
                 raise KeyError(f"no action for {agent}")
             v = int(actions[agent])
-            if not 0 <= v < N_ACTIONS:
-                raise ValueError(f"action of {agent} must be in [0, {N_ACTIONS}), not {v}")
+            if not 0 <= v < self._na:
+                raise ValueError(f"action of {agent} must be in [0, {self._na}), not {v}")
             a[i] = v
         terminal, truncated, captured_now = self._env.step(a.tobytes())
         rewards_arr = np.frombuffer(self._env.rewards(), dtype=np.float32)
@@ -320,7 +321,8 @@ class VectorEnv:
         self.obs_dim = self._v.obs_dim
         self.state_dim = self._v.state_dim
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(self.n_agents, self.obs_dim), dtype=np.float32)
-        self.single_action_space = spaces.MultiDiscrete([N_ACTIONS] * self.n_agents)
+        self.n_actions = self._v.n_actions
+        self.single_action_space = spaces.MultiDiscrete([self.n_actions] * self.n_agents)
 
     def _obs(self) -> np.ndarray:
         return np.frombuffer(self._v.obs(), dtype=np.float32).reshape(self.num_envs, self.n_agents, self.obs_dim)
