@@ -703,10 +703,9 @@ impl RoundupEnv {
                 if !self.active[j] || !pinned(q) {
                     continue;
                 }
-                for i in 0..n {
-                    let p = pos[i];
+                for (c, p) in self.components.iter_mut().zip(&pos[..n]) {
                     if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < seen2 {
-                        self.components[i].pin -= r.pin_penalty;
+                        c.pin -= r.pin_penalty;
                     }
                 }
             }

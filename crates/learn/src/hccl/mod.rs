@@ -164,6 +164,9 @@ fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
         .collect()
 }
 
+/// Picks one loss term out of an update's [`LossTerms`].
+type PickTerm = fn(LossTerms) -> Tensor<1>;
+
 impl Hccl {
     /// A learner for the environment's sizes.
     pub fn new(cfg: &TrainConfig, env: &RoundupEnv, device: &Device, init_rng: ChaCha8Rng) -> Self {
@@ -509,7 +512,7 @@ impl Hccl {
     pub fn actor_term_grad_norms(&mut self, batch: &Batch) -> Vec<(&'static str, f64)> {
         let saved = self.noise.clone();
         let h = &self.cfg.hccl;
-        let terms: [(&'static str, f64, fn(LossTerms) -> Tensor<1>); 5] = [
+        let terms: [(&'static str, f64, PickTerm); 5] = [
             ("diag/grad_actor_pg", 1.0, |t| t.pg),
             ("diag/grad_actor_scd", h.lambda_scd, |t| t.scd),
             ("diag/grad_actor_tcd", h.lambda_tcd, |t| t.tcd),
@@ -536,7 +539,7 @@ impl Hccl {
         let d = self.device.clone();
         let mut m = Metrics::default();
         let every = self.cfg.hccl.grad_terms_every as u64;
-        if every > 0 && self.updates % every == 0 {
+        if every > 0 && self.updates.is_multiple_of(every) {
             self.term_norms = self.actor_term_grad_norms(batch);
         }
         for &(name, v) in &self.term_norms {
