@@ -1,16 +1,18 @@
 //! The multi-UAV multi-target roundup environment (paper §5.1, spec §4.1–4.2).
 //!
-//! One step is a short list of named phases, in this order:
-//! 1. [`RoundupEnv::apply_actions`]: UAV forces `accel·dir(a_i)` plus the noise ε of eq. 35;
+//! One step is a short list of named phases, in this order (private methods in backticks):
+//! 0. `RoundupEnv::resolve_calls`: the moves of the step; the same as the actions unless the
+//!    scenario has the call action (`uav.backoff_call_steps`, [`crate::backoff`]).
+//! 1. `RoundupEnv::apply_actions`: UAV forces `accel·dir(a_i)` plus the noise ε of eq. 35;
 //!    target forces from the escape strategy (or from outside).
 //! 2. [`crate::physics::add_contact_forces`]: MPE soft contacts between all colliding pairs of
 //!    UAVs, active targets and obstacles.
-//! 3. [`RoundupEnv::integrate`]: the double integrator of eq. 35 with walls (spec A6).
-//! 4. [`RoundupEnv::roundup_check`]: which active targets are rounded up (spec A3).
-//! 5. [`RoundupEnv::compute_rewards`]: eqs. 36–41 from the post-step positions and the targets
+//! 3. `RoundupEnv::integrate`: the double integrator of eq. 35 with walls (spec A6).
+//! 4. `RoundupEnv::roundup_check`: which active targets are rounded up (spec A3).
+//! 5. `RoundupEnv::compute_rewards`: eqs. 36–41 from the post-step positions and the targets
 //!    active before step 4.
 //! 6. Rounded-up targets are frozen and deactivated (no observations, rewards or contacts).
-//! 7. [`RoundupEnv::observe`]: observations, global state and masks (spec §4.2).
+//! 7. `RoundupEnv::observe`: observations, global state and masks (spec §4.2).
 //!
 //! The episode is `terminal` when every target is rounded up and `truncated` at step
 //! `max_steps` (a time limit, not a terminal state).
@@ -29,13 +31,7 @@ use crate::rng::{stream, uniform, NormalStream, Stream};
 use crate::roundup::is_rounded_up;
 use crate::targets::{escape_force, WALL_ONSET_FRAC};
 
-/// Number of discrete move actions: no-op, −x, +x, −y, +y (spec A7).
-pub const N_ACTIONS: usize = 5;
-
-/// The sixth action of scenarios with `uav.backoff_call_steps > 0`: call a joint back-off
-/// from a pinned target within reach (see [`RoundupEnv::n_actions`], module `unpin`). The
-/// caller does not move on the step it calls, unless the call starts a back-off.
-pub const CALL_BACKOFF: u8 = N_ACTIONS as u8;
+pub use crate::physics::{CALL_BACKOFF, N_ACTIONS};
 
 /// Maximum rejection-sampling tries per entity at reset.
 const PLACEMENT_TRIES: usize = 10_000;
@@ -401,57 +397,22 @@ impl RoundupEnv {
     /// [`CALL_BACKOFF`] starts a back-off of every active target within
     /// `uav.backoff_call_reach` of the caller that is pinned at a wall and not backed off
     /// already; while a target's back-off lasts, every UAV within the reach of it moves straight
-    /// away from it (module `unpin`), and is credited with that move unless it called at this
+    /// away from it (module `backoff`), and is credited with that move unless it called at this
     /// step. A call that starts nothing is a no-op.
     fn resolve_calls(&mut self, uav_actions: &[u8]) {
-        self.taken.copy_from_slice(uav_actions);
-        self.moves.copy_from_slice(uav_actions);
-        let steps = self.cfg.uav.backoff_call_steps;
-        if steps == 0 {
-            return;
-        }
-        let (n, reach) = (self.n, self.cfg.uav.backoff_call_reach);
-        let (wall, margin) = (
-            self.cfg.world.half_width,
-            crate::unpin::pin_margin(&self.cfg),
+        let (uavs, rest) = self.bodies.pos.split_at(self.n);
+        self.backoff_moves += crate::backoff::resolve_calls(
+            &self.cfg,
+            uavs,
+            &rest[..self.k],
+            &self.active,
+            uav_actions,
+            &mut crate::backoff::CallState {
+                left: &mut self.backoff_left,
+                moves: &mut self.moves,
+                taken: &mut self.taken,
+            },
         );
-        let (uavs, rest) = self.bodies.pos.split_at(n);
-        let targets = &rest[..self.k];
-        let within = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < reach;
-        for (j, q) in targets.iter().enumerate() {
-            if !self.active[j] {
-                self.backoff_left[j] = 0;
-                continue;
-            }
-            if self.backoff_left[j] == 0
-                && crate::unpin::is_pinned(*q, wall, margin)
-                && uavs
-                    .iter()
-                    .zip(uav_actions)
-                    .any(|(p, &a)| a == CALL_BACKOFF && within(*p, *q))
-            {
-                self.backoff_left[j] = steps;
-            }
-        }
-        for m in self.moves.iter_mut().filter(|m| **m == CALL_BACKOFF) {
-            *m = 0;
-        }
-        let mut moved = 0;
-        for (i, p) in uavs.iter().enumerate() {
-            // The first backed-off target within reach (by index) sets the direction.
-            let from = (0..self.k).find(|&j| self.backoff_left[j] > 0 && within(*p, targets[j]));
-            if let Some(j) = from {
-                self.moves[i] = crate::unpin::away_action(*p, targets[j]);
-                if uav_actions[i] != CALL_BACKOFF {
-                    self.taken[i] = self.moves[i];
-                }
-                moved += 1;
-            }
-        }
-        self.backoff_moves += moved;
-        for b in self.backoff_left.iter_mut() {
-            *b = b.saturating_sub(1);
-        }
     }
 
     /// Phase 1: action forces (with the noise ε of eq. 35 on UAVs) and target escape forces.

@@ -14,6 +14,7 @@
 //! This crate has no neural-network dependency, so its tests build in seconds.
 #![warn(missing_docs)]
 
+pub mod backoff;
 pub mod batch;
 pub mod config;
 pub mod env;

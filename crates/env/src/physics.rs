@@ -258,6 +258,14 @@ pub fn integrate_walled(
     }
 }
 
+/// Number of discrete move actions: no-op, −x, +x, −y, +y (spec A7).
+pub const N_ACTIONS: usize = 5;
+
+/// The sixth action of scenarios with `uav.backoff_call_steps > 0`: call a joint back-off
+/// from a pinned target within reach (see `RoundupEnv::n_actions`, module `backoff`). The
+/// caller does not move on the step it calls, unless the call starts a back-off.
+pub const CALL_BACKOFF: u8 = N_ACTIONS as u8;
+
 /// The unit direction of a discrete action: no-op, −x, +x, −y, +y (MPE order).
 #[inline]
 pub fn action_direction(action: u8) -> [f64; 2] {

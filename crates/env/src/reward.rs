@@ -26,7 +26,7 @@ pub struct Components {
     /// with `success_on = each`, the bonus times the targets rounded up at this step.
     pub succ: f64,
     /// Potential-based shaping: the enclosure term `w_enc·(γ·Φ(s') − Φ(s))` (see
-    /// [`enclosure_potential`]) plus the wall term of `reward.wall_shaping_weight` (not in
+    /// `enclosure_potential`) plus the wall term of `reward.wall_shaping_weight` (not in
     /// the paper; 0 unless either weight is > 0). Already weighted.
     pub shape: f64,
     /// −`reward.pin_penalty` for each active target pinned at a wall (within

@@ -11,40 +11,9 @@
 //! deadlock is one of exploration (the move frees the target and the team rounds it up) or of
 //! the task (the target is pinned again).
 
-use crate::env::{RoundupEnv, N_ACTIONS};
+pub use crate::backoff::{away_action, is_pinned, pin_margin};
+use crate::env::RoundupEnv;
 use crate::error::{invalid, Result};
-use crate::physics::action_direction;
-
-/// The margin of the pinned test of `scenario`: its `reward.round_wall_margin`, or 0.05 where
-/// that is 0 (off).
-pub fn pin_margin(scenario: &crate::ScenarioConfig) -> f64 {
-    match scenario.reward.round_wall_margin {
-        m if m > 0.0 => m,
-        _ => 0.05,
-    }
-}
-
-/// Whether a target at `q` is pinned: within `margin` of a wall of half width `wall`.
-pub fn is_pinned(q: [f64; 2], wall: f64, margin: f64) -> bool {
-    wall - q[0].abs() < margin || wall - q[1].abs() < margin
-}
-
-/// The move action of a UAV at `p` that goes most straight away from a target at `q`; a UAV
-/// on top of the target backs off toward the arena's centre.
-pub fn away_action(p: [f64; 2], q: [f64; 2]) -> u8 {
-    let away = [p[0] - q[0], p[1] - q[1]];
-    let away = if away[0].hypot(away[1]) > 1e-9 {
-        away
-    } else {
-        [-q[0], -q[1]]
-    };
-    (1..N_ACTIONS as u8)
-        .max_by(|&a, &b| {
-            let (da, db) = (action_direction(a), action_direction(b));
-            (da[0] * away[0] + da[1] * away[1]).total_cmp(&(db[0] * away[0] + db[1] * away[1]))
-        })
-        .unwrap_or(0)
-}
 
 /// Backs the UAVs off targets pinned at a wall; see the module docs.
 #[derive(Debug, Clone)]
@@ -266,7 +235,7 @@ mod tests {
         // Target at the right wall, UAV 0 just left of it: backing off is −x (action 1).
         let mut env = calling_env([2.0, 0.0], [1.7, 0.0], 3);
         let n = env.n_uavs();
-        assert_eq!(env.n_actions(), N_ACTIONS + 1);
+        assert_eq!(env.n_actions(), crate::N_ACTIONS + 1);
         let mut actions = vec![2u8; n];
         actions[0] = crate::env::CALL_BACKOFF;
         let mut backed = Vec::new();
