@@ -9,6 +9,8 @@
 //! * [`ScenarioConfig`]: every constant, loadable from TOML; [`registry`]: versioned ids.
 //! * [`scripted`]: the `random` and `heuristic` UAV teams; [`unpin`]: a joint back-off
 //!   from targets pinned at a wall, played over any team's actions.
+//! * [`backoff`]: the wall test and the back-off move, and the optional sixth action that
+//!   calls a back-off (`uav.backoff_call_steps`).
 //! * [`mpe_tag`]: MPE `simple_tag`, reproducing `mpe2` 1.1.1 exactly (parity-tested).
 //!
 //! This crate has no neural-network dependency, so its tests build in seconds.
