@@ -11,7 +11,7 @@ use crate::physics::{action_direction, CALL_BACKOFF, N_ACTIONS};
 
 /// The margin of the pinned test of `scenario`: its `reward.round_wall_margin`, or 0.05 where
 /// that is 0 (off).
-pub fn pin_margin(scenario: &crate::ScenarioConfig) -> f64 {
+pub fn pin_margin(scenario: &ScenarioConfig) -> f64 {
     match scenario.reward.round_wall_margin {
         m if m > 0.0 => m,
         _ => 0.05,
@@ -40,6 +40,31 @@ pub fn away_action(p: [f64; 2], q: [f64; 2]) -> u8 {
         .unwrap_or(0)
 }
 
+/// Moves every UAV within `reach` of a target that is backing off (`backing(j)`) straight
+/// away from it with [`away_action`], the first such target by index setting the direction:
+/// `moved(i, action)` for each such UAV i. Returns how many moved.
+pub(crate) fn back_off(
+    uavs: &[[f64; 2]],
+    targets: &[[f64; 2]],
+    reach: f64,
+    backing: impl Fn(usize) -> bool,
+    mut moved: impl FnMut(usize, u8),
+) -> usize {
+    let mut count = 0;
+    for (i, p) in uavs.iter().enumerate() {
+        let within = |q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < reach;
+        if let Some(q) = (0..targets.len())
+            .filter(|&j| backing(j))
+            .map(|j| &targets[j])
+            .find(|q| within(q))
+        {
+            moved(i, away_action(*p, *q));
+            count += 1;
+        }
+    }
+    count
+}
+
 /// Each target's steps of back-off left and the step's outputs of [`resolve_calls`].
 pub(crate) struct CallState<'a> {
     /// Steps left of each target's called back-off `[K]`.
@@ -53,7 +78,7 @@ pub(crate) struct CallState<'a> {
 /// The moves of one step with the call action: a [`CALL_BACKOFF`] starts a back-off of every
 /// active target within `uav.backoff_call_reach` of the caller that is pinned at a wall and
 /// not backed off already; while a target's back-off lasts, every UAV within the reach of it
-/// takes [`away_action`] (the first such target by index sets the direction), and is credited
+/// moves away from it ([`back_off`]), and is credited
 /// with that move unless it called at this step. A call that starts nothing is a no-op.
 /// Returns the UAV-steps moved (0, and `moves` = `taken` = the actions, without the call).
 pub(crate) fn resolve_calls(
@@ -91,18 +116,20 @@ pub(crate) fn resolve_calls(
     for m in st.moves.iter_mut().filter(|m| **m == CALL_BACKOFF) {
         *m = 0;
     }
-    let mut moved = 0;
-    for (i, p) in uavs.iter().enumerate() {
-        let from = (0..targets.len()).find(|&j| st.left[j] > 0 && within(*p, targets[j]));
-        if let Some(j) = from {
-            st.moves[i] = away_action(*p, targets[j]);
+    let CallState { left, moves, taken } = st;
+    let moved = back_off(
+        uavs,
+        targets,
+        reach,
+        |j| left[j] > 0,
+        |i, a| {
+            moves[i] = a;
             if actions[i] != CALL_BACKOFF {
-                st.taken[i] = st.moves[i];
+                taken[i] = a;
             }
-            moved += 1;
-        }
-    }
-    for b in st.left.iter_mut() {
+        },
+    );
+    for b in left.iter_mut() {
         *b = b.saturating_sub(1);
     }
     moved

@@ -91,7 +91,7 @@ pub struct UavConfig {
     /// Steps of a joint back-off a UAV may call with a sixth action
     /// ([`crate::env::CALL_BACKOFF`]): when it calls and an active target within
     /// `backoff_call_reach` of it is pinned at a wall, every UAV within that reach of the
-    /// target moves straight away from it for this many steps (module `unpin`; not in the
+    /// target moves straight away from it for this many steps (module `backoff`; not in the
     /// paper; results/learnability.md, "A back-off the policy calls"). 0 = off: the five
     /// actions of spec A7.
     pub backoff_call_steps: usize,

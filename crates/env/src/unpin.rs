@@ -11,7 +11,7 @@
 //! deadlock is one of exploration (the move frees the target and the team rounds it up) or of
 //! the task (the target is pinned again).
 
-pub use crate::backoff::{away_action, is_pinned, pin_margin};
+use crate::backoff::{back_off, is_pinned, pin_margin};
 use crate::env::RoundupEnv;
 use crate::error::{invalid, Result};
 
@@ -82,9 +82,9 @@ impl UnpinBackoff {
             self.reset(env);
         }
         let wall = env.config().world.half_width;
-        let uavs = env.uav_pos();
-        let mut overridden = vec![false; uavs.len()];
-        for (j, (q, &active)) in env.target_pos().iter().zip(env.active()).enumerate() {
+        let targets = env.target_pos();
+        let mut backing_now = vec![false; targets.len()];
+        for (j, (q, &active)) in targets.iter().zip(env.active()).enumerate() {
             if !active {
                 self.pinned_for[j] = 0;
                 self.backing[j] = 0;
@@ -98,20 +98,19 @@ impl UnpinBackoff {
             if self.backing[j] == 0 {
                 continue;
             }
+            backing_now[j] = true;
             self.backing[j] -= 1;
             if self.backing[j] == 0 {
                 self.pinned_for[j] = 0;
             }
-            for (i, p) in uavs.iter().enumerate() {
-                let d = (p[0] - q[0]).hypot(p[1] - q[1]);
-                if d >= self.reach || overridden[i] {
-                    continue;
-                }
-                actions[i] = away_action(*p, *q);
-                overridden[i] = true;
-                self.overrides += 1;
-            }
         }
+        self.overrides += back_off(
+            env.uav_pos(),
+            targets,
+            self.reach,
+            |j| backing_now[j],
+            |i, a| actions[i] = a,
+        );
     }
 }
 

@@ -1,10 +1,13 @@
 //! A tiny end-to-end training run of every value learner: the run directory has every file,
 //! metrics use the stable names, and reloaded weights reproduce the final evaluation.
 
+use std::path::Path;
+
 use roundup_env::registry::roundup_scenario;
+use roundup_env::ScenarioConfig;
 use roundup_learn::registry::build;
 use roundup_learn::run::read_run;
-use roundup_learn::trainer::{evaluate, train};
+use roundup_learn::trainer::{evaluate, train, RunSummary};
 use roundup_learn::{cpu_device, Algo, TrainConfig};
 
 #[test]
@@ -26,10 +29,7 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
             target_update_episodes: 2,
             ..Default::default()
         };
-        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-            std::ops::ControlFlow::Continue(())
-        })
-        .unwrap();
+        let s = train_to_end(&cfg, &scenario, &root).unwrap();
         assert_eq!(
             s.env_steps,
             4 * 30,
@@ -163,6 +163,17 @@ fn flat_keys_of_older_configs_move_into_their_sections() {
 }
 
 /// The value of metric `name` at every episode of a run, in order.
+/// Trains `cfg` on `scenario` into `root` without interruption.
+fn train_to_end(
+    cfg: &TrainConfig,
+    scenario: &ScenarioConfig,
+    root: &Path,
+) -> roundup_learn::Result<RunSummary> {
+    train(cfg, scenario, root, "test", &cpu_device(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    })
+}
+
 fn series(csv: &str, name: &str) -> Vec<f64> {
     csv.lines()
         .filter_map(|l| {
@@ -193,10 +204,7 @@ fn curriculum_and_teacher_episodes_follow_their_schedules() {
         teacher_until: 4,
         ..Default::default()
     };
-    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap();
+    let s = train_to_end(&cfg, &scenario, &root).unwrap();
     let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
     let perception = series(&csv, "charts/target_perception");
     let want = [0.1, 0.2, 0.3, 0.4, 0.5, 0.5];
@@ -262,10 +270,7 @@ fn guided_starts_shrink_to_nothing_and_stay_within_the_schedule() {
         guide_steps: 400,
         ..Default::default()
     };
-    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap();
+    let s = train_to_end(&cfg, &scenario, &root).unwrap();
     let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
     let guided = series(&csv, "charts/guide_steps");
     let steps = series(&csv, "charts/episode_steps");
@@ -320,10 +325,7 @@ fn a_warm_start_from_a_cloned_policy_acts_as_the_clone_and_bad_files_name_the_fi
         init_weights: model.display().to_string(),
         ..Default::default()
     };
-    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap();
+    let s = train_to_end(&cfg, &scenario, &root).unwrap();
     assert_eq!(s.final_eval.mean_return, reports[0].eval.mean_return);
     assert_eq!(s.final_eval.success_rate, reports[0].eval.success_rate);
     // A file of another learner's shape is refused, naming the key.
@@ -331,11 +333,9 @@ fn a_warm_start_from_a_cloned_policy_acts_as_the_clone_and_bad_files_name_the_fi
         algo: Algo::Qmix,
         ..cfg.clone()
     };
-    let err = train(&qmix, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap_err()
-    .to_string();
+    let err = train_to_end(&qmix, &scenario, &root)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("init_weights"), "{err}");
     let _ = std::fs::remove_dir_all(root);
 }
@@ -358,10 +358,7 @@ fn team_reward_reaches_the_updates_of_an_individual_reward_learner() {
             team_reward,
             ..Default::default()
         };
-        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-            std::ops::ControlFlow::Continue(())
-        })
-        .unwrap();
+        let s = train_to_end(&cfg, &scenario, &root).unwrap();
         let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
         (
             series(&csv, "losses/td"),
@@ -435,10 +432,7 @@ fn unpin_exploration_thins_out_and_is_validated() {
         unpin_reach: 10.0,
         ..Default::default()
     };
-    let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap();
+    let s = train_to_end(&cfg, &scenario, &root).unwrap();
     let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
     let overrides = series(&csv, "charts/unpin_overrides");
     assert_eq!(overrides.len(), 6);
@@ -467,10 +461,7 @@ fn every_learner_trains_with_the_call_action_but_not_with_held_decisions() {
             final_eval_episodes: 2,
             ..Default::default()
         };
-        let s = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut |_| {
-            std::ops::ControlFlow::Continue(())
-        })
-        .unwrap();
+        let s = train_to_end(&cfg, &scenario, &root).unwrap();
         assert!(s.updates > 0, "{algo:?}");
         let csv = std::fs::read_to_string(s.run_dir.join("metrics.csv")).unwrap();
         assert!(csv.contains("charts/backoff_moves"), "{algo:?}");
@@ -479,11 +470,9 @@ fn every_learner_trains_with_the_call_action_but_not_with_held_decisions() {
         action_repeat: 2,
         ..Default::default()
     };
-    let e = train(&held, &scenario, &root, "test", &cpu_device(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    })
-    .unwrap_err()
-    .to_string();
+    let e = train_to_end(&held, &scenario, &root)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("uav.backoff_call_steps"), "{e}");
     std::fs::remove_dir_all(&root).ok();
 }
