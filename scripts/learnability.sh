@@ -68,6 +68,7 @@ variants=(
   "v3_call10|--scenario s2-simple-v3 --scenario-set uav.backoff_call_steps=10 --scenario-set id=s2-simple-v3-call10"
   "v3|--scenario s2-simple-v3"
   "v3_every4|--scenario s2-simple-v3 --set train_every=4"
+  "v3_every8|--scenario s2-simple-v3 --set train_every=8"
   "v3_idqn|--scenario s2-simple-v3"
   "v3_idqn_team|--scenario s2-simple-v3 --set team_reward=true"
   "v3_idqn_team05|--scenario s2-simple-v3 --set team_reward=0.5"

@@ -33,7 +33,7 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Train a learner (idqn, vdn, qmix, commnet, ncc_vdn, maddpg, hccl) and write a run directory.
     Train(train::TrainArgs),
-    /// Greedy evaluation of a trained run.
+    /// Evaluation of a trained run on the fixed evaluation episodes (greedy unless `--epsilon`).
     Eval(train::EvalArgs),
     /// Behaviour cloning / DAgger of the heuristic team from the UAVs' own observations.
     Imitate(imitate::ImitateArgs),

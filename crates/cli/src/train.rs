@@ -1,7 +1,7 @@
 //! `roundup train` and `roundup eval`.
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use roundup_env::registry;
 use roundup_learn::run::read_run;
@@ -87,6 +87,17 @@ pub struct EvalArgs {
     /// targets' perception range is 0.5).
     #[arg(long, default_value_t = 0.75)]
     pub unpin_reach: f64,
+    /// Evaluate the learner's exploring policy instead of its greedy one: ε-greedy learners
+    /// take a uniformly random action with probability E; the stochastic policies (MADDPG,
+    /// HCCL) sample from their softmax (and HCCL its links) whenever E > 0, as in their
+    /// rollouts. The draws come from the evaluation's seeded stream. 0 = greedy; in [0, 1].
+    #[arg(long, default_value_t = 0.0)]
+    pub epsilon: f64,
+    /// Which noise `--epsilon` plays: `policy`, the learner's own exploring policy (above);
+    /// `uniform`, the greedy action replaced by a uniformly random one with probability E,
+    /// the same dither for every learner (the ε-greedy of the Q-learners, for the actors too).
+    #[arg(long, value_enum, default_value_t = EvalNoise::Policy)]
+    pub noise: EvalNoise,
     /// Finish with one JSON line: success_rate, mean_steps, mean_return.
     #[arg(long)]
     pub json: bool,
@@ -224,6 +235,9 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be >= 1");
     }
+    if !(0.0..=1.0).contains(&a.epsilon) {
+        bail!("--epsilon {}: must be in [0, 1] (0 = greedy)", a.epsilon);
+    }
     let (run_cfg, trained_on, learner, targets) = load_trained(&a.run, &device())?;
     let mut scenario = match &a.scenario {
         Some(id) => registry::roundup_scenario(id)?,
@@ -271,13 +285,39 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         .transpose()?;
     let k = run_cfg.action_repeat.max(1);
     let mut decision = vec![0u8; scenario.uavs];
+    // With --epsilon: how often the exploring action differs from the greedy one, over all
+    // UAV decisions and over those of UAVs within the targets' perception range of a pinned
+    // target (is the policy's own noise any use where the teams deadlock?).
+    let mut greedy = vec![0u8; scenario.uavs];
+    let mut noise = NoiseCount::default();
+    let (margin, reach) = (
+        roundup_env::backoff::pin_margin(&scenario),
+        scenario.target.perception_range,
+    );
     let ev = roundup_learn::eval::evaluate_policy(
         &scenario,
         a.episodes,
         targets.as_deref(),
         &mut |env, rng, out| {
             if env.t() % k == 0 {
-                learner.act(env.obs(), env.comm(), 0.0, rng, &mut decision);
+                if a.epsilon > 0.0 {
+                    // A copy of the stream, so the diagnostic leaves the episodes unchanged.
+                    learner.act(env.obs(), env.comm(), 0.0, &mut rng.clone(), &mut greedy);
+                }
+                match a.noise {
+                    EvalNoise::Policy => {
+                        learner.act(env.obs(), env.comm(), a.epsilon, rng, &mut decision)
+                    }
+                    EvalNoise::Uniform => {
+                        learner.act(env.obs(), env.comm(), 0.0, rng, &mut decision);
+                        if a.epsilon > 0.0 {
+                            uniform_dither(a.epsilon, env.n_actions(), rng, &mut decision);
+                        }
+                    }
+                }
+                if a.epsilon > 0.0 {
+                    noise.count(env, &greedy, &decision, margin, reach);
+                }
             }
             out.copy_from_slice(&decision);
             if let Some(u) = unpin.as_mut() {
@@ -291,6 +331,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let unpin_overrides = unpin.as_ref().map(|u| u.overrides());
     println!("run           {}", a.run.display());
     println!("scenario      {}", scenario.id);
+    if a.epsilon > 0.0 {
+        println!(
+            "policy        exploring, epsilon {}, {} noise (not greedy)",
+            a.epsilon,
+            a.noise.name()
+        );
+    }
     println!("success_rate  {:.3}", ev.success_rate);
     println!(
         "mean_steps    {}",
@@ -317,6 +364,15 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             a.unpin_steps,
             a.unpin_reach,
             n as f64 / a.episodes as f64
+        );
+    }
+    if a.epsilon > 0.0 {
+        println!(
+            "noise         the exploring action differs from the greedy one in {:.1} % of UAV decisions, {:.1} % of those within {} of a pinned target ({} decisions)",
+            100.0 * noise.share(),
+            100.0 * noise.share_pinned(),
+            reach,
+            noise.pinned
         );
     }
     let mut compare = serde_json::Value::Null;
@@ -377,8 +433,80 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": (a.epsilon > 0.0).then(|| noise.share()), "noise_differs_pinned": (a.epsilon > 0.0).then(|| noise.share_pinned()), "against_heuristic": compare})
         );
     }
     Ok(())
+}
+
+/// Counts of exploring decisions that differ from the greedy ones (`roundup eval --epsilon`).
+#[derive(Default)]
+struct NoiseCount {
+    /// UAV decisions.
+    all: usize,
+    /// Those whose exploring action differs from the greedy one.
+    differ: usize,
+    /// UAV decisions within reach of an active pinned target.
+    pinned: usize,
+    /// Those whose exploring action differs from the greedy one.
+    differ_pinned: usize,
+}
+
+impl NoiseCount {
+    fn count(
+        &mut self,
+        env: &roundup_env::RoundupEnv,
+        greedy: &[u8],
+        taken: &[u8],
+        margin: f64,
+        reach: f64,
+    ) {
+        let wall = env.config().world.half_width;
+        for (i, p) in env.uav_pos().iter().enumerate() {
+            let differs = greedy[i] != taken[i];
+            let near_pinned = env.target_pos().iter().zip(env.active()).any(|(q, &on)| {
+                on && roundup_env::backoff::is_pinned(*q, wall, margin)
+                    && (p[0] - q[0]).hypot(p[1] - q[1]) <= reach
+            });
+            self.all += 1;
+            self.differ += differs as usize;
+            self.pinned += near_pinned as usize;
+            self.differ_pinned += (near_pinned && differs) as usize;
+        }
+    }
+
+    fn share(&self) -> f64 {
+        self.differ as f64 / self.all.max(1) as f64
+    }
+
+    fn share_pinned(&self) -> f64 {
+        self.differ_pinned as f64 / self.pinned.max(1) as f64
+    }
+}
+
+/// The noise of an exploring evaluation (`roundup eval --noise`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum EvalNoise {
+    /// The learner's own exploring policy at `--epsilon`.
+    Policy,
+    /// The greedy action, replaced by a uniformly random one with probability `--epsilon`.
+    Uniform,
+}
+
+impl EvalNoise {
+    fn name(self) -> &'static str {
+        match self {
+            EvalNoise::Policy => "policy",
+            EvalNoise::Uniform => "uniform",
+        }
+    }
+}
+
+/// Replaces each action by a uniformly random one of `n_actions` with probability `epsilon`.
+fn uniform_dither(epsilon: f64, n_actions: usize, rng: &mut impl rand::RngExt, out: &mut [u8]) {
+    for a in out.iter_mut() {
+        if rng.random::<f64>() < epsilon {
+            *a = rng.random_range(0..n_actions) as u8;
+        }
+    }
 }

@@ -508,3 +508,35 @@ fn eval_on_another_scenario_of_other_dimensions_is_a_clear_error() {
     );
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-evaleps-{}", std::process::id()));
+    let dir = tiny_run(&out);
+    let eval = |eps: &str| {
+        let o = roundup(&[
+            "eval",
+            "--run",
+            &dir,
+            "--episodes",
+            "2",
+            "--epsilon",
+            eps,
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value =
+            serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap())
+                .unwrap();
+        v
+    };
+    let (greedy, noisy, again) = (eval("0"), eval("1"), eval("1"));
+    assert_eq!(noisy, again, "the exploring evaluation draws from the seeded stream");
+    assert_eq!(noisy["epsilon"], 1.0);
+    assert_ne!(greedy["mean_return"], noisy["mean_return"]);
+    let bad = roundup(&["eval", "--run", &dir, "--epsilon", "1.5"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{err}");
+    assert!(err.contains("--epsilon 1.5") && err.contains("[0, 1]"), "{err}");
+    let _ = std::fs::remove_dir_all(out);
+}
