@@ -513,7 +513,7 @@ fn eval_on_another_scenario_of_other_dimensions_is_a_clear_error() {
 fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
     let out = std::env::temp_dir().join(format!("roundup-cli-evaleps-{}", std::process::id()));
     let dir = tiny_run(&out);
-    let eval = |eps: &str| {
+    let eval = |eps: &str, noise: &str| {
         let o = roundup(&[
             "eval",
             "--run",
@@ -522,6 +522,8 @@ fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
             "2",
             "--epsilon",
             eps,
+            "--noise",
+            noise,
             "--json",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -530,13 +532,31 @@ fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
                 .unwrap();
         v
     };
-    let (greedy, noisy, again) = (eval("0"), eval("1"), eval("1"));
-    assert_eq!(noisy, again, "the exploring evaluation draws from the seeded stream");
+    let (greedy, noisy, again) = (
+        eval("0", "policy"),
+        eval("1", "policy"),
+        eval("1", "policy"),
+    );
+    assert_eq!(
+        noisy, again,
+        "the exploring evaluation draws from the seeded stream"
+    );
     assert_eq!(noisy["epsilon"], 1.0);
     assert_ne!(greedy["mean_return"], noisy["mean_return"]);
+    assert!(greedy["noise_differs"].is_null());
+    let (uniform, again) = (eval("1", "uniform"), eval("1", "uniform"));
+    assert_eq!(uniform, again);
+    assert_eq!(uniform["noise"], "uniform");
+    assert_ne!(greedy["mean_return"], uniform["mean_return"]);
+    // ε = 1 replaces every action by a uniform draw: 4 in 5 differ from the greedy one.
+    let differs = uniform["noise_differs"].as_f64().unwrap();
+    assert!((0.6..0.95).contains(&differs), "{differs}");
     let bad = roundup(&["eval", "--run", &dir, "--epsilon", "1.5"]);
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(bad.status.code(), Some(2), "{err}");
-    assert!(err.contains("--epsilon 1.5") && err.contains("[0, 1]"), "{err}");
+    assert!(
+        err.contains("--epsilon 1.5") && err.contains("[0, 1]"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(out);
 }
