@@ -4,6 +4,7 @@
 mod bench;
 mod calibrate;
 mod cmdline;
+mod eval;
 mod imitate;
 mod render_run;
 mod report;
@@ -34,7 +35,7 @@ enum Command {
     /// Train a learner (idqn, vdn, qmix, commnet, ncc_vdn, maddpg, hccl) and write a run directory.
     Train(train::TrainArgs),
     /// Evaluation of a trained run on the fixed evaluation episodes (greedy unless `--epsilon`).
-    Eval(train::EvalArgs),
+    Eval(eval::EvalArgs),
     /// Behaviour cloning / DAgger of the heuristic team from the UAVs' own observations.
     Imitate(imitate::ImitateArgs),
     /// One greedy episode of a trained run: trajectory PNG/SVG/GIF and cognition heat maps.
@@ -59,7 +60,7 @@ fn main() {
         Command::Train(args) => train::run_train(&args),
         Command::Plot(args) => report::run_plot(&args),
         Command::Report(args) => report::run_report(&args),
-        Command::Eval(args) => train::run_eval(&args),
+        Command::Eval(args) => eval::run_eval(&args),
         Command::Imitate(args) => imitate::run(&args),
         Command::Render(args) => render_run::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
