@@ -55,6 +55,7 @@ variants=(
   "v2_wall05|--scenario s2-simple-v2 --scenario-set reward.round_wall_margin=0.05 --scenario-set id=s2-simple-v2-wall05"
   "v2_hccl_wall05|--scenario s2-simple-v2 --scenario-set reward.round_wall_margin=0.05 --scenario-set id=s2-simple-v2-wall05 --set train_every=8"
   "v3_pin1|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set id=s2-simple-v3-pin1"
+  "v3_pin1_reach75|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set reward.pin_reach=0.75 --scenario-set id=s2-simple-v3-pin1-reach75"
   "v3_hccl_guide1500|--scenario s2-simple-v3 --set guide_episodes=1500 --set guide_steps=150 --set train_every=8"
   "v3_hccl_pin1|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set id=s2-simple-v3-pin1 --set train_every=8"
   "v3_hccl_rec1|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set train_every=8"

@@ -259,6 +259,10 @@ pub struct RewardConfig {
     /// pinned, and backing off lets the walls' push free it (results/learnability.md, the
     /// corner deadlock).
     pub pin_penalty: f64,
+    /// Reach of `pin_penalty`: UAVs closer than this to a pinned target pay it (not in the
+    /// paper; 0 = the targets' perception range). A reach beyond the perception range charges
+    /// the UAVs that hover at its edge too, whose steps back in keep the target pinned.
+    pub pin_reach: f64,
     /// Weight of a potential-based shaping that pays for moving targets off the walls (not
     /// in the paper; 0 = off): every UAV receives `wall_shaping_weight·(shaping_gamma·Φ(s') −
     /// Φ(s))`, Φ(s) = −Σ over active targets of how far past the walls' onset (80 % of the
@@ -297,6 +301,7 @@ impl Default for RewardConfig {
             round_ring_gap_deg: 240.0,
             round_wall_margin: 0.0,
             pin_penalty: 0.0,
+            pin_reach: 0.0,
             wall_shaping_weight: 0.0,
         }
     }
@@ -574,6 +579,7 @@ impl ScenarioConfig {
             ("reward.round_ring_radius", r.round_ring_radius),
             ("reward.round_wall_margin", r.round_wall_margin),
             ("reward.pin_penalty", r.pin_penalty),
+            ("reward.pin_reach", r.pin_reach),
             ("reward.wall_shaping_weight", r.wall_shaping_weight),
         ] {
             non_negative(f, v)?;

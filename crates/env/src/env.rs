@@ -658,7 +658,10 @@ impl RoundupEnv {
         // perception range, whose presence it flees) pay for it: backing off lets the walls'
         // push free the target, which staying can never round up.
         if r.pin_penalty > 0.0 {
-            let seen2 = self.cfg.target.perception_range.powi(2);
+            let seen2 = match r.pin_reach {
+                d if d > 0.0 => d * d,
+                _ => self.cfg.target.perception_range.powi(2),
+            };
             for j in 0..k {
                 let q = pos[n + j];
                 if !self.active[j] || !pinned(q) {

@@ -634,6 +634,34 @@ fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
     assert!(err.contains("reward.pin_penalty"), "{err}");
 }
 
+#[test]
+fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range() {
+    let mut c = s2();
+    c.reward.round_wall_margin = 0.05;
+    c.reward.pin_penalty = 1.0;
+    // UAV 0 0.3 from the pinned target, UAV 4 0.7 from it (outside its perception range).
+    let uavs = [
+        [-1.0, 1.7],
+        [0.8, -0.3],
+        [0.0, -1.5],
+        [1.0, 1.0],
+        [-1.0, 1.3],
+        [1.5, -1.5],
+    ];
+    for (reach, want) in [
+        (0.0, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        (0.75, [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0]),
+    ] {
+        c.reward.pin_reach = reach;
+        let env = step_with_a_target_at_the_top_wall(c.clone(), &uavs);
+        let pin: Vec<f64> = env.components().iter().map(|c| c.pin).collect();
+        assert_eq!(pin, want, "pin_reach {reach}");
+    }
+    c.reward.pin_reach = -0.1;
+    let err = RoundupEnv::new(c).unwrap_err().to_string();
+    assert!(err.contains("reward.pin_reach"), "{err}");
+}
+
 /// The UAVs' shaping after one step in which target 0, at (−1, 1.8) below the top wall,
 /// is driven by `action` (0 still, 3 = −y away from the wall, 4 = +y into it).
 fn wall_shaping_after(weight: f64, action: u8) -> Vec<f64> {
