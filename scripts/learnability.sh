@@ -71,6 +71,7 @@ variants=(
   "v3|--scenario s2-simple-v3"
   "v3_every4|--scenario s2-simple-v3 --set train_every=4"
   "v3_every8|--scenario s2-simple-v3 --set train_every=8"
+  "v3_every4_pin1_reach75|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set reward.pin_reach=0.75 --scenario-set id=s2-simple-v3-pin1-reach75 --set train_every=4"
   "v3_idqn|--scenario s2-simple-v3"
   "v3_idqn_team|--scenario s2-simple-v3 --set team_reward=true"
   "v3_idqn_team05|--scenario s2-simple-v3 --set team_reward=0.5"
