@@ -114,6 +114,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         })
         .transpose()?;
     let k = run_cfg.action_repeat.max(1);
+    let exploring = a.epsilon > 0.0;
     let mut decision = vec![0u8; scenario.uavs];
     // With --epsilon: how often the exploring action differs from the greedy one, over all
     // UAV decisions and over those of UAVs within the targets' perception range of a pinned
@@ -130,7 +131,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         targets.as_deref(),
         &mut |env, rng, out| {
             if env.t() % k == 0 {
-                if a.epsilon > 0.0 {
+                if exploring {
                     // A copy of the stream, so the diagnostic leaves the episodes unchanged.
                     learner.act(env.obs(), env.comm(), 0.0, &mut rng.clone(), &mut greedy);
                 }
@@ -140,12 +141,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
                     }
                     EvalNoise::Uniform => {
                         learner.act(env.obs(), env.comm(), 0.0, rng, &mut decision);
-                        if a.epsilon > 0.0 {
+                        if exploring {
                             uniform_dither(a.epsilon, env.n_actions(), rng, &mut decision);
                         }
                     }
                 }
-                if a.epsilon > 0.0 {
+                if exploring {
                     noise.count(env, &greedy, &decision, margin, reach);
                 }
             }
@@ -161,7 +162,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let unpin_overrides = unpin.as_ref().map(|u| u.overrides());
     println!("run           {}", a.run.display());
     println!("scenario      {}", scenario.id);
-    if a.epsilon > 0.0 {
+    if exploring {
         println!(
             "policy        exploring, epsilon {}, {} noise (not greedy)",
             a.epsilon,
@@ -196,7 +197,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             n as f64 / a.episodes as f64
         );
     }
-    if a.epsilon > 0.0 {
+    if exploring {
         println!(
             "noise         the exploring action differs from the greedy one in {:.1} % of UAV decisions, {:.1} % of those within {} of a pinned target ({} decisions)",
             100.0 * noise.share(),
@@ -263,7 +264,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": (a.epsilon > 0.0).then(|| noise.share()), "noise_differs_pinned": (a.epsilon > 0.0).then(|| noise.share_pinned()), "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": exploring.then(|| noise.share()), "noise_differs_pinned": exploring.then(|| noise.share_pinned()), "against_heuristic": compare})
         );
     }
     Ok(())
@@ -324,11 +325,11 @@ pub enum EvalNoise {
 }
 
 impl EvalNoise {
-    fn name(self) -> &'static str {
-        match self {
-            EvalNoise::Policy => "policy",
-            EvalNoise::Uniform => "uniform",
-        }
+    /// The name `--noise` takes (clap's, so the two cannot drift apart).
+    fn name(self) -> String {
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
     }
 }
 

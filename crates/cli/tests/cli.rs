@@ -377,6 +377,11 @@ fn json_errors_are_one_object_on_stdout_and_do_not_repeat_themselves() {
     );
 }
 
+/// The last line of a command's standard output, parsed as JSON (`--json`).
+fn last_json(o: &std::process::Output) -> serde_json::Value {
+    serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap()).unwrap()
+}
+
 /// A finished one-episode IDQN run under `out`; returns its directory.
 fn tiny_run(out: &std::path::Path) -> String {
     let out_s = out.to_string_lossy().to_string();
@@ -496,8 +501,7 @@ fn eval_on_another_scenario_of_other_dimensions_is_a_clear_error() {
         "{}",
         String::from_utf8_lossy(&ok.stderr)
     );
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&ok.stdout).lines().last().unwrap()).unwrap();
+    let v = last_json(&ok);
     assert_eq!(v["scenario"], "s2-complex-v1");
     let bad = roundup(&["eval", "--run", &dir, "--scenario", "s3-simple-v1"]);
     let err = String::from_utf8_lossy(&bad.stderr);
@@ -527,10 +531,7 @@ fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
             "--json",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value =
-            serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap())
-                .unwrap();
-        v
+        last_json(&o)
     };
     let (greedy, noisy, again) = (
         eval("0", "policy"),

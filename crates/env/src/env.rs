@@ -655,8 +655,8 @@ impl RoundupEnv {
             };
         }
         // With `pin_penalty`, the UAVs that keep a target pinned at a wall (those within its
-        // perception range, whose presence it flees) pay for it: backing off lets the walls'
-        // push free the target, which staying can never round up.
+        // perception range, whose presence it flees, or within `pin_reach`) pay for it:
+        // backing off lets the walls' push free the target, which staying can never round up.
         if r.pin_penalty > 0.0 {
             let seen2 = match r.pin_reach {
                 d if d > 0.0 => d * d,

@@ -607,6 +607,11 @@ fn round_wall_margin_pays_no_proximity_bonus_near_a_target_pressed_against_a_wal
     }
 }
 
+/// Each UAV's pin charge of the last step.
+fn pin_charges(env: &RoundupEnv) -> Vec<f64> {
+    env.components().iter().map(|c| c.pin).collect()
+}
+
 #[test]
 fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
     let mut c = s2();
@@ -623,8 +628,7 @@ fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
         [1.5, -1.5],
     ];
     let env = step_with_a_target_at_the_top_wall(c.clone(), &uavs);
-    let pin: Vec<f64> = env.components().iter().map(|c| c.pin).collect();
-    assert_eq!(pin, [-1.5, 0.0, 0.0, -1.5, 0.0, 0.0]);
+    assert_eq!(pin_charges(&env), [-1.5, 0.0, 0.0, -1.5, 0.0, 0.0]);
     // It enters the reward as it is, unweighted.
     let total = env.components()[0].total(c.reward.w_round, c.reward.w_succ);
     assert_eq!(env.rewards()[0], total as f32);
@@ -654,8 +658,7 @@ fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range(
     ] {
         c.reward.pin_reach = reach;
         let env = step_with_a_target_at_the_top_wall(c.clone(), &uavs);
-        let pin: Vec<f64> = env.components().iter().map(|c| c.pin).collect();
-        assert_eq!(pin, want, "pin_reach {reach}");
+        assert_eq!(pin_charges(&env), want, "pin_reach {reach}");
     }
     c.reward.pin_reach = -0.1;
     let err = RoundupEnv::new(c).unwrap_err().to_string();

@@ -162,7 +162,6 @@ fn flat_keys_of_older_configs_move_into_their_sections() {
     assert!(err.contains("hccl.lambda_scd"), "{err}");
 }
 
-/// The value of metric `name` at every episode of a run, in order.
 /// Trains `cfg` on `scenario` into `root` without interruption.
 fn train_to_end(
     cfg: &TrainConfig,
@@ -174,6 +173,7 @@ fn train_to_end(
     })
 }
 
+/// The value of metric `name` at every episode of a run, in order.
 fn series(csv: &str, name: &str) -> Vec<f64> {
     csv.lines()
         .filter_map(|l| {
