@@ -12,6 +12,7 @@
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
+#   SEED_ORDER="2 3 4 0 1" scripts/reproduce.sh  # table3's seeds in this order (0 1 2 3 4)
 #   REPORT_ONLY=1 scripts/reproduce.sh   # no build, no runs: only the tables from the records
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
@@ -57,7 +58,7 @@ for part in $parts; do
     long)
       jobs+=("$root/long/vdn vdn 0 --scenario $scenario --episodes ${EPISODES_LONG:-10000}") ;;
     table3)
-      for seed in 0 1 2 3 4; do
+      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
         for algo in vdn hccl idqn qmix commnet ncc_vdn maddpg; do
           add "$root/table3/$algo" "$algo" "$seed" --scenario "$scenario" $(regime "$algo")
         done

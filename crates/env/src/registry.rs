@@ -16,7 +16,7 @@ pub enum Scenario {
 }
 
 /// Ids and one-line descriptions of every registered scenario.
-pub const SCENARIOS: [(&str, &str); 13] = [
+pub const SCENARIOS: [(&str, &str); 16] = [
     ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),
     ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario), paper reward."),
     ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape, paper reward."),
@@ -29,11 +29,17 @@ pub const SCENARIOS: [(&str, &str); 13] = [
     ("s2-simple-v3", "s2-simple-v2 with no proximity bonus R_round near a target pressed against a wall (within 0.05), where no roundup is possible; the default (docs/env.md, reward versions)."),
     ("s2-complex-v3", "s2-complex-v2 with no R_round near a target within 0.05 of a wall."),
     ("s3-simple-v3", "s3-simple-v2 with no R_round near a target within 0.05 of a wall."),
+    ("s2-simple-v4", "s2-simple-v3 with a charge of 1 per step to every UAV within 0.75 of a target pinned to a wall (docs/env.md, reward versions)."),
+    ("s2-complex-v4", "s2-complex-v3 with the charge at a pinned target (1 per step within 0.75)."),
+    ("s3-simple-v4", "s3-simple-v3 with the charge at a pinned target (1 per step within 0.75)."),
     ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
 ];
 
 /// `reward.round_wall_margin` of the `-v3` scenarios.
 pub const WALL_MARGIN_V3: f64 = 0.05;
+
+/// `reward.pin_penalty` and `reward.pin_reach` of the `-v4` scenarios.
+pub const PIN_V4: (f64, f64) = (1.0, 0.75);
 
 /// A reward version: its id suffix, the suffix it builds on, and its one change.
 type Version = (&'static str, &'static str, fn(&mut ScenarioConfig));
@@ -48,8 +54,14 @@ pub fn scenario(id: &str) -> Result<Scenario> {
     //   penalty billed the wall-side flank that rounding up a target near a wall needs;
     // `-v3`: no proximity bonus of eq. 41 near a target within 0.05 of a wall: it cannot be
     //   strictly inside the hull of UAVs in the arena, and the bonus paid teams to keep it
-    //   pinned there.
-    let versions: [Version; 3] = [
+    //   pinned there;
+    // `-v4`: a charge of 1 per step to every UAV within 0.75 of a target pinned within that
+    //   margin: the UAVs hold it there (it flees from every UAV within 0.5), and backing off,
+    //   which frees it, lies beyond the horizon of γ = 0.9 without it.
+    let versions: [Version; 4] = [
+        ("-v4", "-v3", |c| {
+            (c.reward.pin_penalty, c.reward.pin_reach) = PIN_V4;
+        }),
         ("-v3", "-v2", |c| {
             c.reward.round_wall_margin = WALL_MARGIN_V3
         }),

@@ -402,6 +402,20 @@ fn v3_keeps_the_v2_task_and_adds_only_the_wall_margin() {
 }
 
 #[test]
+fn v4_keeps_the_v3_task_and_adds_only_the_pin_charge() {
+    for base in ["s2-simple", "s2-complex", "s3-simple"] {
+        let v3 = roundup_scenario(&format!("{base}-v3")).unwrap();
+        let mut v4 = roundup_scenario(&format!("{base}-v4")).unwrap();
+        assert_eq!((v4.reward.pin_penalty, v4.reward.pin_reach), (1.0, 0.75));
+        assert_eq!((v3.reward.pin_penalty, v3.reward.pin_reach), (0.0, 0.0));
+        assert_eq!(v4.reward.round_wall_margin, 0.05, "v4 builds on v3");
+        (v4.reward.pin_penalty, v4.reward.pin_reach) = (0.0, 0.0);
+        v4.id = v3.id.clone();
+        assert_eq!(v3, v4, "{base}: only the pin charge differs");
+    }
+}
+
+#[test]
 fn enclosure_shaping_rewards_a_capture_and_is_zero_when_off() {
     let mut c = s2();
     c.uav.noise_std = 0.0;
