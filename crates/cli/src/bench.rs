@@ -47,7 +47,7 @@ pub struct UpdateBench {
 #[derive(Args, Debug)]
 pub struct EnvBench {
     /// Scenario id or `.toml` path.
-    #[arg(long, default_value = "s2-simple-v3")]
+    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Number of environments in the batch.
     #[arg(long, default_value_t = 1024)]

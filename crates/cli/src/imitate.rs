@@ -10,7 +10,7 @@ use roundup_learn::imitate::{imitate, ImitateConfig};
 #[derive(Args, Debug)]
 pub struct ImitateArgs {
     /// Scenario id or `.toml` path (scripted targets).
-    #[arg(long, default_value = "s2-simple-v3")]
+    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Override a scenario key (repeatable).
     #[arg(long = "scenario-set", value_name = "KEY=VALUE")]

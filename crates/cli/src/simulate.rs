@@ -13,7 +13,7 @@ use roundup_env::{RoundupEnv, ScenarioConfig};
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
     /// Scenario id (see `roundup scenarios`) or a path to a scenario `.toml` file.
-    #[arg(long, default_value = "s2-simple-v3")]
+    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Scripted team: `random` or `heuristic`.
     #[arg(long, default_value = "heuristic", value_parser = roundup_env::scripted::TEAMS)]

@@ -18,7 +18,7 @@ pub struct TrainArgs {
           value_parser = clap::builder::PossibleValuesParser::new(Algo::ALL.map(|a| a.name())))]
     pub algo: String,
     /// Scenario id or `.toml` path.
-    #[arg(long, default_value = "s2-simple-v3")]
+    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Training episodes (overrides the config).
     #[arg(long)]

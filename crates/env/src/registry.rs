@@ -15,6 +15,10 @@ pub enum Scenario {
     MpeTag(MpeTagConfig),
 }
 
+/// The scenario every command, `TrainConfig` and `scripts/reproduce.sh` use unless told
+/// otherwise (docs/env.md, "Reward versions").
+pub const DEFAULT_SCENARIO: &str = "s2-simple-v3";
+
 /// Ids and one-line descriptions of every registered scenario.
 pub const SCENARIOS: [(&str, &str); 16] = [
     ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),

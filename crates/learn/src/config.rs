@@ -221,7 +221,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             algo: Algo::Vdn,
-            scenario: "s2-simple-v3".into(),
+            scenario: roundup_env::registry::DEFAULT_SCENARIO.into(),
             episodes: 2000,
             targets: TargetMode::Scripted,
             seed: 0,
