@@ -9,7 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 use roundup_env::record::EpisodeRecord;
-use roundup_env::registry::{roundup_scenario, SCENARIOS};
+use roundup_env::registry::{roundup_scenario, DEFAULT_SCENARIO, SCENARIOS};
 use roundup_env::reward::COMPONENT_NAMES;
 use roundup_env::{BatchEnv, EnvError, RoundupEnv, ScenarioConfig};
 
@@ -40,7 +40,7 @@ fn bool_bytes<'py>(py: Python<'py>, v: &[bool]) -> Bound<'py, PyBytes> {
     PyBytes::new(py, &b)
 }
 
-/// One roundup environment (6 UAVs against 2 targets on `s2-simple-v3`, …).
+/// One roundup environment (6 UAVs against 2 targets on the default scenario, …).
 #[pyclass(module = "roundup._core")]
 struct Env {
     env: RoundupEnv,
@@ -53,7 +53,7 @@ struct Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (scenario = "s2-simple-v3", overrides = Vec::new()))]
+    #[pyo3(signature = (scenario = DEFAULT_SCENARIO, overrides = Vec::new()))]
     fn new(scenario: &str, overrides: Vec<String>) -> PyResult<Self> {
         let cfg = resolve(scenario, &overrides)?;
         Ok(Self {
@@ -220,7 +220,7 @@ struct VectorEnv {
 #[pymethods]
 impl VectorEnv {
     #[new]
-    #[pyo3(signature = (scenario = "s2-simple-v3", num_envs = 1, seed = 0, overrides = Vec::new(), parallel = true))]
+    #[pyo3(signature = (scenario = DEFAULT_SCENARIO, num_envs = 1, seed = 0, overrides = Vec::new(), parallel = true))]
     fn new(
         scenario: &str,
         num_envs: usize,
@@ -403,6 +403,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
     m.add_function(wrap_pyfunction!(component_names, m)?)?;
     m.add("N_ACTIONS", roundup_env::N_ACTIONS)?;
+    m.add("DEFAULT_SCENARIO", DEFAULT_SCENARIO)?;
     m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -124,6 +124,19 @@ def test_an_episode_equals_the_cli_simulate_episode_bit_for_bit(tmp_path, policy
     assert not env.agents, "the episodes end at the same step"
 
 
+def test_the_default_scenario_is_the_cli_default(tmp_path):
+    trace = tmp_path / "trace.jsonl"
+    subprocess.run([_cli(), "simulate", "--episodes", "1", "--seed", "5", "--trace", str(trace)],
+                   check=True, capture_output=True)
+    head = json.loads(trace.read_text().splitlines()[0])
+    assert head["scenario"] == roundup.DEFAULT_SCENARIO
+    env = roundup.parallel_env()
+    obs, _ = env.reset(seed=head["reset_seed"])
+    got = np.stack([obs[a] for a in env.possible_agents]).ravel()
+    assert np.array_equal(got, np.array(head["obs"], dtype=np.float32))
+    assert roundup.VectorEnv(num_envs=1).n_agents == len(env.possible_agents)
+
+
 def test_vector_env_shapes_auto_reset_and_seeded():
     v = roundup.VectorEnv("s2-simple-v1", num_envs=8, seed=5, max_steps=20)
     w = roundup.VectorEnv("s2-simple-v1", num_envs=8, seed=5, max_steps=20)

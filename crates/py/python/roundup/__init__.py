@@ -35,9 +35,12 @@ __all__ = [
     "mix_seed",
     "component_names",
     "N_ACTIONS",
+    "DEFAULT_SCENARIO",
 ]
 
 N_ACTIONS: int = _core.N_ACTIONS
+#: The scenario every constructor uses unless told otherwise (the CLI's default too).
+DEFAULT_SCENARIO: str = _core.DEFAULT_SCENARIO
 __version__: str = _core.VERSION
 mix_seed = _core.mix_seed
 component_names = _core.component_names
@@ -79,7 +82,7 @@ class RoundupParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        scenario: str = "s2-simple-v3",
+        scenario: str = DEFAULT_SCENARIO,
         overrides: Optional[Dict[str, Any]] = None,
         render_mode: Optional[str] = None,
         max_cycles: Optional[int] = None,
@@ -283,7 +286,7 @@ class MpeTagParallelEnv(ParallelEnv):
         pass
 
 
-def parallel_env(scenario: str = "s2-simple-v3", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
+def parallel_env(scenario: str = DEFAULT_SCENARIO, overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
     """The scenario `scenario` (id or `.toml` path) as a PettingZoo ParallelEnv;
     `overrides={"target.max_speed": 1.0}` or `target__max_speed=1.0` changes keys,
     `max_cycles=n` the time limit; `render_mode="rgb_array"` makes `render()` return a frame.
@@ -299,7 +302,7 @@ def parallel_env(scenario: str = "s2-simple-v3", overrides: Optional[Dict[str, A
     return RoundupParallelEnv(scenario, overrides=overrides, **kwargs)
 
 
-def env(scenario: str = "s2-simple-v3", overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
+def env(scenario: str = DEFAULT_SCENARIO, overrides: Optional[Dict[str, Any]] = None, **kwargs: Any):
     """The same scenario as a PettingZoo AEC environment (agents act in turn, the step
     happens when the last has acted): `pettingzoo.utils.parallel_to_aec` of `parallel_env`."""
     from pettingzoo.utils.conversions import parallel_to_aec
@@ -313,7 +316,7 @@ class VectorEnv:
     `terminated [B]`, `truncated [B]` (an ended environment is reset at once; `obs` is then
     its new episode's first observation) and `infos` with the episodes that ended."""
 
-    def __init__(self, scenario: str = "s2-simple-v3", num_envs: int = 1, seed: int = 0,
+    def __init__(self, scenario: str = DEFAULT_SCENARIO, num_envs: int = 1, seed: int = 0,
                  overrides: Optional[Dict[str, Any]] = None, parallel: bool = True, **kwargs: Any):
         self._v = _core.VectorEnv(scenario, int(num_envs), int(seed), _overrides(overrides, kwargs), bool(parallel))
         self.num_envs = self._v.num_envs
