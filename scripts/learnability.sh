@@ -59,6 +59,7 @@ variants=(
   "v3_hccl_guide1500|--scenario s2-simple-v3 --set guide_episodes=1500 --set guide_steps=150 --set train_every=8"
   "v3_hccl_pin1|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set id=s2-simple-v3-pin1 --set train_every=8"
   "v3_hccl_pin1_reach75|--scenario s2-simple-v3 --scenario-set reward.pin_penalty=1 --scenario-set reward.pin_reach=0.75 --scenario-set id=s2-simple-v3-pin1-reach75 --set train_every=8"
+  "v4_hccl_pin2|--scenario s2-simple-v4 --scenario-set reward.pin_penalty=2 --scenario-set id=s2-simple-v4-pin2 --set train_every=8"
   "v3_hccl_rec1|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set train_every=8"
   "v3_hccl_rec1_cons1e3|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set hccl.lambda_scd=0.001 --set hccl.lambda_tcd=0.001 --set train_every=8 --set hccl.grad_terms_every=500"
   "v3_hccl_renorm|--scenario s2-simple-v3 --set hccl.renormalise_messages=true --set train_every=8"
