@@ -132,6 +132,29 @@ fn scenarios_lists_every_registered_id() {
     }
 }
 
+/// The campaign script's default scenario and the CLI's are one: a switch of the default
+/// (`registry::DEFAULT_SCENARIO`) that forgets `scripts/reproduce.sh` fails here.
+#[test]
+fn reproduce_script_defaults_to_the_registry_default_scenario() {
+    let script = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scripts/reproduce.sh"
+    ))
+    .unwrap();
+    let default = roundup_env::registry::DEFAULT_SCENARIO;
+    assert!(
+        script.contains(&format!("scenario=${{SCENARIO:-{default}}}")),
+        "scripts/reproduce.sh must default to {default}"
+    );
+    let version = default.rsplit('-').next().unwrap();
+    assert!(
+        script.contains(&format!("default_ver={version} ")),
+        "scripts/reproduce.sh's default_ver must be {version}"
+    );
+    let help = String::from_utf8(roundup(&["train", "--help"]).stdout).unwrap();
+    assert!(help.contains(&format!("[default: {default}]")));
+}
+
 #[test]
 fn train_then_resume_extends_the_run() {
     let out = std::env::temp_dir().join(format!("roundup-cli-resume-{}", std::process::id()));
