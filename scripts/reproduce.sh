@@ -26,7 +26,8 @@
 # made from the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scenario=${SCENARIO:-s2-simple-v3}  # keep equal to roundup_env::registry::DEFAULT_SCENARIO
+default_scenario=s2-simple-v3  # = roundup_env::registry::DEFAULT_SCENARIO (a CLI test checks it)
+scenario=${SCENARIO:-$default_scenario}
 ver=${scenario##*-}  # v3: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
@@ -114,8 +115,7 @@ report() {  # RECORDS_DIR OUT_PREFIX [report args...]
 hccl="hccl [$(regime hccl | sed 's/--set //')]"
 mkdir -p results
 # The default version's tables are results/table3.* etc.; another version's carry its suffix.
-default_ver=v3  # the version of roundup_env::registry::DEFAULT_SCENARIO: its tables have no suffix
-sfx=""; [ "$ver" = "$default_ver" ] || sfx="_$ver"
+sfx=""; [ "$ver" = "${default_scenario##*-}" ] || sfx="_$ver"
 has_hccl() { ls "$1"/hccl/*/summary.json >/dev/null 2>&1; }
 # Table 3 and the scenario tables pair every learner with HCCL by seed, where HCCL has runs.
 report_paired() {  # RECORDS_DIR OUT_PREFIX

@@ -143,13 +143,8 @@ fn reproduce_script_defaults_to_the_registry_default_scenario() {
     .unwrap();
     let default = roundup_env::registry::DEFAULT_SCENARIO;
     assert!(
-        script.contains(&format!("scenario=${{SCENARIO:-{default}}}")),
+        script.contains(&format!("default_scenario={default} ")),
         "scripts/reproduce.sh must default to {default}"
-    );
-    let version = default.rsplit('-').next().unwrap();
-    assert!(
-        script.contains(&format!("default_ver={version} ")),
-        "scripts/reproduce.sh's default_ver must be {version}"
     );
     let help = String::from_utf8(roundup(&["train", "--help"]).stdout).unwrap();
     assert!(help.contains(&format!("[default: {default}]")));
