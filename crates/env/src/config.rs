@@ -263,6 +263,12 @@ pub struct RewardConfig {
     /// paper; 0 = the targets' perception range). A reach beyond the perception range charges
     /// the UAVs that hover at its edge too, whose steps back in keep the target pinned.
     pub pin_reach: f64,
+    /// How `pin_penalty` varies with a UAV's distance d to the pinned target (not in the
+    /// paper): `flat` (the default, `-v4`) charges the whole of it anywhere within the reach;
+    /// `linear` charges `pin_penalty·(1 − d/reach)`, so every step away pays at once, where
+    /// the flat charge pays nothing until the UAV has crossed the reach and R_dist charges
+    /// each of those steps (results/learnability.md, "A graded charge").
+    pub pin_profile: PinProfile,
     /// Weight of a potential-based shaping that pays for moving targets off the walls (not
     /// in the paper; 0 = off): every UAV receives `wall_shaping_weight·(shaping_gamma·Φ(s') −
     /// Φ(s))`, Φ(s) = −Σ over active targets of how far past the walls' onset (80 % of the
@@ -271,6 +277,16 @@ pub struct RewardConfig {
     /// a UAV presses it (results/learnability.md, "Obstacles or the escape strategy?"); this
     /// pays the team at once for letting it off and charges it for pressing it on.
     pub wall_shaping_weight: f64,
+}
+
+/// How the charge at a pinned target (`reward.pin_penalty`) varies with distance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PinProfile {
+    /// The whole charge anywhere within `pin_reach` (`-v4`).
+    Flat,
+    /// `pin_penalty·(1 − d/reach)`: the full charge at the target, none at the reach.
+    Linear,
 }
 
 /// When the success reward R_succ of eq. 40 is paid.
@@ -302,6 +318,7 @@ impl Default for RewardConfig {
             round_wall_margin: 0.0,
             pin_penalty: 0.0,
             pin_reach: 0.0,
+            pin_profile: PinProfile::Flat,
             wall_shaping_weight: 0.0,
         }
     }

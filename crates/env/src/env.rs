@@ -20,7 +20,7 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ScenarioConfig, SuccessOn, TargetStrategy};
+use crate::config::{PinProfile, ScenarioConfig, SuccessOn, TargetStrategy};
 use crate::error::{EnvError, Result};
 use crate::neighbours::Neighbours;
 use crate::physics::{
@@ -658,18 +658,25 @@ impl RoundupEnv {
         // perception range, whose presence it flees, or within `pin_reach`) pay for it:
         // backing off lets the walls' push free the target, which staying can never round up.
         if r.pin_penalty > 0.0 {
-            let seen2 = match r.pin_reach {
-                d if d > 0.0 => d * d,
-                _ => self.cfg.target.perception_range.powi(2),
+            let reach = match r.pin_reach {
+                d if d > 0.0 => d,
+                _ => self.cfg.target.perception_range,
             };
+            let seen2 = reach * reach;
+            let linear = r.pin_profile == PinProfile::Linear;
             for j in 0..k {
                 let q = pos[n + j];
                 if !self.active[j] || !pinned(q) {
                     continue;
                 }
                 for (c, p) in self.components.iter_mut().zip(&pos[..n]) {
-                    if (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < seen2 {
-                        c.pin -= r.pin_penalty;
+                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                    if d2 < seen2 {
+                        c.pin -= if linear {
+                            r.pin_penalty * (1.0 - d2.sqrt() / reach)
+                        } else {
+                            r.pin_penalty
+                        };
                     }
                 }
             }

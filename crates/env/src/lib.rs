@@ -34,6 +34,6 @@ pub mod targets;
 pub mod unpin;
 
 pub use batch::BatchEnv;
-pub use config::{ScenarioConfig, SuccessOn, TargetStrategy};
+pub use config::{PinProfile, ScenarioConfig, SuccessOn, TargetStrategy};
 pub use env::{RoundupEnv, StepOutcome, N_ACTIONS};
 pub use error::{EnvError, Result};

@@ -679,6 +679,35 @@ fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range(
     assert!(err.contains("reward.pin_reach"), "{err}");
 }
 
+#[test]
+fn linear_pin_profile_charges_less_with_every_step_away_from_the_pinned_target() {
+    let mut c = s2();
+    c.reward.round_wall_margin = 0.05;
+    c.reward.pin_penalty = 1.0;
+    c.reward.pin_reach = 0.75;
+    // UAV 0 0.3 from the pinned target at (-1, 2), UAV 4 0.7 from it; the others outside the reach.
+    let uavs = [
+        [-1.0, 1.7],
+        [0.8, -0.3],
+        [0.0, -1.5],
+        [1.0, 1.0],
+        [-1.0, 1.3],
+        [1.5, -1.5],
+    ];
+    let flat = pin_charges(&step_with_a_target_at_the_top_wall(c.clone(), &uavs));
+    assert_eq!(
+        flat,
+        [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0],
+        "the default profile is flat"
+    );
+    c.reward.pin_profile = roundup_env::PinProfile::Linear;
+    let linear = pin_charges(&step_with_a_target_at_the_top_wall(c, &uavs));
+    let want = [-(1.0 - 0.3 / 0.75), 0.0, 0.0, 0.0, -(1.0 - 0.7 / 0.75), 0.0];
+    for (i, (got, want)) in linear.iter().zip(want).enumerate() {
+        assert!((got - want).abs() < 1e-9, "UAV {i}: {got} against {want}");
+    }
+}
+
 /// The UAVs' shaping after one step in which target 0, at (−1, 1.8) below the top wall,
 /// is driven by `action` (0 still, 3 = −y away from the wall, 4 = +y into it).
 fn wall_shaping_after(weight: f64, action: u8) -> Vec<f64> {
