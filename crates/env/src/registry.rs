@@ -1,7 +1,7 @@
 //! Registered scenarios under versioned ids (JaxMARL style). Bump the version suffix
 //! whenever dynamics, observations or rewards of a scenario change.
 
-use crate::config::{ScenarioConfig, SuccessOn, TargetStrategy};
+use crate::config::{PinProfile, ScenarioConfig, SuccessOn, TargetStrategy};
 use crate::error::{EnvError, Result};
 use crate::mpe_tag::MpeTagConfig;
 
@@ -20,7 +20,7 @@ pub enum Scenario {
 pub const DEFAULT_SCENARIO: &str = "s2-simple-v3";
 
 /// Ids and one-line descriptions of every registered scenario.
-pub const SCENARIOS: [(&str, &str); 16] = [
+pub const SCENARIOS: [(&str, &str); 19] = [
     ("s2-simple-v0", "6 UAVs, 2 targets, 2 obstacles; simple (flee) escape. The paper's main scenario, its reward as written (R_succ once, when all are rounded up)."),
     ("s2-complex-v0", "6 UAVs, 2 targets, 2 obstacles; randomized escape (the paper's 'complicated' scenario), paper reward."),
     ("s3-simple-v0", "9 UAVs, 3 targets, 3 obstacles; simple escape, paper reward."),
@@ -36,6 +36,9 @@ pub const SCENARIOS: [(&str, &str); 16] = [
     ("s2-simple-v4", "s2-simple-v3 with a charge of 1 per step to every UAV within 0.75 of a target pinned to a wall (docs/env.md, reward versions)."),
     ("s2-complex-v4", "s2-complex-v3 with the charge at a pinned target (1 per step within 0.75)."),
     ("s3-simple-v4", "s3-simple-v3 with the charge at a pinned target (1 per step within 0.75)."),
+    ("s2-simple-v5", "s2-simple-v4 with the charge graded: 2·(1 − d/0.75) per step at distance d from the pinned target, so every step away pays (docs/env.md, reward versions)."),
+    ("s2-complex-v5", "s2-complex-v4 with the graded charge at a pinned target (2·(1 − d/0.75))."),
+    ("s3-simple-v5", "s3-simple-v4 with the graded charge at a pinned target (2·(1 − d/0.75))."),
     ("mpe-tag-v0", "MPE simple_tag: 3 adversaries, 1 good agent, 2 obstacles (mpe2 1.1.1 physics, rewards, observations)."),
 ];
 
@@ -44,6 +47,10 @@ pub const WALL_MARGIN_V3: f64 = 0.05;
 
 /// `reward.pin_penalty` and `reward.pin_reach` of the `-v4` scenarios.
 pub const PIN_V4: (f64, f64) = (1.0, 0.75);
+
+/// `reward.pin_penalty` of the `-v5` scenarios (their `reward.pin_profile` is linear; the
+/// reach stays that of `-v4`).
+pub const PIN_PENALTY_V5: f64 = 2.0;
 
 /// A reward version: its id suffix, the suffix it builds on, and its one change.
 type Version = (&'static str, &'static str, fn(&mut ScenarioConfig));
@@ -61,8 +68,15 @@ pub fn scenario(id: &str) -> Result<Scenario> {
     //   pinned there;
     // `-v4`: a charge of 1 per step to every UAV within 0.75 of a target pinned within that
     //   margin: the UAVs hold it there (it flees from every UAV within 0.5), and backing off,
-    //   which frees it, lies beyond the horizon of γ = 0.9 without it.
-    let versions: [Version; 4] = [
+    //   which frees it, lies beyond the horizon of γ = 0.9 without it;
+    // `-v5`: that charge graded, `2·(1 − d/0.75)`: a flat charge bills every step away
+    //   (R_dist) until the UAV is past the reach, a local optimum for a learner that
+    //   follows its critic's action gradient; the graded one pays each step away at once.
+    let versions: [Version; 5] = [
+        ("-v5", "-v4", |c| {
+            c.reward.pin_penalty = PIN_PENALTY_V5;
+            c.reward.pin_profile = PinProfile::Linear;
+        }),
         ("-v4", "-v3", |c| {
             (c.reward.pin_penalty, c.reward.pin_reach) = PIN_V4;
         }),

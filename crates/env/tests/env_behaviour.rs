@@ -416,6 +416,21 @@ fn v4_keeps_the_v3_task_and_adds_only_the_pin_charge() {
 }
 
 #[test]
+fn v5_keeps_the_v4_task_and_only_grades_the_pin_charge() {
+    for base in ["s2-simple", "s2-complex", "s3-simple"] {
+        let v4 = roundup_scenario(&format!("{base}-v4")).unwrap();
+        let mut v5 = roundup_scenario(&format!("{base}-v5")).unwrap();
+        assert_eq!(v5.reward.pin_profile, roundup_env::PinProfile::Linear);
+        assert_eq!((v5.reward.pin_penalty, v5.reward.pin_reach), (2.0, 0.75));
+        assert_eq!(v4.reward.pin_profile, roundup_env::PinProfile::Flat);
+        v5.reward.pin_profile = roundup_env::PinProfile::Flat;
+        v5.reward.pin_penalty = v4.reward.pin_penalty;
+        v5.id = v4.id.clone();
+        assert_eq!(v4, v5, "{base}: only the charge's profile and size differ");
+    }
+}
+
+#[test]
 fn enclosure_shaping_rewards_a_capture_and_is_zero_when_off() {
     let mut c = s2();
     c.uav.noise_std = 0.0;
