@@ -667,20 +667,29 @@ fn pin_penalty_charges_only_the_uavs_a_pinned_target_flees() {
     assert!(err.contains("reward.pin_penalty"), "{err}");
 }
 
-#[test]
-fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range() {
+/// UAV 0 0.3 from the target pinned at (−1, 2) by `step_with_a_target_at_the_top_wall`,
+/// UAV 4 0.7 from it (outside its perception range), the others beyond 0.75.
+const UAVS_NEAR_AND_AT_THE_EDGE: [[f64; 2]; 6] = [
+    [-1.0, 1.7],
+    [0.8, -0.3],
+    [0.0, -1.5],
+    [1.0, 1.0],
+    [-1.0, 1.3],
+    [1.5, -1.5],
+];
+
+/// S2 with a charge of 1 at targets within 0.05 of a wall.
+fn s2_with_a_pin_charge() -> ScenarioConfig {
     let mut c = s2();
     c.reward.round_wall_margin = 0.05;
     c.reward.pin_penalty = 1.0;
-    // UAV 0 0.3 from the pinned target, UAV 4 0.7 from it (outside its perception range).
-    let uavs = [
-        [-1.0, 1.7],
-        [0.8, -0.3],
-        [0.0, -1.5],
-        [1.0, 1.0],
-        [-1.0, 1.3],
-        [1.5, -1.5],
-    ];
+    c
+}
+
+#[test]
+fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range() {
+    let mut c = s2_with_a_pin_charge();
+    let uavs = UAVS_NEAR_AND_AT_THE_EDGE;
     for (reach, want) in [
         (0.0, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         (0.75, [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0]),
@@ -696,19 +705,9 @@ fn pin_reach_extends_the_charge_to_the_uavs_at_the_edge_of_the_perception_range(
 
 #[test]
 fn linear_pin_profile_charges_less_with_every_step_away_from_the_pinned_target() {
-    let mut c = s2();
-    c.reward.round_wall_margin = 0.05;
-    c.reward.pin_penalty = 1.0;
+    let mut c = s2_with_a_pin_charge();
     c.reward.pin_reach = 0.75;
-    // UAV 0 0.3 from the pinned target at (-1, 2), UAV 4 0.7 from it; the others outside the reach.
-    let uavs = [
-        [-1.0, 1.7],
-        [0.8, -0.3],
-        [0.0, -1.5],
-        [1.0, 1.0],
-        [-1.0, 1.3],
-        [1.5, -1.5],
-    ];
+    let uavs = UAVS_NEAR_AND_AT_THE_EDGE;
     let flat = pin_charges(&step_with_a_target_at_the_top_wall(c.clone(), &uavs));
     assert_eq!(
         flat,
