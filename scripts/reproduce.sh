@@ -94,7 +94,9 @@ for part in $parts; do
       done ;;
     regime)
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
-      for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done ;;
+      for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done
+      # CommNet at 4 (8x VDN's cost per update at 1): paired with Table 3's CommNet at 1.
+      for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done ;;
     *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations)"; exit 2 ;;
   esac
 done
@@ -125,7 +127,14 @@ report_paired "$records/table3" "results/table3$sfx"
 report "$records/v0" "results/table3_v0$sfx"
 report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
 report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx"
-report "$records/regime" "results/regime$sfx"
+# The regime checks: each cheaper regime beside the same learner's Table 3 runs, paired by seed.
+regime_check() {  # CHECK ALGO LABEL_OF_THE_CAMPAIGN_REGIME
+  [ -d "$records/regime/$1" ] && [ -d "$records/table3/$2" ] || return 0
+  "$bin" report --runs "$records/regime/$1" "$records/table3/$2" --out "results/regime_$1$sfx" --paired-with "$3" || true
+}
+regime_check hccl_every2 hccl "$hccl"
+regime_check vdn_every8 vdn vdn
+regime_check commnet_every4 commnet commnet
 report "$records/long" "results/long_run$sfx"
 # HCCL's ablations beside the full method's Table 3 runs.
 if [ -d "$records/ablations" ]; then
