@@ -40,10 +40,12 @@ if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
   if [ ! -x "$root/bin/roundup" ] || [ -n "${REFRESH_BIN:-}" ]; then cp target/release/roundup "$root/bin/roundup"; fi
 fi
 # The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
-# docs/hccl.md and the paired check of the `regime` part).
+# docs/hccl.md and the paired checks of the `regime` part). CommNet at 4 from -v4 on (at 1
+# it cost 8x VDN's update; on -v3 at 4 it did no worse, paired, results/regime_commnet_every4.md).
 regime() {
   case $1 in
     maddpg|ncc_vdn) echo "--set train_every=4" ;;
+    commnet) case $ver in v[0-3]) echo "" ;; *) echo "--set train_every=4" ;; esac ;;
     hccl) echo "--set train_every=8" ;;
     *) echo "" ;;
   esac
@@ -96,7 +98,9 @@ for part in $parts; do
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
       for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done
       # CommNet at 4 (8x VDN's cost per update at 1): paired with Table 3's CommNet at 1.
-      for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done ;;
+      if [ -z "$(regime commnet)" ]; then  # where the campaign runs CommNet at 1
+        for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done
+      fi ;;
     *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations)"; exit 2 ;;
   esac
 done
