@@ -20,13 +20,13 @@
 #
 # Every finished run's record (config, summary, evaluations, charts; no weights) is copied
 # to results/campaign/<version>/<part>/<algo>/ (RECORDS to change it; <version> of SCENARIO,
-# s2-simple-v3 by default; the v1 and v2 campaigns' records are in results/campaign/v1/ and v2/); commit
+# s2-simple-v4 by default; the v1, v2, v3 and v5 campaigns' records are in results/campaign/v1/ ...); commit
 # it, and a later session
 # on a fresh machine skips what is recorded there and runs only the rest. The tables are
 # made from the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-default_scenario=s2-simple-v3  # = roundup_env::registry::DEFAULT_SCENARIO (a CLI test checks it)
+default_scenario=s2-simple-v4  # = roundup_env::registry::DEFAULT_SCENARIO (a CLI test checks it)
 scenario=${SCENARIO:-$default_scenario}
 ver=${scenario##*-}  # v3: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}

@@ -17,7 +17,7 @@ pub enum Scenario {
 
 /// The scenario every command, `TrainConfig` and `scripts/reproduce.sh` use unless told
 /// otherwise (docs/env.md, "Reward versions").
-pub const DEFAULT_SCENARIO: &str = "s2-simple-v3";
+pub const DEFAULT_SCENARIO: &str = "s2-simple-v4";
 
 /// Ids and one-line descriptions of every registered scenario.
 pub const SCENARIOS: [(&str, &str); 19] = [
@@ -30,10 +30,10 @@ pub const SCENARIOS: [(&str, &str); 19] = [
     ("s2-simple-v2", "s2-simple-v1 without the boundary penalty R_cross (the arena's walls hold the UAVs in) (docs/env.md, reward versions)."),
     ("s2-complex-v2", "s2-complex-v1 without the boundary penalty R_cross."),
     ("s3-simple-v2", "s3-simple-v1 without the boundary penalty R_cross."),
-    ("s2-simple-v3", "s2-simple-v2 with no proximity bonus R_round near a target pressed against a wall (within 0.05), where no roundup is possible; the default (docs/env.md, reward versions)."),
+    ("s2-simple-v3", "s2-simple-v2 with no proximity bonus R_round near a target pressed against a wall (within 0.05), where no roundup is possible (docs/env.md, reward versions)."),
     ("s2-complex-v3", "s2-complex-v2 with no R_round near a target within 0.05 of a wall."),
     ("s3-simple-v3", "s3-simple-v2 with no R_round near a target within 0.05 of a wall."),
-    ("s2-simple-v4", "s2-simple-v3 with a charge of 1 per step to every UAV within 0.75 of a target pinned to a wall (docs/env.md, reward versions)."),
+    ("s2-simple-v4", "s2-simple-v3 with a charge of 1 per step to every UAV within 0.75 of a target pinned to a wall; the default (docs/env.md, reward versions)."),
     ("s2-complex-v4", "s2-complex-v3 with the charge at a pinned target (1 per step within 0.75)."),
     ("s3-simple-v4", "s3-simple-v3 with the charge at a pinned target (1 per step within 0.75)."),
     ("s2-simple-v5", "s2-simple-v4 with the charge graded: 2·(1 − d/0.75) per step at distance d from the pinned target, so every step away pays (docs/env.md, reward versions)."),

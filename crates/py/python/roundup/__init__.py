@@ -1,13 +1,13 @@
 """roundup: multi-UAV multi-target roundup scenarios (the HCCL paper's) for Python.
 
     import roundup
-    env = roundup.parallel_env("s2-simple-v3")            # a PettingZoo ParallelEnv
+    env = roundup.parallel_env("s2-simple-v4")            # a PettingZoo ParallelEnv
     obs, infos = env.reset(seed=0)
     while env.agents:
         actions = {a: env.action_space(a).sample() for a in env.agents}
         obs, rewards, terminations, truncations, infos = env.step(actions)
 
-    venv = roundup.VectorEnv("s2-simple-v3", num_envs=1024, seed=0)   # numpy [B, N, obs]
+    venv = roundup.VectorEnv("s2-simple-v4", num_envs=1024, seed=0)   # numpy [B, N, obs]
 
 The simulator is the Rust crate `roundup-env`; scenarios are the CLI's (`roundup scenarios`),
 a scenario `.toml` file, and `--set`-style overrides (`{"target.max_speed": 1.0}` or
