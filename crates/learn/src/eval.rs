@@ -15,6 +15,51 @@ use crate::run::EvalResult;
 /// and disjoint in practice from training seeds.
 pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
 
+/// Steps a target must stay against a wall for the episode to count as one with a pin
+/// (`EvalResult::pinned_ever`): as long as the scripted back-off of `roundup eval
+/// --unpin-after` waits by default.
+pub const PIN_HOLD_STEPS: usize = 10;
+
+/// Watches one episode for a pin: an active target at a wall (a coordinate at ±`wall`) for
+/// [`PIN_HOLD_STEPS`] consecutive steps.
+#[derive(Debug, Clone)]
+pub struct PinWatch {
+    wall: f64,
+    held: Vec<usize>,
+    pinned: bool,
+}
+
+impl PinWatch {
+    /// A watch for `targets` targets in an arena of half width `half_width`.
+    pub fn new(targets: usize, half_width: f64) -> Self {
+        Self {
+            wall: half_width - 1e-9,
+            held: vec![0; targets],
+            pinned: false,
+        }
+    }
+
+    /// Forgets the episode before.
+    pub fn reset(&mut self) {
+        self.held.iter_mut().for_each(|h| *h = 0);
+        self.pinned = false;
+    }
+
+    /// Takes the targets' positions and active flags after a step.
+    pub fn observe(&mut self, positions: &[[f64; 2]], active: &[bool]) {
+        for ((h, p), &a) in self.held.iter_mut().zip(positions).zip(active) {
+            let at_wall = a && (p[0].abs() >= self.wall || p[1].abs() >= self.wall);
+            *h = if at_wall { *h + 1 } else { 0 };
+            self.pinned |= *h >= PIN_HOLD_STEPS;
+        }
+    }
+
+    /// Whether a target has been pinned for [`PIN_HOLD_STEPS`] steps in this episode.
+    pub fn pinned(&self) -> bool {
+        self.pinned
+    }
+}
+
 /// Greedy evaluation of `learner` on `episodes` fixed-seed episodes.
 pub fn evaluate(
     learner: &dyn Learner,
@@ -67,9 +112,12 @@ pub fn evaluate_policy(
     let mut rng = stream(EVAL_SEED, Stream::Policy);
     let (mut wins, mut steps, mut ret, mut captured) = (0usize, 0usize, 0.0, 0usize);
     let (mut pinned, mut backoff_moves) = (0usize, 0usize);
+    let (mut pinned_ever, mut freed) = (0usize, 0usize);
+    let mut watch = PinWatch::new(k, scenario.world.half_width);
     let wall = scenario.world.half_width - 1e-9;
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
+        watch.reset();
         loop {
             act(&env, &mut rng, &mut actions);
             let out = match targets {
@@ -86,7 +134,10 @@ pub fn evaluate_policy(
                 None => env.step(&actions)?,
             };
             ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+            watch.observe(env.target_pos(), env.active());
             if out.done() {
+                pinned_ever += watch.pinned() as usize;
+                freed += (watch.pinned() && out.terminal) as usize;
                 captured += env.captured_at().iter().filter(|c| c.is_some()).count();
                 backoff_moves += env.backoff_moves();
                 if out.terminal {
@@ -112,6 +163,8 @@ pub fn evaluate_policy(
         mean_captured: captured as f64 / episodes.max(1) as f64,
         pinned_at_end: pinned as f64 / episodes.max(1) as f64,
         backoff_moves: backoff_moves as f64 / episodes.max(1) as f64,
+        pinned_ever: pinned_ever as f64 / episodes.max(1) as f64,
+        freed_after_pin: (pinned_ever > 0).then(|| freed as f64 / pinned_ever as f64),
     })
 }
 
@@ -188,4 +241,39 @@ pub fn discounted_returns(
             .map(|(k, v)| (k.to_string(), v / steps.max(1) as f64))
             .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pin_counts_after_ten_steps_at_a_wall_and_a_step_off_it_restarts_the_count() {
+        let mut w = PinWatch::new(2, 2.0);
+        let (at_wall, inside) = ([2.0, 0.3], [1.5, 0.3]);
+        for _ in 0..PIN_HOLD_STEPS - 1 {
+            w.observe(&[at_wall, inside], &[true, true]);
+        }
+        assert!(!w.pinned(), "nine steps at the wall are not a pin");
+        w.observe(&[inside, inside], &[true, true]);
+        for _ in 0..PIN_HOLD_STEPS - 1 {
+            w.observe(&[at_wall, inside], &[true, true]);
+        }
+        assert!(!w.pinned(), "a step off the wall restarts the count");
+        w.observe(&[at_wall, inside], &[true, true]);
+        assert!(w.pinned(), "ten steps in a row are a pin");
+        w.observe(&[inside, inside], &[true, true]);
+        assert!(w.pinned(), "a pin, once seen, stays seen for the episode");
+        w.reset();
+        assert!(!w.pinned());
+    }
+
+    #[test]
+    fn a_rounded_up_target_at_a_wall_is_not_a_pin() {
+        let mut w = PinWatch::new(1, 2.0);
+        for _ in 0..3 * PIN_HOLD_STEPS {
+            w.observe(&[[0.1, -2.0]], &[false]);
+        }
+        assert!(!w.pinned());
+    }
 }

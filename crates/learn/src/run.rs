@@ -61,6 +61,16 @@ pub struct EvalResult {
     /// (`uav.backoff_call_steps`; 0 without the call action or in older runs).
     #[serde(default)]
     pub backoff_moves: f64,
+    /// Fraction of episodes in which an active target stayed against a wall for at least
+    /// [`crate::eval::PIN_HOLD_STEPS`] consecutive steps at some time, freed later or not
+    /// (absent, read as 0, in runs made before it was recorded).
+    #[serde(default)]
+    pub pinned_ever: f64,
+    /// Of the episodes with such a pin, the fraction that still ended with every target
+    /// rounded up: the team got the pinned target off the wall (it cannot be rounded up
+    /// there). None where no episode had a pin, or in runs made before it was recorded.
+    #[serde(default)]
+    pub freed_after_pin: Option<f64>,
 }
 
 /// What a finished run reports (also written to `summary.json`).
