@@ -45,11 +45,16 @@ impl PinWatch {
         self.pinned = false;
     }
 
+    /// Whether a target at `p` is against a wall (a coordinate at ±half width).
+    pub fn at_wall(&self, p: [f64; 2]) -> bool {
+        p[0].abs() >= self.wall || p[1].abs() >= self.wall
+    }
+
     /// Takes the targets' positions and active flags after a step.
     pub fn observe(&mut self, positions: &[[f64; 2]], active: &[bool]) {
-        for ((h, p), &a) in self.held.iter_mut().zip(positions).zip(active) {
-            let at_wall = a && (p[0].abs() >= self.wall || p[1].abs() >= self.wall);
-            *h = if at_wall { *h + 1 } else { 0 };
+        let wall = |p: [f64; 2]| p[0].abs() >= self.wall || p[1].abs() >= self.wall;
+        for ((h, &p), &a) in self.held.iter_mut().zip(positions).zip(active) {
+            *h = if a && wall(p) { *h + 1 } else { 0 };
             self.pinned |= *h >= PIN_HOLD_STEPS;
         }
     }
@@ -114,7 +119,6 @@ pub fn evaluate_policy(
     let (mut pinned, mut backoff_moves) = (0usize, 0usize);
     let (mut pinned_ever, mut freed) = (0usize, 0usize);
     let mut watch = PinWatch::new(k, scenario.world.half_width);
-    let wall = scenario.world.half_width - 1e-9;
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
         watch.reset();
@@ -148,7 +152,7 @@ pub fn evaluate_policy(
                         .target_pos()
                         .iter()
                         .zip(env.active())
-                        .any(|(p, &a)| a && (p[0].abs() >= wall || p[1].abs() >= wall));
+                        .any(|(&p, &a)| a && watch.at_wall(p));
                     pinned += at_wall as usize;
                 }
                 break;
