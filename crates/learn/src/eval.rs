@@ -20,6 +20,11 @@ pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
 /// --unpin-after` waits by default.
 pub const PIN_HOLD_STEPS: usize = 10;
 
+/// Whether `p` is on or past the square `|x|, |y| < wall` (the one wall test of `PinWatch`).
+fn beyond(p: [f64; 2], wall: f64) -> bool {
+    p[0].abs() >= wall || p[1].abs() >= wall
+}
+
 /// Watches one episode for a pin: an active target at a wall (a coordinate at ±`wall`) for
 /// [`PIN_HOLD_STEPS`] consecutive steps.
 #[derive(Debug, Clone)]
@@ -47,14 +52,14 @@ impl PinWatch {
 
     /// Whether a target at `p` is against a wall (a coordinate at ±half width).
     pub fn at_wall(&self, p: [f64; 2]) -> bool {
-        p[0].abs() >= self.wall || p[1].abs() >= self.wall
+        beyond(p, self.wall)
     }
 
     /// Takes the targets' positions and active flags after a step.
     pub fn observe(&mut self, positions: &[[f64; 2]], active: &[bool]) {
-        let wall = |p: [f64; 2]| p[0].abs() >= self.wall || p[1].abs() >= self.wall;
+        let wall = self.wall;
         for ((h, &p), &a) in self.held.iter_mut().zip(positions).zip(active) {
-            *h = if a && wall(p) { *h + 1 } else { 0 };
+            *h = if a && beyond(p, wall) { *h + 1 } else { 0 };
             self.pinned |= *h >= PIN_HOLD_STEPS;
         }
     }
