@@ -2,6 +2,7 @@
 //! algorithm.
 
 use rand_chacha::ChaCha8Rng;
+use roundup_env::backoff::is_pinned;
 use roundup_env::rng::{mix_seed, stream, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
 
@@ -20,16 +21,15 @@ pub const EVAL_SEED: u64 = 0x00E7_A15E_ED00_0001;
 /// --unpin-after` waits by default.
 pub const PIN_HOLD_STEPS: usize = 10;
 
-/// Whether `p` is on or past the square `|x|, |y| < wall` (the one wall test of `PinWatch`).
-fn beyond(p: [f64; 2], wall: f64) -> bool {
-    p[0].abs() >= wall || p[1].abs() >= wall
-}
+/// How close to a wall a target counts as at it, for [`PinWatch`]: the walls stop a target
+/// at the half width, so only float noise separates it from the wall.
+const AT_WALL_MARGIN: f64 = 1e-9;
 
-/// Watches one episode for a pin: an active target at a wall (a coordinate at ±`wall`) for
-/// [`PIN_HOLD_STEPS`] consecutive steps.
+/// Watches one episode for a pin: an active target at a wall (a coordinate at ±half width)
+/// for [`PIN_HOLD_STEPS`] consecutive steps.
 #[derive(Debug, Clone)]
 pub struct PinWatch {
-    wall: f64,
+    half_width: f64,
     held: Vec<usize>,
     pinned: bool,
 }
@@ -38,7 +38,7 @@ impl PinWatch {
     /// A watch for `targets` targets in an arena of half width `half_width`.
     pub fn new(targets: usize, half_width: f64) -> Self {
         Self {
-            wall: half_width - 1e-9,
+            half_width,
             held: vec![0; targets],
             pinned: false,
         }
@@ -52,14 +52,18 @@ impl PinWatch {
 
     /// Whether a target at `p` is against a wall (a coordinate at ±half width).
     pub fn at_wall(&self, p: [f64; 2]) -> bool {
-        beyond(p, self.wall)
+        is_pinned(p, self.half_width, AT_WALL_MARGIN)
     }
 
     /// Takes the targets' positions and active flags after a step.
     pub fn observe(&mut self, positions: &[[f64; 2]], active: &[bool]) {
-        let wall = self.wall;
+        let half_width = self.half_width;
         for ((h, &p), &a) in self.held.iter_mut().zip(positions).zip(active) {
-            *h = if a && beyond(p, wall) { *h + 1 } else { 0 };
+            *h = if a && is_pinned(p, half_width, AT_WALL_MARGIN) {
+                *h + 1
+            } else {
+                0
+            };
             self.pinned |= *h >= PIN_HOLD_STEPS;
         }
     }
