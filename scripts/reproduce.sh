@@ -39,10 +39,20 @@ if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
   mkdir -p "$root/bin"
   if [ ! -x "$root/bin/roundup" ] || [ -n "${REFRESH_BIN:-}" ]; then cp target/release/roundup "$root/bin/roundup"; fi
 fi
-# The update regime of each algorithm (spec A38 allows 2-4 for speed; HCCL at 8, see
-# docs/hccl.md and the paired checks of the `regime` part). CommNet at 4 from -v4 on (at 1
-# it cost 8x VDN's update; on -v3 at 4 it did no worse, paired, results/regime_commnet_every4.md).
-regime() {
+# The update regime of each algorithm (spec A38: one update per step, 2-4 allowed for speed).
+# From -v4 on, every learner of Table 3 makes one update per 4 steps (train_every = 4): the
+# paper trains all methods with the same hyperparameters, and the regime checks showed 4 costs
+# none of them anything measurable while HCCL at 1 would take hours a run (docs/learn.md, the
+# `regime` part below keeps the earlier regimes beside it). Earlier versions (v0-v3, and the v5
+# side campaign) keep the regimes they ran at: VDN, IDQN, QMIX at 1, MADDPG and NCC-VDN at 4,
+# HCCL at 8, CommNet at 1 (v0-v3) or 4. The -v4 `scenarios` part ran before the change and
+# keeps those regimes too until it is rerun (its records are under results/campaign/v4/).
+regime() {  # ALGO [PART]
+  local part=${2:-table3}
+  case $ver in
+    v[0-35]) ;;
+    *) [ "$part" = scenarios ] || { echo "--set train_every=4"; return; } ;;
+  esac
   case $1 in
     maddpg|ncc_vdn) echo "--set train_every=4" ;;
     commnet) case $ver in v[0-3]) echo "" ;; *) echo "--set train_every=4" ;; esac ;;
@@ -76,7 +86,7 @@ for part in $parts; do
       for s in "s2-complex-$ver" "s3-simple-$ver"; do
         for seed in 0 1 2; do
           for algo in vdn hccl; do
-            add "$root/$s/$algo" "$algo" "$seed" --scenario "$s" $(regime "$algo")
+            add "$root/$s/$algo" "$algo" "$seed" --scenario "$s" $(regime "$algo" scenarios)
           done
         done
       done ;;
@@ -95,6 +105,12 @@ for part in $parts; do
         done
       done ;;
     regime)
+      if [ -n "$(regime vdn)" ]; then  # the uniform regime: the earlier ones beside it, 5 seeds
+        for seed in 0 1 2 3 4; do
+          for algo in vdn idqn qmix; do add "$root/regime/${algo}_every1" "$algo" "$seed" --scenario "$scenario"; done
+          add "$root/regime/hccl_every8" hccl "$seed" --scenario "$scenario" --set train_every=8
+        done
+      fi
       for seed in 0 1 2; do add "$root/regime/vdn_every8" vdn "$seed" --scenario "$scenario" --set train_every=8; done
       for seed in 0 1; do add "$root/regime/hccl_every2" hccl "$seed" --scenario "$scenario" --set train_every=2; done
       # CommNet at 4 (8x VDN's cost per update at 1): paired with Table 3's CommNet at 1.
@@ -118,27 +134,31 @@ report() {  # RECORDS_DIR OUT_PREFIX [report args...]
   [ -d "$d" ] && "$bin" report --runs "$d"/* --out "$out" "$@" || true
 }
 # Every learner beside HCCL, paired by seed (the seeds both have).
-hccl="hccl [$(regime hccl | sed 's/--set //')]"
+label() {  # ALGO [PART]: the report's label of ALGO's runs in the campaign's regime
+  local r; r=$(regime "$1" "${2:-table3}" | sed 's/--set //')
+  if [ -n "$r" ]; then echo "$1 [$r]"; else echo "$1"; fi
+}
+hccl=$(label hccl)
 mkdir -p results
 # The default version's tables are results/table3.* etc.; another version's carry its suffix.
 sfx=""; [ "$ver" = "${default_scenario##*-}" ] || sfx="_$ver"
 has_hccl() { ls "$1"/hccl/*/summary.json >/dev/null 2>&1; }
 # Table 3 and the scenario tables pair every learner with HCCL by seed, where HCCL has runs.
-report_paired() {  # RECORDS_DIR OUT_PREFIX
-  if has_hccl "$1"; then report "$1" "$2" --paired-with "$hccl"; else report "$1" "$2"; fi
+report_paired() {  # RECORDS_DIR OUT_PREFIX [PART]
+  if has_hccl "$1"; then report "$1" "$2" --paired-with "$(label hccl "${3:-table3}")"; else report "$1" "$2"; fi
 }
 report_paired "$records/table3" "results/table3$sfx"
 report "$records/v0" "results/table3_v0$sfx"
-report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx"
-report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx"
+report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx" scenarios
+report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx" scenarios
 # The regime checks: each cheaper regime beside the same learner's Table 3 runs, paired by seed.
 regime_check() {  # CHECK ALGO LABEL_OF_THE_CAMPAIGN_REGIME
   [ -d "$records/regime/$1" ] && [ -d "$records/table3/$2" ] || return 0
   "$bin" report --runs "$records/regime/$1" "$records/table3/$2" --out "results/regime_$1$sfx" --paired-with "$3" || true
 }
-regime_check hccl_every2 hccl "$hccl"
-regime_check vdn_every8 vdn vdn
-regime_check commnet_every4 commnet commnet
+for check in vdn_every1 idqn_every1 qmix_every1 hccl_every8 hccl_every2 vdn_every8 commnet_every4; do
+  regime_check "$check" "${check%_every*}" "$(label "${check%_every*}")"
+done
 report "$records/long" "results/long_run$sfx"
 # HCCL's ablations beside the full method's Table 3 runs.
 if [ -d "$records/ablations" ]; then

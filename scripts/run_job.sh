@@ -13,10 +13,25 @@ set -uo pipefail
 bin=$1 out=$2 algo=$3 seed=$4; shift 4
 mkdir -p "$out"
 archive=${ARCHIVE:-}
-if [ -n "$archive" ] && [ -n "$(ls -d "$archive"/*__"$algo"__"$seed"__*/summary.json 2>/dev/null | head -1)" ]; then
+# The job's update regime (`--set train_every=N`, 1 by default): a run found for the same
+# algo and seed but made at another regime is not this job (the campaign moved its learners
+# to one regime, scripts/reproduce.sh); it is an error, not a skip or a resume.
+want_every=$(printf '%s\n' "$@" | sed -n 's/^train_every=\([0-9]*\)$/\1/p' | tail -1)
+want_every=${want_every:-1}
+check_regime() {  # RUN_OR_RECORD_DIR
+  local got
+  got=$(sed -n 's/^train_every = \([0-9]*\)$/\1/p' "$1/config.resolved.toml" 2>/dev/null | head -1)
+  if [ -n "$got" ] && [ "$got" != "$want_every" ]; then
+    echo "FAILED $out $algo seed $seed ($1 was made with train_every = $got, the job asks $want_every; move it)"; exit 1
+  fi
+}
+found=""; [ -z "$archive" ] || found=$(ls -d "$archive"/*__"$algo"__"$seed"__*/summary.json 2>/dev/null | head -1)
+if [ -n "$found" ]; then
+  check_regime "$(dirname "$found")"
   echo "skip   $out $algo seed $seed (recorded in $archive)"; exit 0
 fi
 dir=$(ls -d "$out"/*__"$algo"__"$seed"__* 2>/dev/null | head -1)
+[ -z "$dir" ] || check_regime "$dir"
 log="$out/${algo}_s$seed.log"
 record() {  # copy the run's record into the archive, summary.json last (it marks it complete)
   [ -n "$archive" ] || return 0
