@@ -150,6 +150,42 @@ fn reproduce_script_defaults_to_the_registry_default_scenario() {
     assert!(help.contains(&format!("[default: {default}]")));
 }
 
+/// Regression: when the campaign moved its learners to one update regime, `run_job.sh` found
+/// the old regime's record of the same algo and seed and skipped the job as done. A record (or
+/// a run) made at another `train_every` is now an error that names both, not a skip.
+#[test]
+fn run_job_refuses_a_record_made_at_another_update_regime() {
+    let dir = std::env::temp_dir().join(format!("roundup-cli-runjob-{}", std::process::id()));
+    let record = dir.join("archive/s2-simple-v4__vdn__0__1");
+    std::fs::create_dir_all(&record).unwrap();
+    std::fs::write(
+        record.join("config.resolved.toml"),
+        "seed = 0\ntrain_every = 1\n",
+    )
+    .unwrap();
+    std::fs::write(record.join("summary.json"), "{}").unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
+    let job = |every: Option<&str>| {
+        let mut cmd = Command::new("bash");
+        cmd.arg(script)
+            .arg("/bin/false")
+            .arg(dir.join("out"))
+            .args(["vdn", "0"]);
+        if let Some(every) = every {
+            cmd.args(["--set", every]);
+        }
+        cmd.env("ARCHIVE", dir.join("archive")).output().unwrap()
+    };
+    let other = job(Some("train_every=4"));
+    let said = String::from_utf8_lossy(&other.stdout).to_string();
+    assert!(!other.status.success(), "{said}");
+    assert!(said.contains("train_every = 1, the job asks 4"), "{said}");
+    let same = job(None);
+    let said = String::from_utf8_lossy(&same.stdout).to_string();
+    assert!(same.status.success() && said.starts_with("skip"), "{said}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn train_then_resume_extends_the_run() {
     let out = std::env::temp_dir().join(format!("roundup-cli-resume-{}", std::process::id()));
