@@ -190,6 +190,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             .map(|f| format!("{:.3}", f))
             .unwrap_or("–".into())
     );
+    println!(
+        "lost          {} of the UAVs, in episodes that time out, see no target left to catch at the end",
+        ev.lost_at_end
+            .map(|f| format!("{:.3}", f))
+            .unwrap_or("–".into())
+    );
     if calls(&scenario) {
         println!(
             "backoff calls {:.1} UAV-steps per episode moved by called back-offs",
@@ -272,7 +278,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "pinned_ever": ev.pinned_ever, "freed_after_pin": ev.freed_after_pin, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": exploring.then(|| noise.share()), "noise_differs_pinned": exploring.then(|| noise.share_pinned()), "against_heuristic": compare})
+            serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "pinned_ever": ev.pinned_ever, "freed_after_pin": ev.freed_after_pin, "lost_at_end": ev.lost_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": exploring.then(|| noise.share()), "noise_differs_pinned": exploring.then(|| noise.share_pinned()), "against_heuristic": compare})
         );
     }
     Ok(())

@@ -25,6 +25,21 @@ pub const PIN_HOLD_STEPS: usize = 10;
 /// at the half width, so only float noise separates it from the wall.
 const AT_WALL_MARGIN: f64 = 1e-9;
 
+/// The share of UAVs farther than `range` from every active target: the UAVs that see
+/// none of the targets left to catch. 0 when no target is active.
+pub fn lost_share(uavs: &[[f64; 2]], targets: &[[f64; 2]], active: &[bool], range: f64) -> f64 {
+    if uavs.is_empty() || !active.iter().any(|&a| a) {
+        return 0.0;
+    }
+    let sees = |u: &[f64; 2]| {
+        targets
+            .iter()
+            .zip(active)
+            .any(|(t, &a)| a && (u[0] - t[0]).powi(2) + (u[1] - t[1]).powi(2) <= range * range)
+    };
+    uavs.iter().filter(|u| !sees(u)).count() as f64 / uavs.len() as f64
+}
+
 /// Watches one episode for a pin: an active target at a wall (a coordinate at ±half width)
 /// for [`PIN_HOLD_STEPS`] consecutive steps.
 #[derive(Debug, Clone)]
@@ -127,6 +142,7 @@ pub fn evaluate_policy(
     let (mut wins, mut steps, mut ret, mut captured) = (0usize, 0usize, 0.0, 0usize);
     let (mut pinned, mut backoff_moves) = (0usize, 0usize);
     let (mut pinned_ever, mut freed) = (0usize, 0usize);
+    let (mut lost, mut timeouts) = (0.0, 0usize);
     let mut watch = PinWatch::new(k, scenario.world.half_width);
     for e in 0..episodes {
         env.reset(mix_seed(EVAL_SEED, e as u64))?;
@@ -163,6 +179,13 @@ pub fn evaluate_policy(
                         .zip(env.active())
                         .any(|(&p, &a)| a && watch.at_wall(p));
                     pinned += at_wall as usize;
+                    timeouts += 1;
+                    lost += lost_share(
+                        env.uav_pos(),
+                        env.target_pos(),
+                        env.active(),
+                        scenario.uav.detection_range,
+                    );
                 }
                 break;
             }
@@ -178,6 +201,7 @@ pub fn evaluate_policy(
         backoff_moves: backoff_moves as f64 / episodes.max(1) as f64,
         pinned_ever: pinned_ever as f64 / episodes.max(1) as f64,
         freed_after_pin: (pinned_ever > 0).then(|| freed as f64 / pinned_ever as f64),
+        lost_at_end: (timeouts > 0).then(|| lost / timeouts as f64),
     })
 }
 
@@ -279,6 +303,17 @@ mod tests {
         assert!(w.pinned(), "a pin, once seen, stays seen for the episode");
         w.reset();
         assert!(!w.pinned());
+    }
+
+    #[test]
+    fn a_uav_is_lost_when_no_active_target_is_within_its_detection_range() {
+        let uavs = [[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [-3.0, 0.0]];
+        let targets = [[1.2, 0.0], [-1.5, 0.0]];
+        // the second target is rounded up: only the first counts
+        let share = lost_share(&uavs, &targets, &[true, false], 1.5);
+        assert_eq!(share, 0.5, "the UAVs at ±3 see nothing active");
+        assert_eq!(lost_share(&uavs, &targets, &[true, true], 1.5), 0.25);
+        assert_eq!(lost_share(&uavs, &targets, &[false, false], 1.5), 0.0);
     }
 
     #[test]

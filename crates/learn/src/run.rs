@@ -71,6 +71,12 @@ pub struct EvalResult {
     /// there). None where no episode had a pin, or in runs made before it was recorded.
     #[serde(default)]
     pub freed_after_pin: Option<f64>,
+    /// Of the episodes that ran out of time, the mean share of UAVs beyond their detection
+    /// range of every target still active at the last step: UAVs that have lost the targets
+    /// left to catch ([`crate::eval::lost_share`]). None where no episode ran out of time,
+    /// or in runs made before it was recorded.
+    #[serde(default)]
+    pub lost_at_end: Option<f64>,
 }
 
 /// What a finished run reports (also written to `summary.json`).
