@@ -25,19 +25,17 @@ pub const PIN_HOLD_STEPS: usize = 10;
 /// at the half width, so only float noise separates it from the wall.
 const AT_WALL_MARGIN: f64 = 1e-9;
 
-/// The share of UAVs farther than `range` from every active target: the UAVs that see
-/// none of the targets left to catch. 0 when no target is active.
-pub fn lost_share(uavs: &[[f64; 2]], targets: &[[f64; 2]], active: &[bool], range: f64) -> f64 {
-    if uavs.is_empty() || !active.iter().any(|&a| a) {
+/// The share of UAVs that see none of the active targets, from the env's visibility
+/// (`RoundupEnv::visible`, row-major `[N, K]`: active and within R_det): the UAVs that have
+/// lost the targets left to catch. 0 when no target is active.
+pub fn lost_share(visible: &[u8], active: &[bool]) -> f64 {
+    let k = active.len();
+    if k == 0 || visible.is_empty() || !active.iter().any(|&a| a) {
         return 0.0;
     }
-    let sees = |u: &[f64; 2]| {
-        targets
-            .iter()
-            .zip(active)
-            .any(|(t, &a)| a && (u[0] - t[0]).powi(2) + (u[1] - t[1]).powi(2) <= range * range)
-    };
-    uavs.iter().filter(|u| !sees(u)).count() as f64 / uavs.len() as f64
+    let rows = visible.chunks(k);
+    let n = rows.len();
+    rows.filter(|row| row.iter().all(|&v| v == 0)).count() as f64 / n as f64
 }
 
 /// Watches one episode for a pin: an active target at a wall (a coordinate at ±half width)
@@ -180,12 +178,7 @@ pub fn evaluate_policy(
                         .any(|(&p, &a)| a && watch.at_wall(p));
                     pinned += at_wall as usize;
                     timeouts += 1;
-                    lost += lost_share(
-                        env.uav_pos(),
-                        env.target_pos(),
-                        env.active(),
-                        scenario.uav.detection_range,
-                    );
+                    lost += lost_share(env.visible(), env.active());
                 }
                 break;
             }
@@ -307,13 +300,17 @@ mod tests {
 
     #[test]
     fn a_uav_is_lost_when_no_active_target_is_within_its_detection_range() {
-        let uavs = [[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [-3.0, 0.0]];
-        let targets = [[1.2, 0.0], [-1.5, 0.0]];
-        // the second target is rounded up: only the first counts
-        let share = lost_share(&uavs, &targets, &[true, false], 1.5);
-        assert_eq!(share, 0.5, "the UAVs at ±3 see nothing active");
-        assert_eq!(lost_share(&uavs, &targets, &[true, true], 1.5), 0.25);
-        assert_eq!(lost_share(&uavs, &targets, &[false, false], 1.5), 0.0);
+        // UAVs at x = 0, 1, 3, -3; targets at x = 1.2 and -1.5; R_det 1.5.
+        let both = [1, 1, 1, 0, 0, 0, 0, 1];
+        // the second target is rounded up: the env's visibility drops its column
+        let first = [1, 0, 1, 0, 0, 0, 0, 0];
+        assert_eq!(
+            lost_share(&first, &[true, false]),
+            0.5,
+            "the UAVs at ±3 see nothing active"
+        );
+        assert_eq!(lost_share(&both, &[true, true]), 0.25);
+        assert_eq!(lost_share(&[0; 8], &[false, false]), 0.0);
     }
 
     #[test]
