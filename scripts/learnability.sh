@@ -67,6 +67,7 @@ variants=(
   "v4_every4_noclip|--scenario s2-simple-v4 --set train_every=4 --set grad_clip=1000000"
   "v4_every4_batch256|--scenario s2-simple-v4 --set train_every=4 --set batch_size=256"
   "v4_every4_nstep3|--scenario s2-simple-v4 --set train_every=4 --set n_step=3"
+  "v4_every4_long|--scenario s2-simple-v4 --set train_every=4"  # with EPISODES=4000
   "v3_hccl_rec1|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set train_every=8"
   "v3_hccl_rec1_cons1e3|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set hccl.lambda_scd=0.001 --set hccl.lambda_tcd=0.001 --set train_every=8 --set hccl.grad_terms_every=500"
   "v3_hccl_renorm|--scenario s2-simple-v3 --set hccl.renormalise_messages=true --set train_every=8"
