@@ -107,13 +107,14 @@ pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
     })
 }
 
-/// Keys of a run's config that only say which run it is, not how it learns.
-const BOOKKEEPING: [&str; 9] = [
+/// Keys of a run's config that only say which run it is, not how it learns. `episodes` is not
+/// one: the training budget is a condition of the result (VDN on `s2-simple-v4`: 47.0 % after
+/// 2000 episodes, 76.2 % after 4000), so runs of different lengths are grouped apart.
+const BOOKKEEPING: [&str; 8] = [
     "max_memory_mib",
     "algo",
     "scenario",
     "seed",
-    "episodes",
     "eval_every",
     "eval_episodes",
     "final_eval_episodes",
@@ -196,11 +197,12 @@ mod tests {
         };
         assert_eq!(
             variant(&base),
-            "",
-            "algo, seed and episodes are bookkeeping"
+            "episodes=10",
+            "algo and seed are bookkeeping"
         );
         let mut ablation = TrainConfig {
             train_every: 8,
+            episodes: TrainConfig::default().episodes,
             ..base
         };
         ablation.hccl.opponent_reasoning = false;
@@ -212,6 +214,30 @@ mod tests {
         assert_eq!(
             label("hccl", &variant(&ablation), Some("s2")),
             "hccl [hccl.assignment=nearest, hccl.opponent_reasoning=false, train_every=8] on s2"
+        );
+    }
+
+    /// Regression: the 2000- and 4000-episode VDN runs of one seed were averaged as one group
+    /// (and the paired table kept only one of them) because `episodes` was bookkeeping.
+    #[test]
+    fn report_groups_runs_of_different_training_lengths_apart() {
+        let short = TrainConfig {
+            algo: Algo::Vdn,
+            train_every: 4,
+            ..Default::default()
+        };
+        let long = TrainConfig {
+            episodes: 2 * short.episodes,
+            ..short.clone()
+        };
+        assert_eq!(variant(&short), "train_every=4");
+        assert_eq!(
+            variant(&long),
+            format!("episodes={}, train_every=4", long.episodes)
+        );
+        assert_ne!(
+            label("vdn", &variant(&short), None),
+            label("vdn", &variant(&long), None)
         );
     }
 }
