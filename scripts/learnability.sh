@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The learnability study of issue 9 (results/learnability.md): VDN (or ALGO) on variants of
-# s2-simple, EPISODES (2000) episodes, seeds SEEDS ("0 1"), LANES (1) runs at a time, one
-# thread each, into runs/learnability/<variant>/<algo>/. Finished runs are skipped, killed
+# s2-simple, EPISODES (2000) episodes unless a variant names its own (--episodes N), seeds
+# SEEDS ("0 1"), LANES (1) runs at a time, one thread each, into runs/learnability/<variant>/<algo>/. Finished runs are skipped, killed
 # ones resumed (scripts/run_job.sh). ONLY="v1 v1_enclose10" picks variants by name;
 # EXTRA="name|train args;..." adds variants.
 # Each finished run's record (no weights) goes to results/learnability/<variant>/<algo>/
@@ -67,7 +67,7 @@ variants=(
   "v4_every4_noclip|--scenario s2-simple-v4 --set train_every=4 --set grad_clip=1000000"
   "v4_every4_batch256|--scenario s2-simple-v4 --set train_every=4 --set batch_size=256"
   "v4_every4_nstep3|--scenario s2-simple-v4 --set train_every=4 --set n_step=3"
-  "v4_every4_long|--scenario s2-simple-v4 --set train_every=4"  # with EPISODES=4000
+  "v4_every4_long|--scenario s2-simple-v4 --set train_every=4 --episodes 4000"
   "v3_hccl_rec1|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set train_every=8"
   "v3_hccl_rec1_cons1e3|--scenario s2-simple-v3 --set hccl.lambda_rec=1 --set hccl.lambda_scd=0.001 --set hccl.lambda_tcd=0.001 --set train_every=8 --set hccl.grad_terms_every=500"
   "v3_hccl_renorm|--scenario s2-simple-v3 --set hccl.renormalise_messages=true --set train_every=8"
@@ -97,6 +97,8 @@ jobs=()
 for v in "${variants[@]}"; do
   name=${v%%|*}; args=${v#*|}
   if [ -n "${ONLY:-}" ] && ! [[ " $ONLY " == *" $name "* ]]; then continue; fi
+  # A variant that names its own training length keeps it; the others train EPISODES.
+  case " $args " in *" --episodes "*) ;; *) args="--episodes $episodes $args" ;; esac
   for s in $seeds; do jobs+=("$name $s $args"); done
 done
 # Warm starts from behaviour cloning (`{seed}` in a variant's arguments is the run's seed):
@@ -110,5 +112,5 @@ done
 printf '%s\n' "${jobs[@]}" | xargs -P "${LANES:-1}" -L 1 bash -c '
   name=$0 seed=$1; shift 1
   set -- "${@//\{seed\}/$seed}"
-  ARCHIVE=results/learnability/"$name"/'"$algo"' scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" --episodes '"$episodes"' "$@"
+  ARCHIVE=results/learnability/"$name"/'"$algo"' scripts/run_job.sh '"$root"'/bin/roundup '"$root"'/"$name"/'"$algo"' '"$algo"' "$seed" "$@"
 '

@@ -170,12 +170,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         );
     }
     println!("success_rate  {:.3}", ev.success_rate);
-    println!(
-        "mean_steps    {}",
-        ev.mean_steps
-            .map(|s| format!("{s:.1}"))
-            .unwrap_or("–".into())
-    );
+    println!("mean_steps    {}", or_dash(ev.mean_steps, 1));
     println!("mean_return   {:.2}", ev.mean_return);
     println!("captured      {:.2} targets per episode", ev.mean_captured);
     println!(
@@ -186,15 +181,11 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         "pinned ever   {:.3} of episodes hold a target at a wall for {} steps in a row; of those, {} end with every target rounded up",
         ev.pinned_ever,
         roundup_learn::eval::PIN_HOLD_STEPS,
-        ev.freed_after_pin
-            .map(|f| format!("{:.3}", f))
-            .unwrap_or("–".into())
+        or_dash(ev.freed_after_pin, 3)
     );
     println!(
         "lost          {} of the UAVs, in episodes that time out, see no target left to catch at the end",
-        ev.lost_at_end
-            .map(|f| format!("{:.3}", f))
-            .unwrap_or("–".into())
+        or_dash(ev.lost_at_end, 3)
     );
     if calls(&scenario) {
         println!(
@@ -354,4 +345,9 @@ fn uniform_dither(epsilon: f64, n_actions: usize, rng: &mut impl rand::RngExt, o
             *a = rng.random_range(0..n_actions) as u8;
         }
     }
+}
+
+/// A figure that may be missing, with `digits` decimals, or "–".
+fn or_dash(x: Option<f64>, digits: usize) -> String {
+    x.map(|v| format!("{v:.digits$}")).unwrap_or("–".into())
 }
