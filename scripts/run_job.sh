@@ -9,6 +9,12 @@
 # checkpoints or the per-episode losses), and a job whose record is already
 # in DIR is skipped. Commit DIR, and a campaign goes on across machines that keep nothing
 # of runs/ (scripts/reproduce.sh keeps its records under results/campaign/).
+#
+# A finished run shorter than the job's `--episodes N` is extended: resumed from its final
+# checkpoint to N episodes, which gives the fresh N-episode run bit for bit
+# (results/learnability.md, "Is VDN capped, or slow?"). With EXTEND_FROM="DIR ..." a job
+# with no run of its own starts from a copy of a finished run of the same algo and seed
+# found there (e.g. the campaign's 2000-episode runs), which is left as it was.
 set -uo pipefail
 bin=$1 out=$2 algo=$3 seed=$4; shift 4
 mkdir -p "$out"
@@ -18,6 +24,7 @@ archive=${ARCHIVE:-}
 # to one regime, scripts/reproduce.sh); it is an error, not a skip or a resume.
 want_every=$(printf '%s\n' "$@" | sed -n 's/^train_every=\([0-9]*\)$/\1/p' | tail -1)
 want_every=${want_every:-1}
+want_episodes=$(printf '%s\n' "$@" | sed -n '/^--episodes$/{n;p}' | tail -1)
 check_regime() {  # RUN_OR_RECORD_DIR
   local got
   got=$(sed -n 's/^train_every = \([0-9]*\)$/\1/p' "$1/config.resolved.toml" 2>/dev/null | head -1)
@@ -31,7 +38,22 @@ if [ -n "$found" ]; then
   echo "skip   $out $algo seed $seed (recorded in $archive)"; exit 0
 fi
 dir=$(ls -d "$out"/*__"$algo"__"$seed"__* 2>/dev/null | head -1)
+if [ -z "$dir" ] && [ -n "${EXTEND_FROM:-}" ]; then
+  for from in $EXTEND_FROM; do
+    src=$(ls -d "$from"/*__"$algo"__"$seed"__*/summary.json 2>/dev/null | head -1)
+    [ -n "$src" ] || continue
+    src=$(dirname "$src"); check_regime "$src"
+    tmp="$out/.copy.$(basename "$src").$$"
+    rm -rf "$tmp" && cp -r "$src" "$tmp" && rm -f "$tmp/lock" && mv "$tmp" "$out/$(basename "$src")" || {
+      echo "FAILED $out $algo seed $seed (copying $src failed)"; exit 1; }
+    echo "copy   $src -> $out"
+    dir="$out/$(basename "$src")"; break
+  done
+fi
 [ -z "$dir" ] || check_regime "$dir"
+run_episodes() {  # RUN_DIR: the training length its config asks
+  sed -n 's/^episodes = \([0-9]*\)$/\1/p' "$1/config.resolved.toml" 2>/dev/null | head -1
+}
 log="$out/${algo}_s$seed.log"
 record() {  # copy the run's record into the archive, summary.json last (it marks it complete)
   [ -n "$archive" ] || return 0
@@ -42,12 +64,17 @@ record() {  # copy the run's record into the archive, summary.json last (it mark
   { head -1 "$d/metrics.csv"; grep -E '^[0-9]+,[0-9]+,(charts/(success_rate|targets_captured)|eval/)' "$d/metrics.csv"; } > "$tmp/metrics.csv" || return 1
   cp "$d/summary.json" "$tmp/" && rm -rf "$dst" && mv "$tmp" "$dst" && echo "record $dst"
 }
-if [ -n "$dir" ] && [ -f "$dir/summary.json" ]; then
+extend=""
+if [ -n "$dir" ] && [ -n "$want_episodes" ] && [ "$(run_episodes "$dir")" -lt "$want_episodes" ] 2>/dev/null; then
+  extend="--episodes $want_episodes"
+fi
+if [ -n "$dir" ] && [ -f "$dir/summary.json" ] && [ -z "$extend" ]; then
   echo "skip   $out $algo seed $seed (finished)"; record "$dir"; exit 0
 fi
 if [ -n "$dir" ] && [ -d "$dir/checkpoint" ]; then
-  echo "resume $out $algo seed $seed"
-  RAYON_NUM_THREADS=1 "$bin" train --resume "$dir" --json >> "$log" 2>&1
+  echo "resume $out $algo seed $seed${extend:+ (extended to $want_episodes episodes)}"
+  # shellcheck disable=SC2086  # $extend is two words or none
+  RAYON_NUM_THREADS=1 "$bin" train --resume "$dir" $extend --json >> "$log" 2>&1
 else
   [ -n "$dir" ] && rm -rf "$dir"
   echo "start  $out $algo seed $seed: $*"
