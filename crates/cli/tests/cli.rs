@@ -186,6 +186,70 @@ fn run_job_refuses_a_record_made_at_another_update_regime() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `run_job.sh` extends a finished run shorter than the job's `--episodes` (from a copy when
+/// the run lives elsewhere, `EXTEND_FROM`), leaves the source as it was, and skips the
+/// extended run the next time.
+#[test]
+fn run_job_extends_a_shorter_finished_run_from_a_copy() {
+    let dir = std::env::temp_dir().join(format!("roundup-cli-extend-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let small = [
+        "--set",
+        "warmup=50",
+        "--set",
+        "batch_size=8",
+        "--set",
+        "eval_every=1",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "final_eval_episodes=1",
+    ];
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
+    let job = |out: &str, episodes: &str, extend_from: Option<&std::path::Path>| {
+        let mut cmd = Command::new("bash");
+        cmd.arg(script)
+            .arg(env!("CARGO_BIN_EXE_roundup"))
+            .arg(dir.join(out))
+            .args(["idqn", "0", "--episodes", episodes])
+            .args(small);
+        if let Some(from) = extend_from {
+            cmd.env("EXTEND_FROM", from);
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let episodes_of = |out: &str| {
+        let run = std::fs::read_dir(dir.join(out))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.is_dir())
+            .unwrap();
+        let config = std::fs::read_to_string(run.join("config.resolved.toml")).unwrap();
+        config
+            .lines()
+            .find_map(|l| l.strip_prefix("episodes = "))
+            .unwrap()
+            .to_string()
+    };
+    job("short", "1", None);
+    let said = job("long", "2", Some(&dir.join("short")));
+    assert!(
+        said.contains("copy") && said.contains("extended to 2 episodes"),
+        "{said}"
+    );
+    assert_eq!(
+        episodes_of("short"),
+        "1",
+        "the source run is left as it was"
+    );
+    assert_eq!(episodes_of("long"), "2");
+    let again = job("long", "2", Some(&dir.join("short")));
+    assert!(again.starts_with("skip"), "{again}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn train_then_resume_extends_the_run() {
     let out = std::env::temp_dir().join(format!("roundup-cli-resume-{}", std::process::id()));
