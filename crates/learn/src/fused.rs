@@ -171,16 +171,25 @@ struct Trace<'a> {
 }
 
 impl<'a> Trace<'a> {
-    fn len(d: Dims) -> usize {
-        8 * d.t * d.rows() * 2 * d.l
+    /// The buffer's length; `keep: false` is the pass without a backward: the output, and of
+    /// the rest only what the recurrence reads back (two steps of c and h, one of tanh c).
+    fn len(d: Dims, keep: bool) -> usize {
+        let step = d.rows() * 2 * d.l;
+        if keep {
+            8 * d.t * step
+        } else {
+            d.t * step + 5 * step
+        }
     }
-    fn split(buf: &'a mut [f32], d: Dims) -> Self {
-        let n_state = d.t * d.rows() * 2 * d.l;
+    fn split(buf: &'a mut [f32], d: Dims, keep: bool) -> Self {
+        let step = d.rows() * 2 * d.l;
+        let n_state = d.t * step;
         let (out, rest) = buf.split_at_mut(n_state);
-        let (gates, rest) = rest.split_at_mut(4 * n_state);
-        let (c, rest) = rest.split_at_mut(n_state);
-        let (tanh_c, h) = rest.split_at_mut(n_state);
-        assert_eq!(h.len(), n_state, "trace buffer of the wrong size");
+        let (steps, gate_steps) = if keep { (d.t, d.t) } else { (2, 0) };
+        let (gates, rest) = rest.split_at_mut(4 * gate_steps * step);
+        let (c, rest) = rest.split_at_mut(steps * step);
+        let (tanh_c, h) = rest.split_at_mut(if keep { n_state } else { step });
+        assert_eq!(h.len(), steps * step, "trace buffer of the wrong size");
         Self {
             out,
             gates,
@@ -239,16 +248,21 @@ impl Dims {
 }
 
 /// The recurrence; `buf` is laid out as [`Trace`] and fully overwritten.
-fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32]) {
+/// With `keep`, every step's activations stay in the buffer for [`backward`]; without it
+/// (a pass no gradient flows through: the target and acting actors) only the output does,
+/// and c and h alternate between two step slots (an eighth of the memory traffic).
+fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
     let (rows, l) = (d.rows(), d.l);
     let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
-    let tr = Trace::split(buf, d);
+    let tr = Trace::split(buf, d, keep);
+    // The step slot of c and h (and, for tanh c, its slot at step s is `at_tc`).
+    let slot = |s: usize| if keep { s } else { s % 2 };
     let mut z = vec![0.0f32; rows * l8];
     let zeros = vec![0.0f32; rows * l2];
     for s in 0..d.t {
         if s > 0 {
             // z_d = h_d(s−1) · U_d for each direction d (no block-diagonal zeros).
-            let h_prev = &tr.h[(s - 1) * rows * l2..s * rows * l2];
+            let h_prev = &tr.h[slot(s - 1) * rows * l2..(slot(s - 1) + 1) * rows * l2];
             for dir in 0..2 {
                 matmul(
                     &mut z[dir * l4..],
@@ -265,12 +279,21 @@ fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32]) {
             z.fill(0.0);
         }
         // Slices of exactly one row's width, so that the loops below vectorise.
-        let (c_done, c_rest) = tr.c.split_at_mut(s * rows * l2);
-        let c_step = &mut c_rest[..rows * l2];
-        let c_prev_step = if s > 0 {
-            &c_done[(s - 1) * rows * l2..]
+        let (c_step, c_prev_step): (&mut [f32], &[f32]) = if keep {
+            let (c_done, c_rest) = tr.c.split_at_mut(s * rows * l2);
+            let prev = if s > 0 {
+                &c_done[(s - 1) * rows * l2..]
+            } else {
+                &zeros[..]
+            };
+            (&mut c_rest[..rows * l2], prev)
         } else {
-            &zeros[..]
+            let (even, odd) = tr.c.split_at_mut(rows * l2);
+            match (s % 2, s) {
+                (_, 0) => (even, &zeros[..]),
+                (0, _) => (even, &*odd),
+                _ => (odd, &*even),
+            }
         };
         for r in 0..rows {
             let zr = &mut z[r * l8..(r + 1) * l8];
@@ -294,8 +317,11 @@ fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32]) {
                     *v = tanh(*v);
                 }
             }
-            tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8].copy_from_slice(zr);
-            let base = (s * rows + r) * l2;
+            if keep {
+                tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8].copy_from_slice(zr);
+            }
+            let base = (slot(s) * rows + r) * l2;
+            let base_tc = if keep { base } else { r * l2 };
             for dir in 0..2 {
                 let g = &zr[dir * l4..(dir + 1) * l4];
                 let (ig, rest) = g.split_at(l);
@@ -308,7 +334,7 @@ fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32]) {
                     c[j] = fg[j] * c_prev[j] + ig[j] * gg[j];
                 }
                 let at = base + dir * l..base + (dir + 1) * l;
-                let tc = &mut tr.tanh_c[at.clone()];
+                let tc = &mut tr.tanh_c[base_tc + dir * l..base_tc + (dir + 1) * l];
                 for (t, &cv) in tc.iter_mut().zip(c.iter()) {
                     *t = tanh(cv);
                 }
@@ -470,13 +496,18 @@ fn dims_of(p: &[usize], links: &[usize], w: &[usize]) -> Dims {
 }
 
 /// Runs [`forward`] on flex tensors: the sizes and the full [`Trace`] buffer.
-fn traced_forward(p: &FlexTensor, links: &FlexTensor, w: &FlexTensor) -> (Dims, Vec<f32>) {
+fn traced_forward(
+    p: &FlexTensor,
+    links: &FlexTensor,
+    w: &FlexTensor,
+    keep: bool,
+) -> (Dims, Vec<f32>) {
     let (pv, pd) = flex_f32(p);
     let (lv, ld) = flex_f32(links);
     let (wv, wd) = flex_f32(w);
     let d = dims_of(&pd, &ld, &wd);
-    let mut buf = vec![0.0; Trace::len(d)];
-    forward(&pv, &lv, &wv, d, &mut buf);
+    let mut buf = vec![0.0; Trace::len(d, keep)];
+    forward(&pv, &lv, &wv, d, &mut buf, keep);
     (d, buf)
 }
 
@@ -486,7 +517,7 @@ impl PairBiLstmBackend for Flex {
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (d, mut buf) = traced_forward(&p, &links, &w);
+        let (d, mut buf) = traced_forward(&p, &links, &w, false);
         buf.truncate(d.rows() * d.t * 2 * d.l);
         FlexTensor::from_data(TensorData::new(buf, [d.b, d.n, d.t, 2 * d.l]))
     }
@@ -496,7 +527,7 @@ impl PairBiLstmBackend for Flex {
         links: FloatTensor<Self>,
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (_, buf) = traced_forward(&p, &links, &w);
+        let (_, buf) = traced_forward(&p, &links, &w, true);
         let len = buf.len();
         FlexTensor::from_data(TensorData::new(buf, [len]))
     }
@@ -625,5 +656,37 @@ mod tests {
         assert!(exp(-1000.0) >= 0.0 && exp(1000.0).is_finite());
         assert!((sigmoid(-200.0)).abs() < 1e-30 && (sigmoid(200.0) - 1.0).abs() < 1e-7);
         assert!((tanh(50.0) - 1.0).abs() < 1e-7 && (tanh(-50.0) + 1.0).abs() < 1e-7);
+    }
+
+    /// The pass without a backward keeps two step slots of c and h instead of every step's:
+    /// its output must be the traced pass's, bit for bit, at an even and an odd step count.
+    #[test]
+    fn untraced_forward_gives_the_traced_output_bit_for_bit() {
+        for n in [4usize, 5] {
+            let d = Dims {
+                b: 3,
+                t: n - 1,
+                n,
+                l: 4,
+            };
+            let mut x = 0.37f32;
+            let mut next = move || {
+                x = (x * 7.13 + 0.61).fract();
+                2.0 * x - 1.0
+            };
+            let p: Vec<f32> = (0..d.rows() * 16 * d.l).map(|_| next()).collect();
+            let links: Vec<f32> = (0..d.rows() * d.t)
+                .map(|k| (k % 3 != 1) as u8 as f32)
+                .collect();
+            let w: Vec<f32> = (0..2 * d.l * 4 * d.l).map(|_| 0.5 * next()).collect();
+            let mut traced = vec![0.0; Trace::len(d, true)];
+            forward(&p, &links, &w, d, &mut traced, true);
+            let mut plain = vec![0.0; Trace::len(d, false)];
+            forward(&p, &links, &w, d, &mut plain, false);
+            let out = d.rows() * d.t * 2 * d.l;
+            assert!(plain.len() < traced.len());
+            assert_eq!(traced[..out], plain[..out], "n = {n}");
+            assert!(traced[..out].iter().any(|&v| v != 0.0));
+        }
     }
 }

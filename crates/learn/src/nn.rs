@@ -108,6 +108,8 @@ impl ModuleMapper for Polyak {
         let tau = self.tau;
         param.map(|t| {
             let shape = t.shape();
+            // A target kept on the inner (autodiff-free) device stays there.
+            let src = if t.is_autodiff() { src } else { src.inner() };
             t.mul_scalar(1.0 - tau)
                 .add(src.reshape(shape).mul_scalar(tau))
                 .detach()

@@ -274,7 +274,7 @@ fn links_and_soft_weights_respect_the_comm_mask() {
         let out = actor.forward(x.clone(), comm_t.clone(), preds.clone(), None, flags);
         assert_eq!(out.logits.dims(), [b * n, 5]);
         assert_eq!(out.mu.dims(), [b * n, cfg.hccl.cognition_dim]);
-        assert_eq!(out.recon.dims(), [b * n, od]);
+        assert_eq!(actor.reconstruct(out.cog.clone()).dims(), [b * n, od]);
         let links = roundup_learn::nn::to_vec(out.links);
         let soft = roundup_learn::nn::to_vec(out.soft);
         for bi in 0..b {

@@ -61,8 +61,10 @@ pub struct ActorOut {
     pub mu: Tensor<2>,
     /// Local cognition log σ `[B·N, d_c]` (clipped to [−5, 2]).
     pub logstd: Tensor<2>,
-    /// Observation reconstruction from C^L `[B·N, obs_dim]`.
-    pub recon: Tensor<2>,
+    /// The local cognition C^L the policy read `[B·N, d_c]` (sampled, or μ in the
+    /// deterministic pass); [`HcclActor::reconstruct`] decodes it. The decoder runs only where
+    /// a loss needs it: the target and acting passes never read a reconstruction.
+    pub cog: Tensor<2>,
     /// Kept links `W_h` `[B, N, N−1]` (0/1).
     pub links: Tensor<3>,
     /// Soft-attention weights `W_s` `[B, N, N−1]` (rows without links are 0).
@@ -126,6 +128,11 @@ impl HcclActor {
             &device,
         )));
         self
+    }
+
+    /// The observation reconstructed from a pass's local cognition `[B·N, d_c] → [B·N, od]`.
+    pub fn reconstruct(&self, cog: Tensor<2>) -> Tensor<2> {
+        self.cog_decoder.forward(cog)
     }
 
     /// The actor pass. `x` is `[B·N, od + N]`, `comm` `[B, N, N]`, `preds` `[B·N, 5K]`;
@@ -219,13 +226,14 @@ impl HcclActor {
             Some(zn) => mu.clone() + logstd.clone().exp() * zn.cognition.clone(),
             None => mu.clone(),
         };
-        let recon = self.cog_decoder.forward(cog.clone());
-        let logits = self.policy.forward(Tensor::cat(vec![h2, m, cog, preds], 1));
+        let logits = self
+            .policy
+            .forward(Tensor::cat(vec![h2, m, cog.clone(), preds], 1));
         ActorOut {
             logits,
             mu,
             logstd,
-            recon,
+            cog,
             links,
             soft: weights,
         }

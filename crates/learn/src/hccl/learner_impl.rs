@@ -44,8 +44,8 @@ impl Learner for Hccl {
     fn load(&mut self, path: &Path) -> Result<()> {
         self.nets = load_module(&self.nets, path)?;
         self.nets.actor = self.nets.actor.clone().frozen_unless(self.flags());
-        self.target.actor = soft_update(self.target.actor.clone(), &self.nets.actor, 1.0);
-        self.target.critic = soft_update(self.target.critic.clone(), &self.nets.critic, 1.0);
+        self.target.actor = self.nets.actor.valid();
+        self.target.critic = self.nets.critic.valid();
         self.refresh_acting();
         Ok(())
     }
@@ -76,7 +76,8 @@ impl Learner for Hccl {
         )?;
         self.nets = nets;
         self.nets.actor = self.nets.actor.clone().frozen_unless(self.flags());
-        self.target = target.no_grad();
+        // Loaded onto the inner device, where the target networks live.
+        self.target = target.valid();
         let mut optims = optims;
         let mut next = || optims.next().expect("one optimiser per name");
         (self.actor_optim, self.critic_optim, self.pred_optim) = (next(), next(), next());

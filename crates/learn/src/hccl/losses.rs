@@ -35,7 +35,8 @@ pub(crate) fn masked_mean_kl(kl: Tensor<3>, weights: Tensor<3>) -> Tensor<1> {
     (kl * weights).sum_dim(2).div(count).mean().reshape([1])
 }
 
-/// Tensors shared by one update's critic and actor losses.
+/// Tensors shared by one update's critic and actor losses. The bootstrap side (`*_next`,
+/// `rewards`, `discount`) is on the inner device: it only forms the TD target y.
 pub(crate) struct Ctx {
     pub(crate) b: usize,
     pub(crate) obs: Tensor<3>,
@@ -156,9 +157,9 @@ impl Hccl {
                 None,
             )
             .q
-            .detach()
             .reshape([b, n]);
-        let y = c.rewards.clone() + q_next.mul(c.discount.clone());
+        // On the inner device (the bootstrap side of Ctx): y enters the TD loss as a constant.
+        let y = Tensor::from_inner(c.rewards.clone() + q_next.mul(c.discount.clone()));
         let eps = tensor2(&normal_noise(&mut self.noise, rows * dc), rows, dc, &d);
         let co = self.nets.critic.forward(
             c.state.clone(),
@@ -168,13 +169,22 @@ impl Hccl {
             Some(eps),
         );
         let q: Tensor<2> = co.q.clone().reshape([b, n]);
-        let td = (q.clone() - y.detach()).powf_scalar(2.0).mean();
+        let td = (q.clone() - y).powf_scalar(2.0).mean();
         let eye: Tensor<3> = Tensor::<2>::eye(n, &d).reshape([1, n, n]);
         let gcd = masked_mean_kl(
             pairwise_kl(co.mu.clone(), co.logstd.clone(), b, n),
             c.groups.clone() - eye,
         );
-        let rec = (co.recon - co.recon_target)
+        // The target `[o_i; a_i]`: every row of the TD pass is judged on the buffer's joint
+        // action, so row i's own action is block i of it.
+        let recon_target = Tensor::cat(
+            vec![
+                c.obs.clone().reshape([rows, self.od]),
+                c.actions.clone().reshape([rows, self.a]),
+            ],
+            1,
+        );
+        let rec = (self.nets.critic.reconstruct(co.cog) - recon_target)
             .powf_scalar(2.0)
             .sum_dim(1)
             .mean();
@@ -238,7 +248,8 @@ impl Hccl {
             pairwise_kl(out.mu.clone(), out.logstd.clone(), b, n),
             linked_same_group,
         );
-        let rec = (out.recon.clone() - c.obs.clone().reshape([rows, od]))
+        let recon = self.nets.actor.reconstruct(out.cog.clone());
+        let rec = (recon - c.obs.clone().reshape([rows, od]))
             .powf_scalar(2.0)
             .sum_dim(1)
             .mean();

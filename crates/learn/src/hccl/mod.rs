@@ -35,9 +35,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::{Module, Param};
-use burn::nn::{
-    BiLstm, BiLstmConfig, GateController, Linear, LinearConfig, Lstm, LstmConfig, LstmState,
-};
+use burn::nn::{BiLstm, BiLstmConfig, GateController, Linear, LinearConfig, Lstm, LstmConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax};
@@ -51,8 +49,8 @@ use crate::error::Result;
 use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
-    with_ids, xavier_init, Mlp,
+    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tanh_via_sigmoid,
+    tensor2, to_vec, with_ids, xavier_init, Mlp,
 };
 use crate::partition::{nearest_groups, Partitioner};
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
@@ -190,11 +188,12 @@ impl Hccl {
             soft: cfg.hccl.soft_attention,
             renormalise: cfg.hccl.renormalise_messages,
         });
+        // Target networks live on the inner (autodiff-free) device: they are never trained,
+        // and their passes on autodiff tensors were recorded op by op (untracked) all the same.
         let target = HcclTargets {
-            actor: nets.actor.clone(),
-            critic: nets.critic.clone(),
+            actor: nets.actor.valid(),
+            critic: nets.critic.valid(),
         };
-        let target = soft_update(target.clone(), &target, 1.0);
         let mut hccl = Self {
             cfg: cfg.clone(),
             n,
@@ -322,7 +321,13 @@ impl Hccl {
 
     /// Groups `[B, N, N]` (1 = same group) and the labels, from cognition means `[B·N, d_c]`
     /// (or, for the nearest-target ablation, from the positions in the states).
-    fn groups(&self, mu: Tensor<2>, state: &[f32], b: usize) -> (Tensor<3>, Vec<u8>) {
+    fn groups(
+        &self,
+        mu: Tensor<2>,
+        state: &[f32],
+        b: usize,
+        device: &Device,
+    ) -> (Tensor<3>, Vec<u8>) {
         let (n, k, sd) = (self.n, self.k, self.sd);
         let labels: Vec<u8> = match self.cfg.hccl.assignment {
             Assignment::Cognition => {
@@ -368,7 +373,7 @@ impl Hccl {
             }
         }
         (
-            Tensor::<3>::from_data(TensorData::new(g, [b, n, n]), &self.device),
+            Tensor::<3>::from_data(TensorData::new(g, [b, n, n]), device),
             labels,
         )
     }
@@ -420,17 +425,20 @@ impl Hccl {
         let (b, n, od, sd) = (batch.size, self.n, self.od, self.sd);
         let rows = b * n;
         let d = self.device.clone();
+        // Everything on the bootstrap side (t+1) runs on the inner device: no gradient flows
+        // there, and autodiff would record each op of those passes regardless.
+        let di = d.clone().inner();
         let acting_pred = self.nets.predictor.valid();
         // Predictions at t come from the predictor pass of this update (before its step).
         let preds = preds.unwrap_or_else(|| self.policy_preds(&acting_pred, &batch.obs, &d).0);
-        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs, &d);
-        let t3 = |v: &[f32], c: usize| {
-            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), &d)
+        let (preds_next, _) = self.policy_preds(&acting_pred, &batch.next_obs, &di);
+        let t3 = |v: &[f32], c: usize, d: &Device| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [b, n, c]), d)
         };
         let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
-        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
-        let comm = t3(&batch.comm, n);
-        let comm_next = t3(&batch.next_comm, n);
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &di);
+        let comm = t3(&batch.comm, n, &d);
+        let comm_next = t3(&batch.next_comm, n, &di);
         let noise = self.actor_noise(b);
         let ao = self.nets.actor.forward(
             x,
@@ -439,18 +447,16 @@ impl Hccl {
             Some(&noise),
             self.flags(),
         );
-        let next =
-            self.target
-                .actor
-                .forward(x_next, comm_next, preds_next.detach(), None, self.flags());
-        let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b);
-        let (groups_next, _) = self.groups(next.mu.detach(), &batch.next_state, b);
+        let next = self
+            .target
+            .actor
+            .forward(x_next, comm_next, preds_next, None, self.flags());
+        let (groups, labels) = self.groups(ao.mu.clone().detach(), &batch.state, b, &d);
+        let (groups_next, _) = self.groups(next.mu, &batch.next_state, b, &di);
         self.group_sizes(&labels, b, m);
         let a = self.a;
-        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * a), rows, a, &d);
-        let a_next = gumbel_softmax_st(next.logits, g_next, 1.0)
-            .detach()
-            .reshape([b, a * n]);
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * a), rows, a, &di);
+        let a_next = gumbel_softmax_st(next.logits, g_next, 1.0).reshape([b, a * n]);
         let sign = (self.cfg.hccl.intrinsic_sign * self.cfg.hccl.lambda_in) as f32;
         let r: Vec<f32> = if r_in.is_empty() {
             batch.rewards.clone()
@@ -464,17 +470,17 @@ impl Hccl {
         };
         let ctx = Ctx {
             b,
-            obs: t3(&batch.obs, od),
-            obs_next: t3(&batch.next_obs, od),
+            obs: t3(&batch.obs, od, &d),
+            obs_next: t3(&batch.next_obs, od, &di),
             comm,
             state: tensor2(&batch.state, b, sd, &d),
-            state_next: tensor2(&batch.next_state, b, sd, &d),
+            state_next: tensor2(&batch.next_state, b, sd, &di),
             actions: tensor2(&one_hot(&batch.actions, a), b, a * n, &d),
             actions_next: a_next,
             groups,
             groups_next,
-            rewards: tensor2(&r, b, n, &d),
-            discount: tensor2(&batch.discount, b, 1, &d),
+            rewards: tensor2(&r, b, n, &di),
+            discount: tensor2(&batch.discount, b, 1, &di),
         };
         (ctx, ao)
     }

@@ -118,30 +118,107 @@ impl Predictor {
         let e = leaky_relu(dst + src, 0.2).mask_fill(mask.lower_equal_elem(0.5), -1.0e9);
         let alpha = softmax(e, 2); // [R, K, N+K]; self is always a candidate
         let hk = elu(alpha.matmul(wh), 1.0); // [R, K, G] (eq. 31, corrected as GAT)
-                                             // LSTM over the visible targets in index order: an invisible target leaves the state.
-        let mut state = LstmState::new(
-            Tensor::<2>::zeros([rows, g], device),
-            Tensor::<2>::zeros([rows, g], device),
-        );
-        let mut outs = vec![];
-        for j in 0..k {
-            let x: Tensor<3> = hk.clone().slice(s![.., j..j + 1, ..]);
-            let (out, next) = self.lstm.forward(x, Some(state.clone()));
-            let m: Tensor<2> = tmask.clone().slice(s![.., j..j + 1, ..]).reshape([rows, 1]);
-            let keep = m.clone().neg().add_scalar(1.0);
-            state = LstmState::new(
-                next.cell * m.clone() + state.cell * keep.clone(),
-                next.hidden * m + state.hidden * keep,
-            );
-            outs.push(out.reshape([rows, g]));
-        }
-        let gj: Tensor<3> = Tensor::stack(outs, 1); // [R, K, G]
+        let gj = lstm_over_visible(&self.lstm, hk, tmask.clone()); // [R, K, G]
         let delta = self
             .head
             .forward(Tensor::cat(vec![gj, tar.clone()], 2).reshape([rows * k, g + 4]))
             .reshape([rows, k, 4]);
         (tar + delta) * tmask
     }
+}
+
+/// burn's [`Lstm`] weights with the four gates side by side, `[i | f | o | 2·g]`: `wx`
+/// `[in, 4G]`, `wh` `[G, 4G]`, `bias` `[1, 4G]` (input and hidden biases summed). The cell
+/// gate's columns are doubled so that one sigmoid serves all four gates, the candidate being
+/// `tanh(x) = 2σ(2x) − 1` (scaling by 2 is exact in floating point).
+pub(crate) struct MergedLstm {
+    wx: Tensor<2>,
+    wh: Tensor<2>,
+    bias: Tensor<2>,
+    g: usize,
+}
+
+impl MergedLstm {
+    /// The merged layout of `lstm` (differentiable: gradients flow back to its gates).
+    pub(crate) fn of(lstm: &Lstm) -> Self {
+        let forget = lstm
+            .forget_gate
+            .as_ref()
+            .expect("the predictor's LSTM has a forget gate");
+        let gates = [&lstm.input_gate, forget, &lstm.output_gate, &lstm.cell_gate];
+        let scale = |k: usize, t: Tensor<2>| if k == 3 { t.mul_scalar(2.0) } else { t };
+        let bias_of = |l: &Linear| {
+            let b = l.bias.as_ref().expect("LSTM gates have biases").val();
+            let d = b.dims()[0];
+            b.reshape([1, d])
+        };
+        let (mut wx, mut wh, mut bias) = (vec![], vec![], vec![]);
+        for (k, gate) in gates.iter().enumerate() {
+            wx.push(scale(k, gate.input_transform.weight.val()));
+            wh.push(scale(k, gate.hidden_transform.weight.val()));
+            bias.push(scale(
+                k,
+                bias_of(&gate.input_transform) + bias_of(&gate.hidden_transform),
+            ));
+        }
+        Self {
+            wx: Tensor::cat(wx, 1),
+            wh: Tensor::cat(wh, 1),
+            bias: Tensor::cat(bias, 1),
+            g: lstm.d_hidden,
+        }
+    }
+}
+
+/// The predictor's LSTM (eq. 32) over `x` `[R, K, in]` in target order, from the zero state;
+/// where `mask` `[R, K, 1]` is 0 the state is carried past the target unchanged. Returns the
+/// output at every target `[R, K, G]`. The same function as burn's `Lstm` one step at a time
+/// (tested), with the input projection of all K steps in one GEMM, one GEMM per step for the
+/// recurrence (none from the zero state) and one sigmoid for the four gates.
+pub(crate) fn lstm_over_visible(lstm: &Lstm, x: Tensor<3>, mask: Tensor<3>) -> Tensor<3> {
+    let [rows, k, din] = x.dims();
+    let w = MergedLstm::of(lstm);
+    let g = w.g;
+    let xproj: Tensor<3> =
+        (x.reshape([rows * k, din]).matmul(w.wx) + w.bias).reshape([rows, k, 4 * g]);
+    let mut state: Option<(Tensor<2>, Tensor<2>)> = None;
+    let mut outs = Vec::with_capacity(k);
+    for j in 0..k {
+        let mut z: Tensor<2> = xproj
+            .clone()
+            .slice(s![.., j..j + 1, ..])
+            .reshape([rows, 4 * g]);
+        if let Some((_, h)) = &state {
+            z = z + h.clone().matmul(w.wh.clone());
+        }
+        let act = sigmoid(z);
+        let ifo = act.clone().slice(s![.., 0..3 * g]);
+        let cand = act
+            .slice(s![.., 3 * g..4 * g])
+            .mul_scalar(2.0)
+            .sub_scalar(1.0);
+        let (ig, fg, og) = (
+            ifo.clone().slice(s![.., 0..g]),
+            ifo.clone().slice(s![.., g..2 * g]),
+            ifo.slice(s![.., 2 * g..3 * g]),
+        );
+        let c_new = match &state {
+            Some((c, _)) => fg * c.clone() + ig * cand,
+            None => ig * cand,
+        };
+        let h_new = og * tanh_via_sigmoid(c_new.clone());
+        let m: Tensor<2> = mask.clone().slice(s![.., j..j + 1, ..]).reshape([rows, 1]);
+        outs.push(h_new.clone());
+        state = Some(match state {
+            Some((c, h)) => {
+                let keep = m.clone().neg().add_scalar(1.0);
+                (c_new * m.clone() + c * keep.clone(), h_new * m + h * keep)
+            }
+            // From the zero state the carried part is zero.
+            None => (c_new * m.clone(), h_new * m),
+        });
+    }
+    Tensor::stack(outs, 1)
 }
 
 /// Labels of the predictor for batch rows (b, i): `[(p_j' − p_i)/R_det, v_j'/vmax_t]` from the
@@ -186,4 +263,95 @@ pub fn labels_alive(next_state: &[f32], sd: usize, n: usize, k: usize) -> Vec<f3
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::LstmState;
+    use burn::optim::GradientsParams;
+    use rand::SeedableRng;
+
+    /// The LSTM step by step through burn's own `Lstm` (what the predictor ran before
+    /// `lstm_over_visible`), the state carried past masked targets.
+    fn reference(lstm: &Lstm, x: Tensor<3>, mask: Tensor<3>) -> Tensor<3> {
+        let [rows, k, _] = x.dims();
+        let g = lstm.d_hidden;
+        let device = x.device();
+        let mut state = LstmState::new(
+            Tensor::<2>::zeros([rows, g], &device),
+            Tensor::<2>::zeros([rows, g], &device),
+        );
+        let mut outs = vec![];
+        for j in 0..k {
+            let xj: Tensor<3> = x.clone().slice(s![.., j..j + 1, ..]);
+            let (out, next) = lstm.forward(xj, Some(state.clone()));
+            let m: Tensor<2> = mask.clone().slice(s![.., j..j + 1, ..]).reshape([rows, 1]);
+            let keep = m.clone().neg().add_scalar(1.0);
+            state = LstmState::new(
+                next.cell * m.clone() + state.cell * keep.clone(),
+                next.hidden * m + state.hidden * keep,
+            );
+            outs.push(out.reshape([rows, g]));
+        }
+        Tensor::stack(outs, 1)
+    }
+
+    #[test]
+    fn merged_lstm_matches_burns_lstm_in_values_and_gradients() {
+        let device = Device::flex().autodiff();
+        let (rows, k, g) = (7usize, 3usize, 8usize);
+        let lstm = crate::nn::xavier_init(
+            LstmConfig::new(g, g, true).init(&device),
+            ChaCha8Rng::seed_from_u64(3),
+        );
+        let mut noise = roundup_env::rng::NormalStream::new(ChaCha8Rng::seed_from_u64(4));
+        let xv: Vec<f32> = (0..rows * k * g).map(|_| noise.sample() as f32).collect();
+        // Every pattern of visibility, the first target hidden in some rows.
+        let mv: Vec<f32> = (0..rows * k)
+            .map(|i| ((i * 5 + 1) % 3 != 0) as u8 as f32)
+            .collect();
+        let x = Tensor::<3>::from_data(TensorData::new(xv, [rows, k, g]), &device).require_grad();
+        let mask = Tensor::<3>::from_data(TensorData::new(mv, [rows, k, 1]), &device);
+        let weights: Vec<f32> = (0..rows * k * g).map(|_| noise.sample() as f32).collect();
+        let weights = Tensor::<3>::from_data(TensorData::new(weights, [rows, k, g]), &device);
+        let run = |f: fn(&Lstm, Tensor<3>, Tensor<3>) -> Tensor<3>| {
+            let out = f(&lstm, x.clone(), mask.clone());
+            let loss = (out.clone() * weights.clone()).sum();
+            let grads = loss.backward();
+            let gx = to_vec(x.grad(&grads).expect("input gradient"));
+            let gp = GradientsParams::from_grads(grads, &lstm);
+            let mut gw = vec![];
+            for gate in [
+                &lstm.input_gate,
+                lstm.forget_gate.as_ref().unwrap(),
+                &lstm.output_gate,
+                &lstm.cell_gate,
+            ] {
+                for l in [&gate.input_transform, &gate.hidden_transform] {
+                    gw.extend(to_vec(gp.get::<2>(l.weight.id).expect("weight gradient")));
+                    gw.extend(to_vec(
+                        gp.get::<1>(l.bias.as_ref().unwrap().id)
+                            .expect("bias gradient"),
+                    ));
+                }
+            }
+            (to_vec(out), gx, gw)
+        };
+        let (o1, gx1, gw1) = run(reference);
+        let (o2, gx2, gw2) = run(lstm_over_visible);
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            assert_eq!(a.len(), b.len());
+            for (i, (p, q)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (p - q).abs() <= 1e-5 * (1.0 + p.abs()),
+                    "{what}[{i}]: {p} vs {q}"
+                );
+            }
+        };
+        close(&o1, &o2, "output");
+        close(&gx1, &gx2, "input gradient");
+        close(&gw1, &gw2, "weight gradient");
+        assert!(gw1.iter().any(|&v| v != 0.0), "the test sees gradients");
+    }
 }
