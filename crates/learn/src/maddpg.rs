@@ -77,7 +77,9 @@ impl Maddpg {
         let mut noise = init_rng.clone();
         noise.set_stream(init_rng.get_stream().wrapping_add(1_000));
         let nets = xavier_init(nets, init_rng);
-        let target = soft_update(nets.clone(), &nets, 1.0);
+        // On the inner (autodiff-free) device: never trained, so nothing of its passes needs
+        // recording.
+        let target = nets.valid();
         Self {
             cfg: cfg.clone(),
             n,
@@ -100,6 +102,7 @@ impl Maddpg {
     /// `joint_rows` is `[B·N, 5N]` (row `b·N + i` is the joint action agent i is judged on).
     fn critic_rows(&self, state: Tensor<2>, joint_rows: Tensor<2>) -> Tensor<2> {
         let (b, n) = (state.dims()[0], self.n);
+        let device = state.device();
         let s = state
             .reshape([b, 1, self.sd])
             .repeat_dim(1, n)
@@ -107,10 +110,7 @@ impl Maddpg {
         let ids: Vec<f32> = (0..b * n)
             .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
             .collect();
-        Tensor::cat(
-            vec![s, joint_rows, tensor2(&ids, b * n, n, &self.device)],
-            1,
-        )
+        Tensor::cat(vec![s, joint_rows, tensor2(&ids, b * n, n, &device)], 1)
     }
 
     /// Critic input when every agent is judged on the same joint action `[B, 5N]`.
@@ -160,29 +160,29 @@ impl Learner for Maddpg {
         let rows = b * n;
         let d = self.device.clone();
         let x = tensor2(&with_ids(&batch.obs, rows, n, od), rows, od + n, &d);
-        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &d);
+        // The bootstrap side on the inner device, where the targets live.
+        let di = d.clone().inner();
+        let x_next = tensor2(&with_ids(&batch.next_obs, rows, n, od), rows, od + n, &di);
         let s = tensor2(&batch.state, b, sd, &d);
-        let s_next = tensor2(&batch.next_state, b, sd, &d);
+        let s_next = tensor2(&batch.next_state, b, sd, &di);
         let a_buf = tensor2(&one_hot(&batch.actions, na), b, na * n, &d);
         // Critic.
-        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &d);
-        let a_next = gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0)
-            .detach()
-            .reshape([b, na * n]);
+        let g_next = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &di);
+        let a_next =
+            gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0).reshape([b, na * n]);
         let q_next: Tensor<2> = self
             .target
             .critic
             .forward(self.critic_input(s_next, a_next))
-            .detach()
             .reshape([b, n]);
-        let discount = tensor2(&batch.discount, b, 1, &d);
-        let y = tensor2(&batch.rewards, b, n, &d) + q_next.mul(discount);
+        let discount = tensor2(&batch.discount, b, 1, &di);
+        let y = Tensor::from_inner(tensor2(&batch.rewards, b, n, &di) + q_next.mul(discount));
         let q: Tensor<2> = self
             .nets
             .critic
             .forward(self.critic_input(s.clone(), a_buf.clone()))
             .reshape([b, n]);
-        let critic_loss = (q.clone() - y.detach()).powf_scalar(2.0).mean();
+        let critic_loss = (q.clone() - y).powf_scalar(2.0).mean();
         let td: f32 = critic_loss.clone().into_scalar();
         let mut grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
         let critic_norm = clip_grad_norm(&self.nets.critic, &mut grads, self.cfg.grad_clip);
@@ -200,7 +200,9 @@ impl Learner for Maddpg {
         let joint: Tensor<2> =
             (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * na]);
         let critic_in = self.critic_rows(s, joint);
-        let q_pi = self.nets.critic.forward(critic_in);
+        // Frozen copy: the actor loss moves θ only, so the critic's weight gradients (which
+        // the backward would otherwise form and the step discard) are not computed.
+        let q_pi = self.nets.critic.clone().no_grad().forward(critic_in);
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();
@@ -236,7 +238,7 @@ impl Learner for Maddpg {
 
     fn load(&mut self, path: &Path) -> Result<()> {
         self.nets = load_module(&self.nets, path)?;
-        self.target = soft_update(self.target.clone(), &self.nets, 1.0);
+        self.target = self.nets.valid();
         self.acting = self.nets.actor.valid();
         Ok(())
     }
@@ -259,7 +261,8 @@ impl Learner for Maddpg {
             &["actor_optim", "critic_optim"],
         )?;
         self.nets = nets;
-        self.target = target.no_grad();
+        // Loaded onto the inner device, where the targets live.
+        self.target = target.valid();
         let mut optims = optims;
         let mut next = || optims.next().expect("one optimiser per name");
         (self.actor_optim, self.critic_optim) = (next(), next());

@@ -92,7 +92,7 @@ impl HcclCritic {
         let a = joint.dims()[1] / n;
         // Both input layers are linear in inputs that repeat across a sample's N rows, so
         // they are formed block by block from their weights' row blocks instead of on the
-        // concatenated rows (the same function, ~40 % of the critic's FLOPs fewer):
+        // concatenated rows (the same function, about a third of a critic pass's FLOPs fewer):
         // l1 on [s; A_i; id_i] = s·W_s (once per sample) + A_i·W_A + W_id[i] + b.
         let hc = self.l1.weight.dims()[1];
         let w1 = self.l1.weight.val();
