@@ -177,6 +177,14 @@ pub fn clip_grad_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_no
     norm
 }
 
+/// The bias of `layer` as a `[1, out]` row, to add to the rows of a product formed outside
+/// [`Linear::forward`] (merged or block-wise weights). Every layer here has a bias.
+pub fn bias_row(layer: &Linear) -> Tensor<2> {
+    let b = layer.bias.as_ref().expect("a layer with a bias").val();
+    let d = b.dims()[0];
+    b.reshape([1, d])
+}
+
 /// `tanh(x) = 2·sigmoid(2x) − 1`, the same function through burn's sigmoid. burn flex's tanh
 /// calls libm's `tanhf` (an `expm1f` inside) once forward and again in the backward pass;
 /// CommNet spent ~45 % of its update there (perf), the sigmoid's `expf` is several times
@@ -256,4 +264,34 @@ pub fn one_hot(actions: &[u8], a: usize) -> Vec<f32> {
         v[r * a + x as usize] = 1.0;
     }
     v
+}
+
+/// Checks of a rewritten computation against the formulation it replaced (unit tests).
+#[cfg(test)]
+pub(crate) mod parity {
+    use super::*;
+
+    /// `a` and `b` agree entry by entry within `tol·(1 + |a|)`.
+    pub(crate) fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        for (i, (p, q)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (p - q).abs() <= tol * (1.0 + p.abs()),
+                "{what}[{i}]: {p} vs {q}"
+            );
+        }
+    }
+
+    /// The weight and bias gradients of `layers`, in order, as one vector.
+    pub(crate) fn linear_grads(grads: &GradientsParams, layers: &[&Linear]) -> Vec<f32> {
+        let mut out = vec![];
+        for l in layers {
+            out.extend(to_vec(
+                grads.get::<2>(l.weight.id).expect("weight gradient"),
+            ));
+            let bias = l.bias.as_ref().expect("a layer with a bias");
+            out.extend(to_vec(grads.get::<1>(bias.id).expect("bias gradient")));
+        }
+        out
+    }
 }

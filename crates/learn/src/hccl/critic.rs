@@ -99,13 +99,7 @@ impl HcclCritic {
         let w1_state = w1.clone().slice(s![0..sd, ..]);
         let w1_joint = w1.clone().slice(s![sd..sd + a * n, ..]);
         let w1_id = w1.slice(s![sd + a * n..sd + a * n + n, ..]);
-        let b1 = self
-            .l1
-            .bias
-            .as_ref()
-            .map(|p| p.val())
-            .expect("l1 has a bias");
-        let per_agent: Tensor<3> = (w1_id + b1.reshape([1, hc])).reshape([1, n, hc]);
+        let per_agent: Tensor<3> = (w1_id + bias_row(&self.l1)).reshape([1, n, hc]);
         let from_state: Tensor<3> = state.matmul(w1_state).reshape([b, 1, hc]);
         let from_joint: Tensor<3> = joint.clone().matmul(w1_joint).reshape([b, n, hc]);
         let e = relu((from_state + from_joint + per_agent).reshape([rows, hc]));
@@ -117,12 +111,6 @@ impl HcclCritic {
         let wc_obs: Tensor<3> = wc.clone().slice(s![0..n * od, ..]).reshape([n, od, h]);
         let wc_act_group = wc.clone().slice(s![n * od..n * od + a * n + n, ..]);
         let wc_id = wc.slice(s![n * od + a * n + n..n * od + a * n + 2 * n, ..]);
-        let bc = self
-            .cog_in
-            .bias
-            .as_ref()
-            .map(|p| p.val())
-            .expect("cog_in has a bias");
         // [N, B, od] · [N, od, h] → [N, B, h] → [B, N, h]: o_j·W_o[j].
         let proj: Tensor<3> = obs.clone().swap_dims(0, 1).matmul(wc_obs).swap_dims(0, 1);
         let from_obs: Tensor<3> = groups.clone().matmul(proj);
@@ -133,7 +121,7 @@ impl HcclCritic {
         let from_act_group: Tensor<3> = Tensor::cat(vec![ga, gi], 1)
             .matmul(wc_act_group)
             .reshape([b, n, h]);
-        let per_agent: Tensor<3> = (wc_id + bc.reshape([1, h])).reshape([1, n, h]);
+        let per_agent: Tensor<3> = (wc_id + bias_row(&self.cog_in)).reshape([1, n, h]);
         let zg = relu((from_obs + from_act_group + per_agent).reshape([rows, h]));
         (e, zg)
     }
@@ -142,6 +130,7 @@ impl HcclCritic {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::parity::{assert_close, linear_grads};
     use burn::optim::GradientsParams;
     use rand::SeedableRng;
 
@@ -227,30 +216,14 @@ mod tests {
             let grads = loss.backward();
             let gj = to_vec(joint.grad(&grads).expect("joint gradient"));
             let gp = GradientsParams::from_grads(grads, &critic);
-            let mut gw = vec![];
-            for l in [&critic.l1, &critic.l2, &critic.cog_in] {
-                gw.extend(to_vec(gp.get::<2>(l.weight.id).expect("weight gradient")));
-                gw.extend(to_vec(
-                    gp.get::<1>(l.bias.as_ref().unwrap().id)
-                        .expect("bias gradient"),
-                ));
-            }
+            let gw = linear_grads(&gp, &[&critic.l1, &critic.l2, &critic.cog_in]);
             (to_vec(inputs), gj, gw)
         };
         let (o1, gj1, gw1) = run(false);
         let (o2, gj2, gw2) = run(true);
-        let close = |x: &[f32], y: &[f32], what: &str| {
-            assert_eq!(x.len(), y.len());
-            for (i, (p, q)) in x.iter().zip(y).enumerate() {
-                assert!(
-                    (p - q).abs() <= 1e-4 * (1.0 + p.abs()),
-                    "{what}[{i}]: {p} vs {q}"
-                );
-            }
-        };
-        close(&o1, &o2, "layer outputs");
-        close(&gj1, &gj2, "joint-action gradient");
-        close(&gw1, &gw2, "weight gradient");
+        assert_close(&o1, &o2, 1e-4, "layer outputs");
+        assert_close(&gj1, &gj2, 1e-4, "joint-action gradient");
+        assert_close(&gw1, &gw2, 1e-4, "weight gradient");
         assert!(gj1.iter().any(|&v| v != 0.0) && o1.iter().any(|&v| v > 0.0));
     }
 }

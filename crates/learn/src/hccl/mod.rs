@@ -49,8 +49,8 @@ use crate::error::Result;
 use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tanh_via_sigmoid,
-    tensor2, to_vec, with_ids, xavier_init, Mlp,
+    bias_row, clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update,
+    tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
 };
 use crate::partition::{nearest_groups, Partitioner};
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};

@@ -36,12 +36,6 @@ pub(crate) fn off_diagonal(t: Tensor<3>, pairs: &Tensor<1, Int>) -> Tensor<3> {
         .reshape([b, n, n - 1])
 }
 
-/// `tanh(x) = 2σ(2x) − 1`: burn-flex evaluates `tanh` with libm's scalar `tanhf` (via
-/// `expm1f`), which profiling showed to be a third of the Bi-LSTM step; `σ` costs one `expf`.
-pub(crate) fn tanh_via_sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
-}
-
 /// Both directions' LSTM weights fused for [`pair_bilstm`]. Columns come in 8 blocks of width
 /// L: gate k (burn's order: input, forget, output, cell) × direction (forward, reverse), so a
 /// gate of both directions is one contiguous `[R, 2L]` slice lined up with the joint state

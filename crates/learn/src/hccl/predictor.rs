@@ -147,18 +147,13 @@ impl MergedLstm {
             .expect("the predictor's LSTM has a forget gate");
         let gates = [&lstm.input_gate, forget, &lstm.output_gate, &lstm.cell_gate];
         let scale = |k: usize, t: Tensor<2>| if k == 3 { t.mul_scalar(2.0) } else { t };
-        let bias_of = |l: &Linear| {
-            let b = l.bias.as_ref().expect("LSTM gates have biases").val();
-            let d = b.dims()[0];
-            b.reshape([1, d])
-        };
         let (mut wx, mut wh, mut bias) = (vec![], vec![], vec![]);
         for (k, gate) in gates.iter().enumerate() {
             wx.push(scale(k, gate.input_transform.weight.val()));
             wh.push(scale(k, gate.hidden_transform.weight.val()));
             bias.push(scale(
                 k,
-                bias_of(&gate.input_transform) + bias_of(&gate.hidden_transform),
+                bias_row(&gate.input_transform) + bias_row(&gate.hidden_transform),
             ));
         }
         Self {
@@ -268,6 +263,7 @@ pub fn labels_alive(next_state: &[f32], sd: usize, n: usize, k: usize) -> Vec<f3
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::parity::{assert_close, linear_grads};
     use burn::nn::LstmState;
     use burn::optim::GradientsParams;
     use rand::SeedableRng;
@@ -321,37 +317,22 @@ mod tests {
             let grads = loss.backward();
             let gx = to_vec(x.grad(&grads).expect("input gradient"));
             let gp = GradientsParams::from_grads(grads, &lstm);
-            let mut gw = vec![];
-            for gate in [
+            let layers: Vec<&Linear> = [
                 &lstm.input_gate,
                 lstm.forget_gate.as_ref().unwrap(),
                 &lstm.output_gate,
                 &lstm.cell_gate,
-            ] {
-                for l in [&gate.input_transform, &gate.hidden_transform] {
-                    gw.extend(to_vec(gp.get::<2>(l.weight.id).expect("weight gradient")));
-                    gw.extend(to_vec(
-                        gp.get::<1>(l.bias.as_ref().unwrap().id)
-                            .expect("bias gradient"),
-                    ));
-                }
-            }
-            (to_vec(out), gx, gw)
+            ]
+            .into_iter()
+            .flat_map(|gate| [&gate.input_transform, &gate.hidden_transform])
+            .collect();
+            (to_vec(out), gx, linear_grads(&gp, &layers))
         };
         let (o1, gx1, gw1) = run(reference);
         let (o2, gx2, gw2) = run(lstm_over_visible);
-        let close = |a: &[f32], b: &[f32], what: &str| {
-            assert_eq!(a.len(), b.len());
-            for (i, (p, q)) in a.iter().zip(b).enumerate() {
-                assert!(
-                    (p - q).abs() <= 1e-5 * (1.0 + p.abs()),
-                    "{what}[{i}]: {p} vs {q}"
-                );
-            }
-        };
-        close(&o1, &o2, "output");
-        close(&gx1, &gx2, "input gradient");
-        close(&gw1, &gw2, "weight gradient");
+        assert_close(&o1, &o2, 1e-5, "output");
+        assert_close(&gx1, &gx2, 1e-5, "input gradient");
+        assert_close(&gw1, &gw2, 1e-5, "weight gradient");
         assert!(gw1.iter().any(|&v| v != 0.0), "the test sees gradients");
     }
 }
