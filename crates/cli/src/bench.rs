@@ -55,8 +55,8 @@ pub struct EnvBench {
     /// Seconds to measure for each of the two thread settings.
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
-    /// Scenario overrides, as in `simulate`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Scenario overrides, as in `simulate` (`--set` is kept as an alias).
+    #[arg(long = "scenario-set", visible_alias = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
     /// Finish with one JSON line.
     #[arg(long)]
@@ -131,6 +131,9 @@ fn time_loop(seconds: f64, mut step: impl FnMut(usize) -> Result<()>) -> Result<
 fn bench_env(a: &EnvBench) -> Result<()> {
     check(a.envs, a.seconds)?;
     let cfg = registry::roundup_scenario(&a.scenario)?.with_overrides(&a.overrides)?;
+    // The batch and the 64 pre-drawn joint actions, checked before either is allocated.
+    let per_env = BatchEnv::bytes_per_env(&cfg) + 64 * cfg.uavs as u128;
+    roundup_env::limits::check_fits("--envs", a.envs, a.envs as u128 * per_env)?;
     let pool = action_pool(a.envs * cfg.uavs);
     let mut rates = vec![];
     for parallel in [false, true] {
@@ -139,14 +142,14 @@ fn bench_env(a: &EnvBench) -> Result<()> {
         rates.push(r * a.envs as f64);
     }
     let threads = rayon::current_num_threads();
-    println!(
+    outln!(
         "scenario {} (N={}, K={}, M={}), {} envs",
         cfg.id, cfg.uavs, cfg.targets, cfg.obstacles, a.envs
     );
-    println!("1 thread     {:>12.0} env-steps/s", rates[0]);
-    println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
+    outln!("1 thread     {:>12.0} env-steps/s", rates[0]);
+    outln!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"bench": "env", "scenario": cfg.id, "uavs": cfg.uavs, "targets": cfg.targets, "obstacles": cfg.obstacles,
                 "envs": a.envs, "steps_per_s_1_thread": rates[0], "steps_per_s_all": rates[1], "threads": threads})
@@ -165,6 +168,10 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
     };
     let proto = MpeTag::new(cfg.clone())?;
     let n = proto.n_agents();
+    // Each environment (its state, buffers and agents, generously) and its share of the 64
+    // pre-drawn joint actions, checked before allocating.
+    let per_env = std::mem::size_of::<MpeTag>() as u128 + 4096 + (512 + 64) * n as u128;
+    roundup_env::limits::check_fits("--envs", a.envs, a.envs as u128 * per_env)?;
     let pool = action_pool(a.envs * n);
     let mut rates = vec![];
     for parallel in [false, true] {
@@ -201,14 +208,14 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
         rates.push(r * a.envs as f64);
     }
     let threads = rayon::current_num_threads();
-    println!(
+    outln!(
         "mpe-tag-v0 ({} adversaries, {} good, {} obstacles), {} envs",
         a.adversaries, a.good, a.obstacles, a.envs
     );
-    println!("1 thread     {:>12.0} env-steps/s", rates[0]);
-    println!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
+    outln!("1 thread     {:>12.0} env-steps/s", rates[0]);
+    outln!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"bench": "mpe-tag", "adversaries": a.adversaries, "good": a.good, "obstacles": a.obstacles,
                 "envs": a.envs, "steps_per_s_1_thread": rates[0], "steps_per_s_all": rates[1], "threads": threads})
@@ -235,8 +242,8 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
     let mut cases = serde_json::Map::new();
     if part("mlp") {
         gflops = matmul_gflops(a.iters.max(50));
-        println!("matmul 256x256x256 (burn flex, f32): {gflops:.1} GFLOP/s");
-        println!("\n| case | µs (median) | GFLOP/s | fraction of matmul rate |\n|---|---|---|---|");
+        outln!("matmul 256x256x256 (burn flex, f32): {gflops:.1} GFLOP/s");
+        outln!("\n| case | µs (median) | GFLOP/s | fraction of matmul rate |\n|---|---|---|---|");
         for (name, batch) in [
             ("a: mlp step, batch 256", 256usize),
             ("b: mlp step, batch 32", 32),
@@ -244,11 +251,11 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
         ] {
             let us = mlp_step_us(batch, a.iters, &d);
             let rate = mlp_step_flops(batch) / (us * 1e-6) / 1e9;
-            println!("| {name} | {us:.0} | {rate:.1} | {:.2} |", rate / gflops);
+            outln!("| {name} | {us:.0} | {rate:.1} | {:.2} |", rate / gflops);
             cases.insert(name.into(), us.into());
         }
         let fwd = mlp_forward_us(a.iters, &d);
-        println!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
+        outln!("| d: mlp forward, batch 12 | {fwd:.1} | – | – |");
         cases.insert("d: mlp forward, batch 12".into(), fwd.into());
     }
     for (name, per_agent) in [
@@ -259,11 +266,11 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
             break;
         }
         let us = bilstm_step_us(per_agent, a.iters.clamp(1, 200), &d);
-        println!("| {name} | {us:.0} | – | – |");
+        outln!("| {name} | {us:.0} | – | – |");
         cases.insert(name.into(), us.into());
     }
     if part("algos") {
-        println!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
+        outln!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
     }
     let mut algos_us = serde_json::Map::new();
     for algo in algos.iter().copied().filter(|_| part("algos")) {
@@ -274,7 +281,7 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
                 .zip(phases)
                 .map(|(p, v)| format!("{p} {v:.0}"))
                 .collect();
-            println!("| hccl | {us:.0} (mean per phase: {}) |", parts.join(", "));
+            outln!("| hccl | {us:.0} (mean per phase: {}) |", parts.join(", "));
             algos_us.insert("hccl".into(), us.into());
             let ph: serde_json::Map<String, serde_json::Value> = roundup_learn::hccl::PHASES
                 .iter()
@@ -285,15 +292,15 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
             continue;
         }
         let us = update_us(algo, a.iters, &d);
-        println!("| {} | {us:.0} |", algo.name());
+        outln!("| {} | {us:.0} |", algo.name());
         algos_us.insert(algo.name().into(), us.into());
     }
     let mut act = serde_json::Map::new();
     if part("act") {
-        println!("\n| algo | µs per joint act, training (stochastic) | greedy (evaluation) |\n|---|---|---|");
+        outln!("\n| algo | µs per joint act, training (stochastic) | greedy (evaluation) |\n|---|---|---|");
         for &algo in &algos {
             let [train, greedy] = act_us(algo, a.iters, &d);
-            println!("| {} | {train:.0} | {greedy:.0} |", algo.name());
+            outln!("| {} | {train:.0} | {greedy:.0} |", algo.name());
             act.insert(
                 algo.name().into(),
                 serde_json::json!({"train": train, "greedy": greedy}),
@@ -301,7 +308,7 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
         }
     }
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"bench": "update", "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us, "act_us": act})
         );

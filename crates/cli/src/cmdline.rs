@@ -29,6 +29,35 @@ pub fn quote(arg: &str) -> Cow<'_, str> {
     }
 }
 
+/// The largest seed: seeds are recorded in TOML (`config.resolved.toml`), whose integers
+/// are signed 64-bit.
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
+/// Parses a `--seed`: an integer in [0, [`MAX_SEED`]], the same range in every command.
+pub fn parse_seed(text: &str) -> Result<u64, String> {
+    match text.trim().parse::<u64>() {
+        Ok(s) if s <= MAX_SEED => Ok(s),
+        _ => Err(format!("an integer in [0, {MAX_SEED}] is allowed")),
+    }
+}
+
+/// Training-config keys that have their own `train` flag: `--set` may not give them,
+/// where a second value would silently win over (or lose to) the flag's.
+pub const KEYS_WITH_FLAGS: [&str; 5] = ["algo", "scenario", "episodes", "seed", "targets"];
+
+/// Refuses a `--set KEY=VALUE` whose key is one of [`KEYS_WITH_FLAGS`].
+pub fn refuse_flag_keys(overrides: &[String]) -> anyhow::Result<()> {
+    for o in overrides {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        if KEYS_WITH_FLAGS.contains(&key) {
+            anyhow::bail!(
+                "--set {o}: `{key}` is given with its own flag (--{key}), not with --set (--set takes the other training-config keys)"
+            );
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +87,23 @@ mod tests {
             join_quoted(&args),
             "roundup report --paired-with 'hccl [train_every=8]'"
         );
+    }
+
+    #[test]
+    fn seeds_beyond_toml_integers_are_refused_in_the_parser() {
+        assert_eq!(parse_seed("0"), Ok(0));
+        assert_eq!(parse_seed("9223372036854775807"), Ok(MAX_SEED));
+        assert!(parse_seed("9223372036854775808").is_err());
+        assert!(parse_seed("-1").is_err());
+    }
+
+    #[test]
+    fn set_refuses_the_keys_that_have_flags() {
+        assert!(refuse_flag_keys(&["train_every=2".into()]).is_ok());
+        for k in KEYS_WITH_FLAGS {
+            let e = refuse_flag_keys(&[format!("{k}=1")]).unwrap_err().to_string();
+            assert!(e.contains(&format!("--{k}")), "{e}");
+        }
     }
 
     #[test]

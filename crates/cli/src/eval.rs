@@ -160,41 +160,41 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         },
     )?;
     let unpin_overrides = unpin.as_ref().map(|u| u.overrides());
-    println!("run           {}", a.run.display());
-    println!("scenario      {}", scenario.id);
+    outln!("run           {}", a.run.display());
+    outln!("scenario      {}", scenario.id);
     if exploring {
-        println!(
+        outln!(
             "policy        exploring, epsilon {}, {} noise (not greedy)",
             a.epsilon,
             a.noise.name()
         );
     }
-    println!("success_rate  {:.3}", ev.success_rate);
-    println!("mean_steps    {}", or_dash(ev.mean_steps, 1));
-    println!("mean_return   {:.2}", ev.mean_return);
-    println!("captured      {:.2} targets per episode", ev.mean_captured);
-    println!(
+    outln!("success_rate  {:.3}", ev.success_rate);
+    outln!("mean_steps    {}", or_dash(ev.mean_steps, 1));
+    outln!("mean_return   {:.2}", ev.mean_return);
+    outln!("captured      {:.2} targets per episode", ev.mean_captured);
+    outln!(
         "pinned        {:.3} of episodes end with an active target pressed against a wall",
         ev.pinned_at_end
     );
-    println!(
+    outln!(
         "pinned ever   {:.3} of episodes hold a target at a wall for {} steps in a row; of those, {} end with every target rounded up",
         ev.pinned_ever,
         roundup_learn::eval::PIN_HOLD_STEPS,
         or_dash(ev.freed_after_pin, 3)
     );
-    println!(
+    outln!(
         "lost          {} of the UAVs, in episodes that time out, see no target left to catch at the end",
         or_dash(ev.lost_at_end, 3)
     );
     if calls(&scenario) {
-        println!(
+        outln!(
             "backoff calls {:.1} UAV-steps per episode moved by called back-offs",
             ev.backoff_moves
         );
     }
     if let Some(n) = unpin_overrides {
-        println!(
+        outln!(
             "unpin         after {} pinned steps, {} steps back within {}: {n} UAV-steps overridden ({:.1} per episode)",
             a.unpin_after,
             a.unpin_steps,
@@ -203,7 +203,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         );
     }
     if exploring {
-        println!(
+        outln!(
             "noise         the exploring action differs from the greedy one in {:.1} % of UAV decisions, {:.1} % of those within {} of a pinned target ({} decisions)",
             100.0 * noise.share(),
             100.0 * noise.share_pinned(),
@@ -240,20 +240,20 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
                 roundup_env::scripted::Team::act(&mut team, env, out);
             },
         )?;
-        println!(
+        outln!(
             "\ndiscounted returns per UAV, gamma = {} (same {} episodes)",
             run_cfg.gamma, a.episodes
         );
-        println!("                    learner    heuristic");
-        println!(
+        outln!("                    learner    heuristic");
+        outln!(
             "success_rate        {:<10.3} {:.3}",
             learned.success_rate, heuristic.success_rate
         );
-        println!(
+        outln!(
             "return from start   {:<10.2} {:.2}",
             learned.return_from_start, heuristic.return_from_start
         );
-        println!(
+        outln!(
             "return to go (mean) {:<10.2} {:.2}",
             learned.return_to_go, heuristic.return_to_go
         );
@@ -262,12 +262,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             .iter()
             .zip(&heuristic.components_per_step)
         {
-            println!("  {name:<6} per step  {l:<10.3} {h:.3}");
+            outln!("  {name:<6} per step  {l:<10.3} {h:.3}");
         }
         compare = serde_json::json!({"learner": learned, "heuristic": heuristic});
     }
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"run": a.run, "scenario": scenario.id, "episodes": ev.episodes, "epsilon": a.epsilon, "noise": a.noise.name(), "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return, "mean_captured": ev.mean_captured, "pinned_at_end": ev.pinned_at_end, "pinned_ever": ev.pinned_ever, "freed_after_pin": ev.freed_after_pin, "lost_at_end": ev.lost_at_end, "backoff_moves": ev.backoff_moves, "unpin_overrides": unpin_overrides, "noise_differs": exploring.then(|| noise.share()), "noise_differs_pinned": exploring.then(|| noise.share_pinned()), "against_heuristic": compare})
         );

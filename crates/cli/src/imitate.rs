@@ -16,7 +16,7 @@ pub struct ImitateArgs {
     #[arg(long = "scenario-set", value_name = "KEY=VALUE")]
     pub scenario_overrides: Vec<String>,
     /// Seed of collection, mixing and initialisation.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_parser = crate::cmdline::parse_seed, default_value_t = 0)]
     pub seed: u64,
     /// DAgger iterations after behaviour cloning (0 = behaviour cloning only).
     #[arg(long, default_value_t = 4)]
@@ -55,14 +55,14 @@ pub fn run(a: &ImitateArgs) -> Result<()> {
         eval_episodes: a.eval_episodes,
         ..ImitateConfig::default()
     };
-    println!("iter  beta   rows     train_acc  collect_success  eval_success  eval_steps");
+    outln!("iter  beta   rows     train_acc  collect_success  eval_success  eval_steps");
     let reports = imitate(
         &cfg,
         &scenario,
         &roundup_learn::cpu_device(),
         a.save_model.as_deref(),
         &mut |r| {
-            println!(
+            outln!(
                 "{:<5} {:<6.3} {:<8} {:<10.3} {:<16.3} {:<13.3} {}",
                 r.iter,
                 r.beta,
@@ -78,10 +78,10 @@ pub fn run(a: &ImitateArgs) -> Result<()> {
         },
     )?;
     if let Some(p) = &a.save_model {
-        println!("model         {}", p.display());
+        outln!("model         {}", p.display());
     }
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"scenario": scenario.id, "config": cfg, "iterations": reports})
         );

@@ -1,6 +1,9 @@
 //! `roundup`: the command line of the roundup project (a thin layer over the libraries).
 #![warn(missing_docs)]
 
+#[macro_use]
+mod output;
+
 mod bench;
 mod calibrate;
 mod cmdline;
@@ -52,6 +55,10 @@ enum Command {
 }
 
 fn main() {
+    if let Err(message) = check_process_inputs() {
+        output::errln(&format!("error: {message}"));
+        std::process::exit(2);
+    }
     let cli = Cli::parse();
     let result: Result<()> = match cli.command {
         Command::Scenarios { show } => simulate::scenarios(show.as_deref()),
@@ -67,12 +74,26 @@ fn main() {
     };
     if let Err(e) = result {
         let message = error_message(&e);
-        eprintln!("error: {message}");
-        if std::env::args().any(|a| a == "--json") {
-            println!("{}", serde_json::json!({ "error": message }));
+        output::errln(&format!("error: {message}"));
+        if std::env::args_os().any(|a| a == "--json") {
+            outln!("{}", serde_json::json!({ "error": message }));
         }
         std::process::exit(2);
     }
+}
+
+/// What must hold before the command line is parsed: every argument UTF-8 (clap and the
+/// recorded command line read them as text) and a usable `RAYON_NUM_THREADS`.
+fn check_process_inputs() -> std::result::Result<(), String> {
+    for (i, arg) in std::env::args_os().enumerate().skip(1) {
+        if arg.to_str().is_none() {
+            return Err(format!(
+                "argument {i} ({}) is not valid UTF-8: roundup takes its arguments and paths as UTF-8 text",
+                arg.to_string_lossy()
+            ));
+        }
+    }
+    roundup_env::limits::check_thread_env().map_err(|e| e.to_string())
 }
 
 /// The error and its causes joined by ": ", leaving out a cause whose text the message

@@ -21,7 +21,7 @@ pub struct RenderArgs {
     #[arg(long)]
     pub run: PathBuf,
     /// Reset seed of the episode.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_parser = crate::cmdline::parse_seed, default_value_t = 0)]
     pub seed: u64,
     /// Output directory.
     #[arg(long)]
@@ -65,7 +65,7 @@ fn diverging(v: f64) -> RGBColor {
 /// ticks, UAV i's row from the top), each cell labelled with its value, and a colour bar of
 /// the diverging scale from −1 to 1 at the right.
 fn draw_heatmaps(path: &std::path::Path, maps: &[(usize, Vec<f64>)], n: usize) -> Result<()> {
-    let fail = |e: &dyn std::fmt::Debug| anyhow::anyhow!("drawing failed: {e:?}");
+    let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing failed: {e}");
     ensure_font();
     let panel_w = 300u32;
     let bar_w = 100u32;
@@ -193,22 +193,22 @@ pub fn run(a: &RenderArgs) -> Result<()> {
     let mut written = render_episode(&rec, &a.out, &title)?;
     if !maps.is_empty() {
         let png = a.out.join("cognition.png");
-        draw_heatmaps(&png, &maps, n)?;
+        crate::output::write_figure(&png, |p| draw_heatmaps(p, &maps, n))?;
         let json = a.out.join("cognition.json");
         let v = serde_json::json!({
             "run": a.run, "seed": a.seed, "measure": "cosine similarity of local cognition means",
             "maps": maps.iter().map(|(s, m)| serde_json::json!({"step": s, "n": n, "similarity": m})).collect::<Vec<_>>(),
         });
-        std::fs::write(&json, serde_json::to_string_pretty(&v)?)?;
+        crate::output::write_file(&json, serde_json::to_string_pretty(&v)?)?;
         written.extend([png, json]);
     }
-    println!(
+    outln!(
         "episode: {} steps, {}",
         rec.steps(),
         if rec.success { "success" } else { "no success" }
     );
     for p in written {
-        println!("wrote {}", p.display());
+        outln!("wrote {}", p.display());
     }
     Ok(())
 }

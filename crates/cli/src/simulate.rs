@@ -22,10 +22,12 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 200)]
     pub episodes: usize,
     /// Master seed; episode e is reset from mix(seed, e).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_parser = crate::cmdline::parse_seed, default_value_t = 0)]
     pub seed: u64,
-    /// Override a scenario key, e.g. `--set target.perception_range=0.6` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Override a scenario key, e.g. `--scenario-set target.perception_range=0.6` (repeatable;
+    /// `--set`, its former spelling, is kept as an alias: in `train` and `eval`, `--set` sets
+    /// training keys).
+    #[arg(long = "scenario-set", visible_alias = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
     /// Write the first episode's trajectory figure (PNG, SVG) and animation (GIF) here.
     #[arg(long)]
@@ -48,7 +50,8 @@ fn write_trace(cfg: &ScenarioConfig, a: &SimulateArgs, path: &std::path::Path) -
     let seed = mix_seed(a.seed, 0);
     env.reset(seed)?;
     t.reset(&env);
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    // Built in memory (one episode) and written atomically: never half a trace on disk.
+    let mut out: Vec<u8> = Vec::new();
     let j = serde_json::json!({"scenario": cfg.id, "reset_seed": seed, "obs": env.obs()});
     writeln!(out, "{j}")?;
     let mut actions = vec![0u8; env.n_uavs()];
@@ -64,8 +67,7 @@ fn write_trace(cfg: &ScenarioConfig, a: &SimulateArgs, path: &std::path::Path) -
             break;
         }
     }
-    out.flush()?;
-    Ok(())
+    crate::output::write_file(path, out)
 }
 
 /// Summary statistics of a set of episodes.
@@ -128,16 +130,16 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     let eps = play(&cfg, &a.policy, a.episodes, a.seed)?;
     let s = stats(&eps);
-    println!("scenario      {}", cfg.id);
-    println!("policy        {}", a.policy);
-    println!("episodes      {}", a.episodes);
-    println!("success_rate  {:.3}", s.success_rate);
-    println!(
+    outln!("scenario      {}", cfg.id);
+    outln!("policy        {}", a.policy);
+    outln!("episodes      {}", a.episodes);
+    outln!("success_rate  {:.3}", s.success_rate);
+    outln!(
         "mean_steps    {:.1}  (over successful episodes)",
         s.mean_steps
     );
-    println!("mean_return   {:.2}", s.mean_return);
-    println!("wall_s        {:.2}", t0.elapsed().as_secs_f64());
+    outln!("mean_return   {:.2}", s.mean_return);
+    outln!("wall_s        {:.2}", t0.elapsed().as_secs_f64());
     if let Some(dir) = &a.render {
         let mut env = RoundupEnv::new(cfg.clone())?;
         let mut t = team(&a.policy, a.seed).expect("checked in play");
@@ -153,12 +155,12 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
         let title = format!("{} · {} · seed {} (episode {e})", cfg.id, a.policy, a.seed);
         let files = roundup_render::render_episode(&rec, dir, &title)?;
         for f in files {
-            println!("wrote         {}", f.display());
+            outln!("wrote         {}", f.display());
         }
     }
     if let Some(path) = &a.trace {
         write_trace(&cfg, a, path)?;
-        println!("wrote         {}", path.display());
+        outln!("wrote         {}", path.display());
     }
     if a.json {
         let j = serde_json::json!({
@@ -169,7 +171,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
             "mean_steps": if s.mean_steps.is_nan() { serde_json::Value::Null } else { s.mean_steps.into() },
             "mean_return": s.mean_return,
         });
-        println!("{j}");
+        outln!("{j}");
     }
     Ok(())
 }
@@ -178,18 +180,18 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
 pub fn scenarios(show: Option<&str>) -> Result<()> {
     if let Some(id) = show {
         match registry::scenario(id)? {
-            Scenario::Roundup(c) => print!("{}", c.to_toml_string()),
-            Scenario::MpeTag(c) => print!("{}", toml::to_string(&c)?),
+            Scenario::Roundup(c) => out!("{}", c.to_toml_string()),
+            Scenario::MpeTag(c) => out!("{}", toml::to_string(&c)?),
         }
         return Ok(());
     }
-    println!(
+    outln!(
         "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  description",
         "id", "N", "K", "M", "strategy", "v_u", "v_t", "R_det", "R_tdet"
     );
     for (id, desc) in SCENARIOS {
         match registry::scenario(id)? {
-            Scenario::Roundup(c) => println!(
+            Scenario::Roundup(c) => outln!(
                 "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  {}",
                 id,
                 c.uavs,
@@ -202,12 +204,12 @@ pub fn scenarios(show: Option<&str>) -> Result<()> {
                 c.target.perception_range,
                 desc
             ),
-            Scenario::MpeTag(c) => println!(
+            Scenario::MpeTag(c) => outln!(
                 "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  {}",
                 id, c.adversaries, c.good, c.obstacles, "learned", 1.0, 1.3, "-", "-", desc
             ),
         }
     }
-    println!("\nFull parameters: roundup scenarios --show ID. Any scenario can be a TOML file (see configs/scenarios/).");
+    outln!("\nFull parameters: roundup scenarios --show ID. Any scenario can be a TOML file (see configs/scenarios/).");
     Ok(())
 }

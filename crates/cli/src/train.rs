@@ -24,7 +24,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub episodes: Option<usize>,
     /// Master seed (overrides the config).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cmdline::parse_seed)]
     pub seed: Option<u64>,
     /// Targets: `scripted` (the scenario's escape strategy) or `learned` (co-trained MADDPG
     /// target actors, spec 4.1.4; overrides the config's `targets`).
@@ -107,6 +107,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         bar.finish_and_clear();
         return report(&summary, a.json);
     }
+    crate::cmdline::refuse_flag_keys(&a.overrides)?;
     let algo = algo_of(&a.algo)?;
     let default_file = PathBuf::from(format!("configs/algo/{}.toml", algo.name()));
     let mut cfg = match (&a.config, default_file.exists()) {
@@ -138,6 +139,8 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     let cfg = cfg.with_overrides(&a.overrides)?;
     let scenario =
         registry::roundup_scenario(&cfg.scenario)?.with_overrides(&a.scenario_overrides)?;
+    // The run directory and the tables name the scenario by its id.
+    registry::check_registered_values(&scenario)?;
     let command_line = crate::cmdline::invocation();
     let bar = progress_bar(cfg.episodes);
     let summary = train(
@@ -154,10 +157,10 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
 
 fn report(summary: &RunSummary, json: bool) -> Result<()> {
     let ev = &summary.final_eval;
-    println!("run           {}", summary.run_dir.display());
-    println!("algo          {}", summary.algo);
-    println!("episodes      {}", summary.episodes);
-    println!(
+    outln!("run           {}", summary.run_dir.display());
+    outln!("algo          {}", summary.algo);
+    outln!("episodes      {}", summary.episodes);
+    outln!(
         "final eval    success {:.3} over {} episodes, mean steps {}, mean return {:.2}",
         ev.success_rate,
         ev.episodes,
@@ -166,16 +169,16 @@ fn report(summary: &RunSummary, json: bool) -> Result<()> {
             .unwrap_or("–".into()),
         ev.mean_return
     );
-    println!(
+    outln!(
         "train success {:.3} (last 100 episodes)",
         summary.train_success_last100
     );
-    println!(
+    outln!(
         "wall_s        {:.1}  ({} env steps, {} updates)",
         summary.wall_s, summary.env_steps, summary.updates
     );
     if json {
-        println!("{}", serde_json::to_string(&summary)?);
+        outln!("{}", serde_json::to_string(&summary)?);
     }
     Ok(())
 }

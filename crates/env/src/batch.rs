@@ -88,13 +88,23 @@ pub struct BatchEnv {
 }
 
 impl BatchEnv {
-    /// `b` copies of the scenario, reset from `seed`.
+    /// A generous estimate of the memory one environment of the batch takes (its slot, its
+    /// bodies and buffers, its rows of the batch's observation and state), for the check
+    /// made before a batch is allocated.
+    pub fn bytes_per_env(cfg: &ScenarioConfig) -> u128 {
+        let bodies = (cfg.uavs + cfg.targets + cfg.obstacles) as u128;
+        let rows = (cfg.uavs * cfg.obs_dim() + cfg.state_dim()) as u128;
+        std::mem::size_of::<Slot>() as u128 + 8 * (3 * rows + 64 * bodies) + 4096
+    }
+
+    /// `b` copies of the scenario, reset from `seed` (refused when they cannot fit in memory).
     pub fn new(cfg: &ScenarioConfig, b: usize, seed: u64, parallel: bool) -> Result<Self> {
         if b == 0 {
             return Err(crate::error::invalid("envs", b, "an integer >= 1"));
         }
         let proto = RoundupEnv::new(cfg.clone())?;
         let (n, od, sd) = (proto.n_uavs(), proto.obs_dim(), proto.state_dim());
+        crate::limits::check_fits("envs", b, b as u128 * Self::bytes_per_env(cfg))?;
         let mut slots = Vec::with_capacity(b);
         let mut obs = vec![0.0; b * n * od];
         let mut state = vec![0.0; b * sd];

@@ -447,6 +447,30 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     }
 }
 
+/// The longest scenario id accepted.
+pub const MAX_ID_LEN: usize = 64;
+
+/// A scenario id names run directories and table rows, so it is one plain path component:
+/// letters, digits, `.`, `_` and `-`, starting with a letter or digit (never `..`, `a/b`
+/// or empty).
+pub fn check_id(id: &str) -> Result<()> {
+    let ok = !id.is_empty()
+        && id.len() <= MAX_ID_LEN
+        && id.starts_with(|c: char| c.is_ascii_alphanumeric())
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
+    if ok {
+        Ok(())
+    } else {
+        Err(invalid(
+            "id",
+            format!("{id:?}"),
+            &format!("1 to {MAX_ID_LEN} letters, digits, '.', '_' or '-', starting with a letter or digit (it names run directories)"),
+        ))
+    }
+}
+
 fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
@@ -495,6 +519,7 @@ impl ScenarioConfig {
 
     /// Checks every value; the error names the field and the allowed range.
     pub fn validate(&self) -> Result<()> {
+        check_id(&self.id)?;
         if self.uavs < 3 {
             return Err(invalid(
                 "uavs",
@@ -550,6 +575,16 @@ impl ScenarioConfig {
         }
         let t = &self.target;
         positive("target.radius", t.radius)?;
+        // The arena must hold a body: the walls clamp positions to ±(half_width − radius).
+        for (f, r) in [("uav.radius", u.radius), ("target.radius", t.radius)] {
+            if r >= w.half_width {
+                return Err(invalid(
+                    f,
+                    r,
+                    &format!("a number in (0, world.half_width = {})", w.half_width),
+                ));
+            }
+        }
         positive("target.safe_distance", t.safe_distance)?;
         positive("target.accel", t.accel)?;
         positive("target.max_speed", t.max_speed)?;
@@ -697,12 +732,26 @@ pub fn apply_toml_overrides(text: &str, overrides: &[String]) -> Result<String> 
                 })?;
         }
         let last = parts[parts.len() - 1];
-        if !table.contains_key(last) {
-            return Err(invalid(
-                key,
-                raw,
-                &format!("an existing key (unknown key `{last}`)"),
-            ));
+        match table.get(last) {
+            None => {
+                return Err(invalid(
+                    key,
+                    raw,
+                    &format!("an existing key (unknown key `{last}`)"),
+                ))
+            }
+            // A whole section replaced by `key={...}` would reset every key it leaves out.
+            Some(toml::Value::Table(section)) => {
+                let example = section.keys().next().map_or("KEY", |k| k.as_str());
+                return Err(invalid(
+                    key,
+                    raw,
+                    &format!(
+                        "one key of the section, not the section itself (e.g. {key}.{example}=...)"
+                    ),
+                ));
+            }
+            Some(_) => {}
         }
         table.insert(last.to_string(), value);
     }

@@ -21,6 +21,7 @@ pub mod batch;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod limits;
 pub mod mpe_tag;
 pub mod neighbours;
 pub mod physics;

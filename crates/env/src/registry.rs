@@ -127,11 +127,31 @@ pub fn scenario(id: &str) -> Result<Scenario> {
     Ok(s)
 }
 
+/// Refuses a scenario that carries a registered id with other values (a file or
+/// `--scenario-set` overrides that kept the id): its runs would be named, pooled and
+/// tabled as the registered scenario's.
+pub fn check_registered_values(cfg: &ScenarioConfig) -> Result<()> {
+    match scenario(&cfg.id) {
+        Ok(Scenario::Roundup(registered)) if registered != *cfg => Err(EnvError::InvalidConfig {
+            field: "id".into(),
+            value: format!("{:?}", cfg.id),
+            allowed: format!(
+                "an id of its own for values that differ from the registered `{}` (e.g. id = \"{}-custom\")",
+                cfg.id, cfg.id
+            ),
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// The roundup scenario registered under `id`, or loaded from a `.toml` file path.
 pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
     if id_or_path.ends_with(".toml") {
-        let text = std::fs::read_to_string(id_or_path)
-            .map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
+        let text = crate::limits::read_text_bounded(
+            std::path::Path::new(id_or_path),
+            crate::limits::MAX_CONFIG_BYTES,
+        )
+        .map_err(|e| EnvError::Parse(format!("{id_or_path}: {e}")))?;
         // Every other key defaults to s2-simple-v0, but the id must be given: without it an
         // empty or truncated file would silently run (and be labelled) as s2-simple-v0.
         let has_id = text
@@ -145,10 +165,12 @@ pub fn roundup_scenario(id_or_path: &str) -> Result<ScenarioConfig> {
                 allowed: "a non-empty scenario id string at the top of the file, e.g. id = \"my-arena-v0\" (it names run directories; unset keys take the s2-simple-v0 values)".into(),
             });
         }
-        return ScenarioConfig::from_toml_str(&text).map_err(|e| match e {
+        let cfg = ScenarioConfig::from_toml_str(&text).map_err(|e| match e {
             EnvError::Parse(m) => EnvError::Parse(format!("{id_or_path}: {m}")),
             other => other,
-        });
+        })?;
+        check_registered_values(&cfg)?;
+        return Ok(cfg);
     }
     match scenario(id_or_path)? {
         Scenario::Roundup(c) => Ok(c),

@@ -566,6 +566,11 @@ impl TrainConfig {
             ));
         }
         pos("eval_every", self.eval_every)?;
+        // Zero would log an evaluation of no episodes (a success rate of 0 that was never measured).
+        pos("eval_episodes", self.eval_episodes)?;
+        if self.seed > i64::MAX as u64 {
+            return Err(bad("seed", self.seed, "an integer in [0, 9223372036854775807] (TOML's integers)"));
+        }
         pos("final_eval_episodes", self.final_eval_episodes)?;
         if !(self.lr > 0.0 && self.lr < 1.0) {
             return Err(bad("lr", self.lr, "a number in (0, 1)"));
@@ -584,12 +589,13 @@ impl TrainConfig {
         if self.warmup < self.batch_size {
             return Err(bad("warmup", self.warmup, "an integer >= batch_size"));
         }
-        if !(self.curriculum_perception_start.is_finite() && self.curriculum_perception_start > 0.0)
-        {
+        // The range the environment accepts for a target's perception (checked here, not
+        // at the first episode, after the run directory was made).
+        if !(self.curriculum_perception_start > 0.0 && self.curriculum_perception_start <= 1e6) {
             return Err(bad(
                 "curriculum_perception_start",
                 self.curriculum_perception_start,
-                "a finite number > 0",
+                "a finite number in (0, 1e6]",
             ));
         }
         if !(1..=50).contains(&self.action_repeat) {

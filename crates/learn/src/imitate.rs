@@ -167,6 +167,17 @@ pub fn imitate(
     let mut env = RoundupEnv::new(scenario.clone())?;
     let (n, od) = (env.n_uavs(), env.obs_dim());
     let width = od + n;
+    // Before anything is allocated: the MLP (parameters, gradients, Adam moments, autodiff
+    // spares: 8 copies), a minibatch's activations, and the aggregate of every iteration's rows.
+    let h = cfg.hidden as u128;
+    let params = (width as u128 + h + N_ACTIONS as u128 + 2) * h;
+    let rows = (cfg.dagger_iters as u128 + 1)
+        * cfg.episodes as u128
+        * scenario.max_steps as u128
+        * n as u128;
+    let bytes = 4 * (8 * params + 8 * cfg.batch_size as u128 * (width as u128 + 2 * h))
+        + rows * (4 * width as u128 + 1);
+    roundup_env::limits::check_fits("hidden / episodes", format!("{} / {}", cfg.hidden, cfg.episodes), bytes)?;
     let net = xavier_init(
         Mlp::new(&[width, cfg.hidden, cfg.hidden, N_ACTIONS], device),
         stream(mix_seed(cfg.seed, 11), Stream::Policy),

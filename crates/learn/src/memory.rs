@@ -45,10 +45,7 @@ fn memory_limit(cfg: &TrainConfig) -> Option<u128> {
     if cfg.max_memory_mib > 0 {
         return Some(cfg.max_memory_mib as u128 * 1024 * 1024);
     }
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    roundup_env::limits::available_memory()
 }
 
 /// Refuses, before anything is allocated, a run that cannot fit in memory.

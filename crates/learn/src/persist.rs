@@ -46,7 +46,7 @@ pub fn save_pack<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
         .auto_extension(false)
         .overwrite(true);
     m.save_into(&mut store)
-        .map_err(|e| bad_run(path, format!("cannot save module: {e:?}")))
+        .map_err(|e| bad_run(path, format!("cannot save module: {e}")))
 }
 
 /// Loads a module saved by [`save_pack`] into a copy of `m` (parameter ids included).
@@ -57,7 +57,7 @@ pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Resu
     let mut store = BurnpackStore::from_file(path).auto_extension(false);
     let mut out = m.clone();
     out.load_from(&mut store)
-        .map_err(|e| bad_run(path, format!("cannot load module: {e:?}")))?;
+        .map_err(|e| bad_run(path, format!("cannot load module: {e}")))?;
     Ok(out)
 }
 
@@ -65,13 +65,13 @@ pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Resu
 pub fn save_optim(o: &ModuleOptimizer, path: &Path) -> Result<()> {
     o.to_record()
         .save(path)
-        .map_err(|e| bad_run(path, format!("cannot save optimiser state: {e:?}")))
+        .map_err(|e| bad_run(path, format!("cannot save optimiser state: {e}")))
 }
 
 /// Restores an optimiser's state saved by [`save_optim`].
 pub fn load_optim(o: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer> {
     let record = OptimizerRecord::load(path)
-        .map_err(|e| bad_run(path, format!("cannot load optimiser state: {e:?}")))?;
+        .map_err(|e| bad_run(path, format!("cannot load optimiser state: {e}")))?;
     Ok(o.load_record(record))
 }
 
@@ -92,7 +92,7 @@ pub fn save_module<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()>
     let mut store = SafetensorsStore::from_file(path).overwrite(true);
     m.save_into(&mut store).map_err(|e| LearnError::BadRun {
         path: path.display().to_string(),
-        detail: format!("cannot save weights: {e:?}"),
+        detail: format!("cannot save weights: {e}"),
     })
 }
 
@@ -108,7 +108,7 @@ pub fn load_module<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Re
     let mut out = m.clone();
     out.load_from(&mut store).map_err(|e| LearnError::BadRun {
         path: path.display().to_string(),
-        detail: format!("cannot load weights: {e:?}"),
+        detail: format!("cannot load weights: {e}"),
     })?;
     Ok(out)
 }

@@ -117,6 +117,13 @@ pub struct LogLengths {
     pub events_file: String,
     /// Bytes of the event file.
     pub events: u64,
+    /// CRC-32C of `metrics.csv`'s first `metrics` bytes (absent in checkpoints before it was
+    /// recorded): a resumed run must not continue a log that was changed.
+    #[serde(default)]
+    pub metrics_crc32c: Option<u32>,
+    /// CRC-32C of `eval.jsonl`'s first `eval` bytes.
+    #[serde(default)]
+    pub eval_crc32c: Option<u32>,
 }
 
 /// The checkpoint directory of a run: `checkpoint/`, or `checkpoint.old/` when a kill came
@@ -133,6 +140,10 @@ pub const CHECKPOINT_COMPLETE: &str = "trainer.json";
 
 /// The checksums of a checkpoint, written into it after its files.
 pub const MANIFEST: &str = "manifest.json";
+
+/// The checksums of a run's configs and model files, at the top of the run directory
+/// (written with every checkpoint, after it).
+pub const MODEL_MANIFEST: &str = "model.manifest.json";
 
 /// Files of the run directory itself that a checkpoint's manifest covers (when present).
 const RUN_FILES: [&str; 4] = [
@@ -156,6 +167,16 @@ pub struct FileSum {
 pub struct Manifest {
     /// Every covered file.
     pub files: std::collections::BTreeMap<String, FileSum>,
+}
+
+/// CRC-32C of the first `len` bytes of `path`.
+fn prefix_crc(path: &Path, len: u64) -> Result<u32> {
+    use std::io::Read;
+    let mut bytes = Vec::with_capacity(len as usize);
+    File::open(path)
+        .and_then(|f| f.take(len).read_to_end(&mut bytes))
+        .map_err(io(path))?;
+    Ok(crc32c(&bytes))
 }
 
 fn file_sum(path: &Path) -> Result<FileSum> {
@@ -268,6 +289,15 @@ impl RunLock {
             Err(std::fs::TryLockError::Error(e)) => return Err(io(&p)(e)),
         }
         Ok(RunLock { _file: f, path: p })
+    }
+
+    /// Whether a process holds the lock of run directory `dir` now (a run being trained),
+    /// without waiting and without creating the lock file.
+    pub fn held(dir: &Path) -> bool {
+        let Ok(f) = File::open(dir.join("lock")) else {
+            return false;
+        };
+        matches!(f.try_lock_shared(), Err(std::fs::TryLockError::WouldBlock))
     }
 
     /// Writes this process's pid into the lock file (done once the run is sure to go on,
@@ -404,6 +434,22 @@ impl RunDir {
                 ));
             }
         }
+        for (name, want, crc) in [
+            ("metrics.csv", lengths.metrics, lengths.metrics_crc32c),
+            ("eval.jsonl", lengths.eval, lengths.eval_crc32c),
+        ] {
+            let Some(crc) = crc else { continue };
+            let p = path.join(name);
+            let got = prefix_crc(&p, want)?;
+            if got != crc {
+                return Err(bad_run(
+                    path,
+                    format!(
+                        "{name} was changed before the checkpoint's end: its first {want} bytes have CRC-32C {got:08x}, the checkpoint recorded {crc:08x}; the run cannot be continued consistently"
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -412,17 +458,24 @@ impl RunDir {
     /// the caller before it read anything.
     pub fn reopen(path: &Path, lengths: &LogLengths, mut lock: RunLock) -> Result<Self> {
         Self::check_logs(path, lengths)?;
-        lock.claim()?;
-        let cut = |name: &str, len: u64| -> Result<BufWriter<File>> {
+        // Every log opened for writing before anything changes: a log that cannot be
+        // written refuses the resume with the directory as it was.
+        let open = |name: &str| -> Result<File> {
             let p = path.join(name);
-            let f = OpenOptions::new().write(true).open(&p).map_err(io(&p))?;
+            OpenOptions::new().write(true).open(&p).map_err(io(&p))
+        };
+        let (metrics_file, eval_file) = (open("metrics.csv")?, open("eval.jsonl")?);
+        drop(open(&lengths.events_file)?);
+        lock.claim()?;
+        let cut = |name: &str, f: File, len: u64| -> Result<BufWriter<File>> {
+            let p = path.join(name);
             f.set_len(len).map_err(io(&p))?;
             drop(f);
             let f = OpenOptions::new().append(true).open(&p).map_err(io(&p))?;
             Ok(BufWriter::new(f))
         };
-        let metrics = cut("metrics.csv", lengths.metrics)?;
-        let eval = cut("eval.jsonl", lengths.eval)?;
+        let metrics = cut("metrics.csv", metrics_file, lengths.metrics)?;
+        let eval = cut("eval.jsonl", eval_file, lengths.eval)?;
         let ev_path = path.join(&lengths.events_file);
         let events = EventWriter::reopen(&ev_path, lengths.events).map_err(io(&ev_path))?;
         // A finished run that is extended is no longer finished.
@@ -445,9 +498,13 @@ impl RunDir {
         self.eval.flush().map_err(io(&self.path))?;
         self.events.flush().map_err(io(&self.path))?;
         let len = |p: &Path| -> Result<u64> { Ok(std::fs::metadata(p).map_err(io(p))?.len()) };
+        let (metrics_path, eval_path) = (self.path.join("metrics.csv"), self.path.join("eval.jsonl"));
+        let (metrics, eval) = (len(&metrics_path)?, len(&eval_path)?);
         Ok(LogLengths {
-            metrics: len(&self.path.join("metrics.csv"))?,
-            eval: len(&self.path.join("eval.jsonl"))?,
+            metrics,
+            eval,
+            metrics_crc32c: Some(prefix_crc(&metrics_path, metrics)?),
+            eval_crc32c: Some(prefix_crc(&eval_path, eval)?),
             events_file: self
                 .events
                 .path()
@@ -514,6 +571,21 @@ impl RunDir {
             std::fs::rename(&current, &old).map_err(io(&current))?;
         }
         std::fs::rename(&partial, &current).map_err(io(&partial))?;
+        // The model's own checksums, at the top: evaluation verifies the model also where
+        // the checkpoint was deleted (a finished run kept only for its model).
+        let model_sums = Manifest {
+            files: manifest
+                .files
+                .into_iter()
+                .filter(|(rel, _)| !rel.starts_with("checkpoint/"))
+                .collect(),
+        };
+        write_atomic(
+            &self.path.join(MODEL_MANIFEST),
+            serde_json::to_string_pretty(&model_sums)
+                .unwrap_or_default()
+                .as_bytes(),
+        )?;
         File::open(&self.path)
             .and_then(|f| f.sync_all())
             .map_err(io(&self.path))?;

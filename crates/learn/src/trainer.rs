@@ -34,7 +34,7 @@ use crate::registry::{build, build_target_learner};
 use crate::replay::{Batch, NStep, ReplayBuffer, TransitionRef};
 use crate::run::{
     checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
-    CHECKPOINT_COMPLETE,
+    CHECKPOINT_COMPLETE, MODEL_MANIFEST,
 };
 pub use crate::run::{EvalResult, RunSummary};
 
@@ -129,11 +129,61 @@ pub fn load_trained(
     Box<dyn Learner>,
     Option<Box<dyn Learner>>,
 )> {
-    // The model files and configs must be those the last checkpoint recorded.
-    if let Some(ck) = checkpoint_dir(run_dir) {
-        Manifest::read(run_dir, &ck)?
-            .verify(run_dir, &ck, |rel| !rel.starts_with("checkpoint/"))?;
+    // A run being trained rewrites its model and then its checksums: a mismatch while its
+    // lock is held is that moment, so the load is tried again (for up to 10 s) before the
+    // model is called damaged.
+    let mut tries = 0;
+    loop {
+        match load_verified(run_dir, device) {
+            Err(LearnError::BadRun { .. }) if tries < 50 && RunLock::held(run_dir) => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(200));
+            }
+            other => return other,
+        }
     }
+}
+
+/// The checksums a trained run's model and configs are verified against: the run's
+/// [`MODEL_MANIFEST`], else (runs made before it) the last checkpoint's manifest.
+fn model_checksums(run_dir: &Path) -> Result<Manifest> {
+    let top = run_dir.join(MODEL_MANIFEST);
+    if top.exists() {
+        let text = std::fs::read_to_string(&top).map_err(|source| LearnError::Io {
+            path: top.display().to_string(),
+            source,
+        })?;
+        return serde_json::from_str(&text).map_err(|e| LearnError::BadRun {
+            path: run_dir.display().to_string(),
+            detail: format!("{MODEL_MANIFEST}: not a manifest: {e}"),
+        });
+    }
+    match checkpoint_dir(run_dir) {
+        Some(ck) => Manifest::read(run_dir, &ck),
+        None => Err(LearnError::BadRun {
+            path: run_dir.display().to_string(),
+            detail: format!(
+                "no checksums of the model ({MODEL_MANIFEST} or checkpoint/manifest.json): it cannot be verified;                  use a run directory written by `roundup train`"
+            ),
+        }),
+    }
+}
+
+/// One try of [`load_trained`]: verify, load, and verify again (the files loaded are the
+/// files checked, also when a checkpoint lands in between).
+#[allow(clippy::type_complexity)]
+fn load_verified(
+    run_dir: &Path,
+    device: &Device,
+) -> Result<(
+    TrainConfig,
+    ScenarioConfig,
+    Box<dyn Learner>,
+    Option<Box<dyn Learner>>,
+)> {
+    let sums = model_checksums(run_dir)?;
+    let verify = || sums.verify(run_dir, run_dir, |rel| !rel.starts_with("checkpoint/"));
+    verify()?;
     let (cfg, scenario) = read_run(run_dir)?;
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(&cfg, &env, device, stream(0, Stream::Policy));
@@ -145,6 +195,7 @@ pub fn load_trained(
     } else {
         None
     };
+    verify()?;
     Ok((cfg, scenario, learner, targets))
 }
 
@@ -165,7 +216,8 @@ pub fn train(
     let scenario = &scenario_for(cfg, scenario);
     check_memory(cfg, scenario)?;
     check_call_action(cfg, scenario)?;
-    let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
+    // Everything that can refuse the run comes before its directory is made: a refused
+    // run leaves nothing behind.
     let env = RoundupEnv::new(scenario.clone())?;
     let mut learner = build(
         cfg,
@@ -185,6 +237,7 @@ pub fn train(
                 ),
             })?;
     }
+    let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let buffer = ReplayBuffer::new(
         cfg.buffer_size,
         env.n_uavs(),
@@ -294,8 +347,9 @@ pub fn resume(
     } else {
         None
     };
-    RunDir::check_logs(run_dir, &state.logs)?;
-    // Verified and loaded: from here on the run directory may change.
+    // Verified and loaded; `reopen` checks the logs and opens them before it changes
+    // anything, so a refusal up to here leaves the directory as it was.
+    let run = RunDir::reopen(run_dir, &state.logs, lock)?;
     if episodes.is_some() {
         write_atomic(
             &run_dir.join("config.resolved.toml"),
@@ -303,7 +357,6 @@ pub fn resume(
         )?;
         Manifest::update_entry(run_dir, &ck, "config.resolved.toml")?;
     }
-    let run = RunDir::reopen(run_dir, &state.logs, lock)?;
     run_loop(
         &cfg, &scenario, run, env, learner, buffer, targets, state, progress,
     )

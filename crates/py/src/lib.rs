@@ -229,6 +229,10 @@ impl VectorEnv {
         parallel: bool,
     ) -> PyResult<Self> {
         let cfg = resolve(scenario, &overrides)?;
+        if parallel {
+            // rayon hangs or panics on a thread count far beyond the machine.
+            roundup_env::limits::check_thread_env().map_err(err)?;
+        }
         let proto = RoundupEnv::new(cfg.clone()).map_err(err)?;
         Ok(Self {
             batch: BatchEnv::new(&cfg, num_envs, seed, parallel).map_err(err)?,

@@ -58,8 +58,70 @@ pub enum RenderError {
 /// The result of this crate's functions.
 pub type Result<T> = std::result::Result<T, RenderError>;
 
-fn err<E: std::fmt::Debug>(e: E) -> RenderError {
-    RenderError::Draw(format!("{e:?}"))
+fn err<E: std::fmt::Display>(e: E) -> RenderError {
+    RenderError::Draw(e.to_string())
+}
+
+/// Where a figure bound for `path` is drawn first: a hidden sibling with the same extension
+/// (plotters picks the image format by it), renamed into place by [`commit_figure`]. A
+/// figure is never seen half-written under its final name, also when the disk is full.
+pub fn temp_figure_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map_or_else(
+        || "figure".into(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
+        .with_extension(path.extension().unwrap_or_default())
+}
+
+/// Finishes a figure drawn to `tmp` ([`temp_figure_path`]): on `Ok`, flushes it to disk and
+/// renames it to `path`; on an error, removes it. Either way `path` holds a whole figure or
+/// what it held before.
+pub fn commit_figure<E>(
+    drawn: std::result::Result<(), E>,
+    tmp: &Path,
+    path: &Path,
+) -> std::result::Result<(), CommitError<E>> {
+    let finish = || -> std::io::Result<()> {
+        std::fs::File::open(tmp)?.sync_all()?;
+        std::fs::rename(tmp, path)
+    };
+    let outcome = match drawn {
+        Err(e) => Err(CommitError::Draw(e)),
+        Ok(()) => finish().map_err(|source| CommitError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
+    };
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(tmp);
+    }
+    outcome
+}
+
+/// Why [`commit_figure`] failed: drawing, or writing the finished file.
+#[derive(Debug, thiserror::Error)]
+pub enum CommitError<E> {
+    /// Drawing (or plotters' own write of the temporary file) failed.
+    #[error("{0}")]
+    Draw(E),
+    /// The finished figure could not be flushed or renamed into place.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The figure's final path.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+impl From<CommitError<RenderError>> for RenderError {
+    fn from(e: CommitError<RenderError>) -> Self {
+        match e {
+            CommitError::Draw(e) => e,
+            CommitError::Io { path, source } => RenderError::Io { path, source },
+        }
+    }
 }
 
 /// Draws frame `upto` (inclusive) of `rec` on `root`.
@@ -255,19 +317,25 @@ pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Ve
         rec.steps(),
         if rec.success { "success" } else { "no success" }
     );
+    // Each file is drawn to a temporary sibling and renamed into place when whole.
     let png = dir.join("trajectory.png");
-    {
-        let root = BitMapBackend::new(&png, (800, 800)).into_drawing_area();
-        draw(&root, rec, last, &title)?;
-    }
+    let tmp = temp_figure_path(&png);
+    let drawn = (|| {
+        let root = BitMapBackend::new(&tmp, (800, 800)).into_drawing_area();
+        draw(&root, rec, last, &title)
+    })();
+    commit_figure(drawn, &tmp, &png)?;
     let svg = dir.join("trajectory.svg");
-    {
-        let root = SVGBackend::new(&svg, (800, 800)).into_drawing_area();
-        draw(&root, rec, last, &title)?;
-    }
+    let tmp = temp_figure_path(&svg);
+    let drawn = (|| {
+        let root = SVGBackend::new(&tmp, (800, 800)).into_drawing_area();
+        draw(&root, rec, last, &title)
+    })();
+    commit_figure(drawn, &tmp, &svg)?;
     let gif = dir.join("episode.gif");
-    {
-        let root = BitMapBackend::gif(&gif, (480, 480), 80)
+    let tmp = temp_figure_path(&gif);
+    let drawn = (|| {
+        let root = BitMapBackend::gif(&tmp, (480, 480), 80)
             .map_err(err)?
             .into_drawing_area();
         let stride = (last / 100).max(2);
@@ -279,7 +347,9 @@ pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Ve
             }
             t = (t + stride).min(last);
         }
-    }
+        Ok(())
+    })();
+    commit_figure(drawn, &tmp, &gif)?;
     Ok(vec![png, svg, gif])
 }
 

@@ -11,9 +11,9 @@ use roundup_render::ensure_font;
 use super::runs::{label, Run};
 use super::stats::{mean_ci, steps_by_group};
 
-/// A plotters error as an anyhow error (plotters' drawing errors are only `Debug`).
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow::anyhow!("{e:?}")
+/// A plotters error as an anyhow error, in words (not Rust's Debug form).
+fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("drawing failed: {e}")
 }
 
 const PALETTE: [RGBColor; 7] = [
@@ -40,9 +40,6 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         .iter()
         .flat_map(|r| r.curve.iter().map(|p| p.0))
         .fold(1.0, f64::max);
-    if let Some(parent) = out.parent() {
-        std::fs::create_dir_all(parent).ok();
-    }
     let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let scenario = runs.first().map(|r| r.scenario.clone()).unwrap_or_default();

@@ -5,14 +5,14 @@ mod marl_eval;
 mod runs;
 mod stats;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use figures::{plot, plot_steps};
 use marl_eval::marl_eval_json;
-use runs::{find_runs, label, load, Run};
+use runs::{check_pooling, find_runs, label, load, Run};
 use stats::{mean_ci, paired_differences, steps_by_group, steps_key};
 
 /// Arguments of `roundup plot`.
@@ -56,14 +56,33 @@ fn percent_or_dash(v: &serde_json::Value) -> String {
         .unwrap_or("–".into())
 }
 
+/// Creates the directory an output goes into (after every check, so a refused command
+/// leaves no directory behind).
+fn create_parent(out: &std::path::Path) -> Result<()> {
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    }
+    Ok(())
+}
+
 /// `roundup plot`.
 pub fn run_plot(a: &PlotArgs) -> Result<()> {
     let runs: Vec<Run> = find_runs(&a.runs)?
         .iter()
         .map(|d| load(d, &a.metric))
         .collect::<Result<_>>()?;
-    plot(&runs, &a.out, &a.metric)?;
-    println!("wrote {}", a.out.display());
+    check_pooling(&runs)?;
+    if runs.iter().all(|r| r.curve.is_empty()) {
+        anyhow::bail!(
+            "--metric {}: no run logged it (metrics.csv of {}); logged: {}",
+            a.metric,
+            runs[0].dir.display(),
+            runs::logged_metrics(&runs[0].dir)?.join(", ")
+        );
+    }
+    create_parent(&a.out)?;
+    crate::output::write_figure(&a.out, |p| plot(&runs, p, &a.metric))?;
+    outln!("wrote {}", a.out.display());
     Ok(())
 }
 
@@ -73,6 +92,7 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         .iter()
         .map(|d| load(d, "charts/success_rate"))
         .collect::<Result<_>>()?;
+    check_pooling(&runs)?;
     let done: Vec<&Run> = runs.iter().filter(|r| r.summary.is_some()).collect();
     let mut rows = vec![];
     for r in &done {
@@ -202,13 +222,14 @@ pub fn run_report(a: &ReportArgs) -> Result<()> {
         steps_png.display()
     ));
     // Written only now, so that a bad `--paired-with` leaves no half-made report behind.
-    plot(&runs, &png, "charts/success_rate")?;
-    plot_steps(&rows, &steps_png)?;
-    std::fs::write(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
-    std::fs::write(&marl_path, marl_eval_json(&done))?;
+    create_parent(&a.out)?;
+    crate::output::write_figure(&png, |p| plot(&runs, p, "charts/success_rate"))?;
+    crate::output::write_figure(&steps_png, |p| plot_steps(&rows, p))?;
+    crate::output::write_file(&json_path, serde_json::to_string_pretty(&rows)? + "\n")?;
+    crate::output::write_file(&marl_path, marl_eval_json(&done))?;
     let md_path = a.out.with_extension("md");
-    std::fs::write(&md_path, md)?;
-    println!(
+    crate::output::write_file(&md_path, md)?;
+    outln!(
         "wrote {}, {}, {}, {}, {}",
         md_path.display(),
         json_path.display(),

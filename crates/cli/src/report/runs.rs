@@ -10,6 +10,8 @@ pub(super) struct Run {
     /// Config keys that differ from the defaults ([`variant`]).
     pub variant: String,
     pub scenario: String,
+    /// The resolved scenario (runs pooled under one id must share it).
+    pub scenario_cfg: roundup_env::ScenarioConfig,
     pub seed: u64,
     /// (episode, value) of the plotted metric.
     pub curve: Vec<(f64, f64)>,
@@ -71,7 +73,7 @@ pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
     }
     let eval_path = dir.join("eval.jsonl");
     let mut evals = vec![];
-    if let Ok(text) = std::fs::read_to_string(&eval_path) {
+    if let Some(text) = read_if_present(&eval_path)? {
         for (i, l) in text.lines().enumerate() {
             match serde_json::from_str::<serde_json::Value>(l)
                 .ok()
@@ -88,23 +90,89 @@ pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
         }
     }
     let summary_path = dir.join("summary.json");
-    let summary = match std::fs::read_to_string(&summary_path) {
-        Ok(t) => Some(
+    let summary = match read_if_present(&summary_path)? {
+        Some(t) => Some(
             serde_json::from_str(&t)
                 .with_context(|| format!("{}: not a run summary", summary_path.display()))?,
         ),
-        Err(_) => None,
+        None => None,
     };
     Ok(Run {
         dir: dir.to_path_buf(),
         algo: cfg.algo.name().into(),
         variant: variant(&cfg),
-        scenario: scenario.id,
+        scenario: scenario.id.clone(),
+        scenario_cfg: scenario,
         seed: cfg.seed,
         curve,
         evals,
         summary,
     })
+}
+
+/// The metric names of a run's metrics.csv, sorted, for the message of a metric no run logged.
+pub(super) fn logged_metrics(dir: &Path) -> Result<Vec<String>> {
+    let path = dir.join("metrics.csv");
+    let csv = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let names: std::collections::BTreeSet<String> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(2).map(str::to_string))
+        .collect();
+    Ok(names.into_iter().collect())
+}
+
+/// The text of `path`, `None` when it does not exist (a run still training has no summary);
+/// any other failure (unreadable, a directory, not UTF-8) is an error, never passed over.
+fn read_if_present(path: &Path) -> Result<Option<String>> {
+    match std::fs::read_to_string(path) {
+        Ok(t) => Ok(Some(t)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
+/// Refuses a set of runs that cannot be pooled as seeds: one directory given twice (also
+/// through another path), two runs of one group with the same seed, or runs under one
+/// scenario id whose resolved scenarios differ (a file or overrides that kept the id).
+pub(super) fn check_pooling(runs: &[Run]) -> Result<()> {
+    let mut seen: std::collections::BTreeMap<PathBuf, &Path> = Default::default();
+    for r in runs {
+        let canonical = std::fs::canonicalize(&r.dir).unwrap_or_else(|_| r.dir.clone());
+        if let Some(first) = seen.insert(canonical, &r.dir) {
+            bail!(
+                "run {} is given twice (also as {}): each run counts once",
+                r.dir.display(),
+                first.display()
+            );
+        }
+    }
+    for (i, a) in runs.iter().enumerate() {
+        for b in &runs[..i] {
+            if a.scenario == b.scenario && a.scenario_cfg != b.scenario_cfg {
+                bail!(
+                    "runs {} and {} both name their scenario `{}` but were trained on different values: give a changed scenario its own id (--scenario-set id=...) and report them apart",
+                    b.dir.display(),
+                    a.dir.display(),
+                    a.scenario
+                );
+            }
+            if a.scenario == b.scenario
+                && a.algo == b.algo
+                && a.variant == b.variant
+                && a.seed == b.seed
+            {
+                bail!(
+                    "runs {} and {} are the same group ({}) and the same seed {}: a copy of one run, or a rerun; pass one of them",
+                    b.dir.display(),
+                    a.dir.display(),
+                    label(&a.algo, &a.variant, Some(&a.scenario)),
+                    a.seed
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Keys of a run's config that only say which run it is, not how it learns. `episodes` is not

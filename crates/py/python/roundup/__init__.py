@@ -51,6 +51,42 @@ def scenarios() -> List[Tuple[str, str]]:
     return list(_core.scenarios())
 
 
+def _int(name: str, value: Any, lo: int, hi: Optional[int] = None) -> int:
+    """`value` as an int in [lo, hi]: a float (even 2.0), a string or a bool is refused with
+    TypeError (never truncated), an integer out of range with ValueError; both name `name`."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, not {value!r} ({type(value).__name__})")
+    v = int(value)
+    if v < lo or (hi is not None and v > hi):
+        allowed = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ValueError(f"{name} must be an integer in {allowed}, not {v}")
+    return v
+
+
+#: The largest seed (seeds are unsigned 64-bit in Rust; the CLI records them in TOML, whose
+#: integers are signed 64-bit).
+MAX_SEED: int = 2**63 - 1
+
+
+def _actions_of(actions: Dict[str, Any], agents: List[str], n_actions: int) -> np.ndarray:
+    """The joint action of `agents` from a dict, every value checked: a key that is not a
+    live agent is a KeyError, a value that is not an integer in [0, n_actions) a TypeError
+    or ValueError naming the agent (never truncated, never wrapped through uint8)."""
+    if not isinstance(actions, dict):
+        raise TypeError(f"actions must be a dict of agent name to action, not {type(actions).__name__}")
+    unknown = [k for k in actions if k not in agents]
+    if unknown:
+        raise KeyError(f"actions for agents that are not in the episode: {unknown}; agents: {agents}")
+    a = np.zeros(len(agents), dtype=np.uint8)
+    for i, agent in enumerate(agents):
+        if agent not in actions:
+            raise KeyError(f"no action for {agent}")
+        a[i] = _int(f"action of {agent}", actions[agent], 0, n_actions - 1)
+    return a
+
+
 def _format(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -89,7 +125,7 @@ class RoundupParallelEnv(ParallelEnv):
         **kwargs: Any,
     ):
         if max_cycles is not None:
-            kwargs["max_steps"] = int(max_cycles)
+            kwargs["max_steps"] = _int("max_cycles", max_cycles, 1)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, not {render_mode!r}")
         self._spec = (scenario, _overrides(overrides, kwargs))
@@ -152,8 +188,8 @@ class RoundupParallelEnv(ParallelEnv):
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._seed_rng = np.random.default_rng(seed)
-            episode_seed = int(seed)
+            episode_seed = _int("seed", seed, 0, MAX_SEED)
+            self._seed_rng = np.random.default_rng(episode_seed)
         else:
             episode_seed = int(self._seed_rng.integers(0, 2**63))
         self._env.reset(episode_seed)
@@ -163,14 +199,7 @@ class RoundupParallelEnv(ParallelEnv):
     def step(self, actions: Dict[str, Any]):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset()")
-        a = np.zeros(self._n, dtype=np.uint8)
-        for i, agent in enumerate(self.agents):
-            if agent not in actions:
-                raise KeyError(f"no action for {agent}")
-            v = int(actions[agent])
-            if not 0 <= v < self._na:
-                raise ValueError(f"action of {agent} must be in [0, {self._na}), not {v}")
-            a[i] = v
+        a = _actions_of(actions, self.agents, self._na)
         terminal, truncated, captured_now = self._env.step(a.tobytes())
         rewards_arr = np.frombuffer(self._env.rewards(), dtype=np.float32)
         obs = self._observations()
@@ -214,7 +243,12 @@ class MpeTagParallelEnv(ParallelEnv):
                  render_mode: Optional[str] = None):
         if render_mode is not None:
             raise ValueError("mpe-tag-v0 has no render mode (render_mode=None)")
-        self._spec = (int(adversaries), int(good), int(obstacles), int(max_cycles))
+        self._spec = (
+            _int("adversaries", adversaries, 1),
+            _int("good", good, 1),
+            _int("obstacles", obstacles, 0),
+            _int("max_cycles", max_cycles, 1),
+        )
         self._env = _core.MpeTag(*self._spec)
         self.render_mode = None
         a = self._env.n_adversaries
@@ -249,8 +283,8 @@ class MpeTagParallelEnv(ParallelEnv):
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._seed_rng = np.random.default_rng(seed)
-            episode_seed = int(seed)
+            episode_seed = _int("seed", seed, 0, MAX_SEED)
+            self._seed_rng = np.random.default_rng(episode_seed)
         else:
             episode_seed = int(self._seed_rng.integers(0, 2**63))
         self._env.reset(episode_seed)
@@ -260,14 +294,7 @@ class MpeTagParallelEnv(ParallelEnv):
     def step(self, actions: Dict[str, Any]):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset()")
-        a = np.zeros(len(self.agents), dtype=np.uint8)
-        for i, agent in enumerate(self.agents):
-            if agent not in actions:
-                raise KeyError(f"no action for {agent}")
-            v = int(actions[agent])
-            if not 0 <= v < N_ACTIONS:
-                raise ValueError(f"action of {agent} = {v}: allowed 0..{N_ACTIONS}")
-            a[i] = v
+        a = _actions_of(actions, self.agents, N_ACTIONS)
         truncated = self._env.step(a.tobytes())
         obs = self._observations()
         r = self._env.rewards()
@@ -318,7 +345,11 @@ class VectorEnv:
 
     def __init__(self, scenario: str = DEFAULT_SCENARIO, num_envs: int = 1, seed: int = 0,
                  overrides: Optional[Dict[str, Any]] = None, parallel: bool = True, **kwargs: Any):
-        self._v = _core.VectorEnv(scenario, int(num_envs), int(seed), _overrides(overrides, kwargs), bool(parallel))
+        num_envs = _int("num_envs", num_envs, 1)
+        seed = _int("seed", seed, 0, MAX_SEED)
+        if not isinstance(parallel, (bool, np.bool_)):
+            raise TypeError(f"parallel must be True or False, not {parallel!r}")
+        self._v = _core.VectorEnv(scenario, num_envs, seed, _overrides(overrides, kwargs), bool(parallel))
         self.num_envs = self._v.num_envs
         self.n_agents = self._v.n_uavs
         self.obs_dim = self._v.obs_dim
@@ -338,9 +369,19 @@ class VectorEnv:
         return np.frombuffer(self._v.state(), dtype=np.float32).reshape(self.num_envs, self.state_dim)
 
     def step(self, actions: np.ndarray):
-        a = np.ascontiguousarray(actions, dtype=np.uint8)
-        if a.shape != (self.num_envs, self.n_agents):
-            raise ValueError(f"actions must have shape {(self.num_envs, self.n_agents)}, not {a.shape}")
+        raw = np.asarray(actions)
+        if raw.shape != (self.num_envs, self.n_agents):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.n_agents)}, not {raw.shape}")
+        if raw.dtype == np.bool_ or not np.issubdtype(raw.dtype, np.integer):
+            raise TypeError(f"actions must be integers in [0, {self.n_actions}), not of dtype {raw.dtype}")
+        bad = (raw < 0) | (raw >= self.n_actions)
+        if bad.any():
+            b, i = map(int, np.argwhere(bad)[0])
+            raise ValueError(
+                f"action of env {b}, uav_{i} must be in [0, {self.n_actions}), not {int(raw[b, i])}"
+                f" ({int(bad.sum())} actions out of range)"
+            )
+        a = np.ascontiguousarray(raw, dtype=np.uint8)
         self._v.step(a.tobytes())
         rewards = np.frombuffer(self._v.rewards(), dtype=np.float32).reshape(self.num_envs, self.n_agents)
         terminated = np.frombuffer(self._v.terminal(), dtype=np.uint8).astype(bool)
