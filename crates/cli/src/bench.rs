@@ -144,7 +144,11 @@ fn bench_env(a: &EnvBench) -> Result<()> {
     let threads = rayon::current_num_threads();
     outln!(
         "scenario {} (N={}, K={}, M={}), {} envs",
-        cfg.id, cfg.uavs, cfg.targets, cfg.obstacles, a.envs
+        cfg.id,
+        cfg.uavs,
+        cfg.targets,
+        cfg.obstacles,
+        a.envs
     );
     outln!("1 thread     {:>12.0} env-steps/s", rates[0]);
     outln!("{threads} threads    {:>12.0} env-steps/s", rates[1]);
@@ -210,7 +214,10 @@ fn bench_mpe(a: &MpeBench) -> Result<()> {
     let threads = rayon::current_num_threads();
     outln!(
         "mpe-tag-v0 ({} adversaries, {} good, {} obstacles), {} envs",
-        a.adversaries, a.good, a.obstacles, a.envs
+        a.adversaries,
+        a.good,
+        a.obstacles,
+        a.envs
     );
     outln!("1 thread     {:>12.0} env-steps/s", rates[0]);
     outln!("{threads} threads    {:>12.0} env-steps/s", rates[1]);

@@ -41,6 +41,18 @@ pub fn parse_seed(text: &str) -> Result<u64, String> {
     }
 }
 
+/// The most episodes `simulate`, `eval` and `calibrate` play in one command (their
+/// per-episode results are kept until the summary).
+pub const MAX_EPISODES: usize = 10_000_000;
+
+/// Refuses an `--episodes` outside [1, [`MAX_EPISODES`]].
+pub fn check_episodes(episodes: usize) -> anyhow::Result<()> {
+    if !(1..=MAX_EPISODES).contains(&episodes) {
+        anyhow::bail!("--episodes {episodes}: an integer in [1, {MAX_EPISODES}] is allowed");
+    }
+    Ok(())
+}
+
 /// Training-config keys that have their own `train` flag: `--set` may not give them,
 /// where a second value would silently win over (or lose to) the flag's.
 pub const KEYS_WITH_FLAGS: [&str; 5] = ["algo", "scenario", "episodes", "seed", "targets"];
@@ -101,7 +113,9 @@ mod tests {
     fn set_refuses_the_keys_that_have_flags() {
         assert!(refuse_flag_keys(&["train_every=2".into()]).is_ok());
         for k in KEYS_WITH_FLAGS {
-            let e = refuse_flag_keys(&[format!("{k}=1")]).unwrap_err().to_string();
+            let e = refuse_flag_keys(&[format!("{k}=1")])
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(&format!("--{k}")), "{e}");
         }
     }

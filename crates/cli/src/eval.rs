@@ -62,9 +62,7 @@ pub struct EvalArgs {
 
 /// `roundup eval`.
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes must be >= 1");
-    }
+    crate::cmdline::check_episodes(a.episodes)?;
     if !(0.0..=1.0).contains(&a.epsilon) {
         bail!("--epsilon {}: must be in [0, 1] (0 = greedy)", a.epsilon);
     }
@@ -242,20 +240,24 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         )?;
         outln!(
             "\ndiscounted returns per UAV, gamma = {} (same {} episodes)",
-            run_cfg.gamma, a.episodes
+            run_cfg.gamma,
+            a.episodes
         );
         outln!("                    learner    heuristic");
         outln!(
             "success_rate        {:<10.3} {:.3}",
-            learned.success_rate, heuristic.success_rate
+            learned.success_rate,
+            heuristic.success_rate
         );
         outln!(
             "return from start   {:<10.2} {:.2}",
-            learned.return_from_start, heuristic.return_from_start
+            learned.return_from_start,
+            heuristic.return_from_start
         );
         outln!(
             "return to go (mean) {:<10.2} {:.2}",
-            learned.return_to_go, heuristic.return_to_go
+            learned.return_to_go,
+            heuristic.return_to_go
         );
         for ((name, l), (_, h)) in learned
             .components_per_step

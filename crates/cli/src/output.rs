@@ -22,7 +22,13 @@ pub fn write(args: std::fmt::Arguments<'_>, newline: bool) {
     let mut stdout = std::io::stdout().lock();
     let written = stdout
         .write_fmt(args)
-        .and_then(|()| if newline { stdout.write_all(b"\n") } else { Ok(()) })
+        .and_then(|()| {
+            if newline {
+                stdout.write_all(b"\n")
+            } else {
+                Ok(())
+            }
+        })
         .and_then(|()| stdout.flush());
     if let Err(e) = written {
         stdout_failed(&e);
@@ -54,7 +60,10 @@ pub fn write_file(path: &Path, bytes: impl AsRef<[u8]>) -> anyhow::Result<()> {
 
 /// Draws a figure to a temporary sibling with `draw` and renames it to `path` once whole
 /// (see [`roundup_render::commit_figure`]).
-pub fn write_figure(path: &Path, draw: impl FnOnce(&Path) -> anyhow::Result<()>) -> anyhow::Result<()> {
+pub fn write_figure(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let tmp = roundup_render::temp_figure_path(path);
     roundup_render::commit_figure(draw(&tmp), &tmp, path).map_err(|e| match e {
         roundup_render::CommitError::Draw(e) => e,

@@ -123,9 +123,7 @@ pub fn play(
 
 /// `roundup simulate`.
 pub fn run(a: &SimulateArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes must be >= 1");
-    }
+    crate::cmdline::check_episodes(a.episodes)?;
     let cfg = registry::roundup_scenario(&a.scenario)?.with_overrides(&a.overrides)?;
     let t0 = std::time::Instant::now();
     let eps = play(&cfg, &a.policy, a.episodes, a.seed)?;
@@ -187,7 +185,15 @@ pub fn scenarios(show: Option<&str>) -> Result<()> {
     }
     outln!(
         "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  description",
-        "id", "N", "K", "M", "strategy", "v_u", "v_t", "R_det", "R_tdet"
+        "id",
+        "N",
+        "K",
+        "M",
+        "strategy",
+        "v_u",
+        "v_t",
+        "R_det",
+        "R_tdet"
     );
     for (id, desc) in SCENARIOS {
         match registry::scenario(id)? {
@@ -206,7 +212,16 @@ pub fn scenarios(show: Option<&str>) -> Result<()> {
             ),
             Scenario::MpeTag(c) => outln!(
                 "{:<14} {:>4} {:>4} {:>4} {:>10} {:>6} {:>6} {:>6} {:>6}  {}",
-                id, c.adversaries, c.good, c.obstacles, "learned", 1.0, 1.3, "-", "-", desc
+                id,
+                c.adversaries,
+                c.good,
+                c.obstacles,
+                "learned",
+                1.0,
+                1.3,
+                "-",
+                "-",
+                desc
             ),
         }
     }

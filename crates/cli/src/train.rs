@@ -112,11 +112,15 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     let default_file = PathBuf::from(format!("configs/algo/{}.toml", algo.name()));
     let mut cfg = match (&a.config, default_file.exists()) {
         (Some(p), _) => TrainConfig::from_toml_str(
-            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            &roundup_env::limits::read_text_bounded(p, roundup_env::limits::MAX_CONFIG_BYTES)
+                .with_context(|| format!("reading {}", p.display()))?,
         )?,
         (None, true) => TrainConfig::from_toml_str(
-            &std::fs::read_to_string(&default_file)
-                .with_context(|| format!("reading {}", default_file.display()))?,
+            &roundup_env::limits::read_text_bounded(
+                &default_file,
+                roundup_env::limits::MAX_CONFIG_BYTES,
+            )
+            .with_context(|| format!("reading {}", default_file.display()))?,
         )?,
         // Run outside the repository: the same file, as it was when the binary was built.
         (None, false) => TrainConfig::from_toml_str(builtin_algo_config(algo))?,
@@ -175,7 +179,9 @@ fn report(summary: &RunSummary, json: bool) -> Result<()> {
     );
     outln!(
         "wall_s        {:.1}  ({} env steps, {} updates)",
-        summary.wall_s, summary.env_steps, summary.updates
+        summary.wall_s,
+        summary.env_steps,
+        summary.updates
     );
     if json {
         outln!("{}", serde_json::to_string(&summary)?);

@@ -60,9 +60,8 @@ pub fn read_text_bounded(path: &Path, max_bytes: u64) -> std::io::Result<String>
             format!("larger than {max_bytes} bytes, the most this file may hold"),
         ));
     }
-    String::from_utf8(bytes).map_err(|_| {
-        std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text")
-    })
+    String::from_utf8(bytes)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"))
 }
 
 /// The most threads `RAYON_NUM_THREADS` may ask for: 4 per core, at least 256.

@@ -569,7 +569,11 @@ impl TrainConfig {
         // Zero would log an evaluation of no episodes (a success rate of 0 that was never measured).
         pos("eval_episodes", self.eval_episodes)?;
         if self.seed > i64::MAX as u64 {
-            return Err(bad("seed", self.seed, "an integer in [0, 9223372036854775807] (TOML's integers)"));
+            return Err(bad(
+                "seed",
+                self.seed,
+                "an integer in [0, 9223372036854775807] (TOML's integers)",
+            ));
         }
         pos("final_eval_episodes", self.final_eval_episodes)?;
         if !(self.lr > 0.0 && self.lr < 1.0) {

@@ -177,7 +177,11 @@ pub fn imitate(
         * n as u128;
     let bytes = 4 * (8 * params + 8 * cfg.batch_size as u128 * (width as u128 + 2 * h))
         + rows * (4 * width as u128 + 1);
-    roundup_env::limits::check_fits("hidden / episodes", format!("{} / {}", cfg.hidden, cfg.episodes), bytes)?;
+    roundup_env::limits::check_fits(
+        "hidden / episodes",
+        format!("{} / {}", cfg.hidden, cfg.episodes),
+        bytes,
+    )?;
     let net = xavier_init(
         Mlp::new(&[width, cfg.hidden, cfg.hidden, N_ACTIONS], device),
         stream(mix_seed(cfg.seed, 11), Stream::Policy),

@@ -83,17 +83,34 @@ pub fn save_json<T: serde::Serialize>(v: &T, path: &Path) -> Result<()> {
 
 /// Reads a JSON state file written by [`save_json`].
 pub fn load_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| bad_run(path, e.to_string()))?;
+    let text = roundup_env::limits::read_text_bounded(path, roundup_env::limits::MAX_CONFIG_BYTES)
+        .map_err(|e| bad_run(path, e.to_string()))?;
     serde_json::from_str(&text).map_err(|e| bad_run(path, e.to_string()))
 }
 
 /// Saves a module atomically with burn's safetensors store.
 pub fn save_module<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
-    let mut store = SafetensorsStore::from_file(path).overwrite(true);
-    m.save_into(&mut store).map_err(|e| LearnError::BadRun {
-        path: path.display().to_string(),
-        detail: format!("cannot save weights: {e}"),
-    })
+    // A hidden sibling ending in `.safetensors` (the store may add that extension), flushed,
+    // then renamed: a kill or a full disk never leaves half a weights file under `path`.
+    let name = path
+        .file_name()
+        .map_or_else(|| "model".into(), |n| n.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{name}.tmp{}.safetensors", std::process::id()));
+    let saved = (|| {
+        let mut store = SafetensorsStore::from_file(&tmp).overwrite(true);
+        m.save_into(&mut store).map_err(|e| LearnError::BadRun {
+            path: path.display().to_string(),
+            detail: format!("cannot save weights: {e}"),
+        })?;
+        File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .map_err(io(&tmp))?;
+        std::fs::rename(&tmp, path).map_err(io(path))
+    })();
+    if saved.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    saved
 }
 
 /// Loads a module saved by [`save_module`] into a copy of `m`.

@@ -141,6 +141,22 @@ pub const CHECKPOINT_COMPLETE: &str = "trainer.json";
 /// The checksums of a checkpoint, written into it after its files.
 pub const MANIFEST: &str = "manifest.json";
 
+/// The metric names of a periodic greedy evaluation: success, mean steps, return, captured.
+pub const EVAL_METRICS: [&str; 4] = [
+    "eval/success_rate",
+    "eval/mean_steps",
+    "eval/mean_return",
+    "eval/targets_captured",
+];
+
+/// The metric names of the final evaluation (logged apart from the periodic ones).
+pub const FINAL_EVAL_METRICS: [&str; 4] = [
+    "final_eval/success_rate",
+    "final_eval/mean_steps",
+    "final_eval/mean_return",
+    "final_eval/targets_captured",
+];
+
 /// The checksums of a run's configs and model files, at the top of the run directory
 /// (written with every checkpoint, after it).
 pub const MODEL_MANIFEST: &str = "model.manifest.json";
@@ -191,7 +207,7 @@ impl Manifest {
     /// Reads the manifest of checkpoint `ck` (a directory inside `run`).
     pub fn read(run: &Path, ck: &Path) -> Result<Manifest> {
         let p = ck.join(MANIFEST);
-        let text = std::fs::read_to_string(&p).map_err(|e| {
+        let text = roundup_env::limits::read_text_bounded(&p, roundup_env::limits::MAX_CONFIG_BYTES).map_err(|e| {
             bad_run(
                 run,
                 format!(
@@ -229,16 +245,34 @@ impl Manifest {
     }
 
     /// Records (or replaces) the checksum of `rel` in the manifest file of checkpoint `ck`
-    /// (a deliberate change, e.g. the config of an extended run).
+    /// and in the run's [`MODEL_MANIFEST`] (a deliberate change, e.g. the config of an
+    /// extended run).
     pub fn update_entry(run: &Path, ck: &Path, rel: &str) -> Result<()> {
+        let sum = file_sum(&run.join(rel))?;
         let mut m = Manifest::read(run, ck)?;
-        m.files.insert(rel.to_string(), file_sum(&run.join(rel))?);
+        m.files.insert(rel.to_string(), sum.clone());
         write_atomic(
             &ck.join(MANIFEST),
             serde_json::to_string_pretty(&m)
                 .unwrap_or_default()
                 .as_bytes(),
-        )
+        )?;
+        let top = run.join(MODEL_MANIFEST);
+        if top.exists() {
+            let text =
+                roundup_env::limits::read_text_bounded(&top, roundup_env::limits::MAX_CONFIG_BYTES)
+                    .map_err(io(&top))?;
+            let mut m: Manifest = serde_json::from_str(&text)
+                .map_err(|e| bad_run(run, format!("{MODEL_MANIFEST}: not a manifest: {e}")))?;
+            m.files.insert(rel.to_string(), sum);
+            write_atomic(
+                &top,
+                serde_json::to_string_pretty(&m)
+                    .unwrap_or_default()
+                    .as_bytes(),
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -359,7 +393,29 @@ impl RunDir {
             ));
             k += 1;
         }
+        // The outermost directory this call creates: removed again if the run directory
+        // cannot be completed (a full disk), so a failed start leaves nothing behind.
+        let created = path
+            .ancestors()
+            .take_while(|a| !a.as_os_str().is_empty() && !a.exists())
+            .last()
+            .map(Path::to_path_buf);
         std::fs::create_dir_all(&path).map_err(io(&path))?;
+        Self::fill_new(path, cfg, scenario, command_line, time).inspect_err(|_| {
+            if let Some(top) = &created {
+                let _ = std::fs::remove_dir_all(top);
+            }
+        })
+    }
+
+    /// The files of a new run directory `path` (see [`Self::create`]).
+    fn fill_new(
+        path: PathBuf,
+        cfg: &TrainConfig,
+        scenario: &ScenarioConfig,
+        command_line: &str,
+        time: u64,
+    ) -> Result<Self> {
         let mut lock = RunLock::acquire(&path)?;
         write_atomic(
             &path.join("config.resolved.toml"),
@@ -498,7 +554,8 @@ impl RunDir {
         self.eval.flush().map_err(io(&self.path))?;
         self.events.flush().map_err(io(&self.path))?;
         let len = |p: &Path| -> Result<u64> { Ok(std::fs::metadata(p).map_err(io(p))?.len()) };
-        let (metrics_path, eval_path) = (self.path.join("metrics.csv"), self.path.join("eval.jsonl"));
+        let (metrics_path, eval_path) =
+            (self.path.join("metrics.csv"), self.path.join("eval.jsonl"));
         let (metrics, eval) = (len(&metrics_path)?, len(&eval_path)?);
         Ok(LogLengths {
             metrics,
@@ -614,19 +671,38 @@ impl RunDir {
     }
 
     /// Appends an evaluation to `eval.jsonl` (and its figures to `metrics.csv` as `eval/*`).
-    pub fn log_eval(&mut self, env_step: u64, episode: usize, ev: &EvalResult) -> Result<()> {
+    ///
+    /// The final evaluation (`final_eval`) is logged apart from the periodic ones: its
+    /// eval.jsonl line carries `"final": true` and its metrics are named `final_eval/…`, so
+    /// when the last episode is also a periodic evaluation's, no (episode, name) is logged
+    /// twice.
+    pub fn log_eval(
+        &mut self,
+        env_step: u64,
+        episode: usize,
+        ev: &EvalResult,
+        final_eval: bool,
+    ) -> Result<()> {
         let p = self.path.join("eval.jsonl");
-        let line = serde_json::json!({"env_step": env_step, "episode": episode, "episodes": ev.episodes,
+        let mut line = serde_json::json!({"env_step": env_step, "episode": episode, "episodes": ev.episodes,
             "success_rate": ev.success_rate, "mean_steps": ev.mean_steps, "mean_return": ev.mean_return});
+        if final_eval {
+            line["final"] = serde_json::Value::Bool(true);
+        }
         writeln!(self.eval, "{line}").map_err(io(&p))?;
         self.eval.flush().map_err(io(&p))?;
+        let [success, steps, ret, captured] = if final_eval {
+            FINAL_EVAL_METRICS
+        } else {
+            EVAL_METRICS
+        };
         let mut m = Metrics::default();
-        m.set("eval/success_rate", ev.success_rate);
+        m.set(success, ev.success_rate);
         if let Some(s) = ev.mean_steps {
-            m.set("eval/mean_steps", s);
+            m.set(steps, s);
         }
-        m.set("eval/mean_return", ev.mean_return);
-        m.set("eval/targets_captured", ev.mean_captured);
+        m.set(ret, ev.mean_return);
+        m.set(captured, ev.mean_captured);
         self.log(env_step, episode, &m)
     }
 
@@ -644,7 +720,11 @@ impl RunDir {
 /// Reads the configs of an existing run directory.
 pub fn read_run(path: &Path) -> Result<(TrainConfig, ScenarioConfig)> {
     let read = |name: &str| {
-        std::fs::read_to_string(path.join(name)).map_err(|e| LearnError::BadRun {
+        roundup_env::limits::read_text_bounded(
+            &path.join(name),
+            roundup_env::limits::MAX_CONFIG_BYTES,
+        )
+        .map_err(|e| LearnError::BadRun {
             path: path.display().to_string(),
             detail: format!("{name}: {e}"),
         })

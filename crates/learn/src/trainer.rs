@@ -149,10 +149,12 @@ pub fn load_trained(
 fn model_checksums(run_dir: &Path) -> Result<Manifest> {
     let top = run_dir.join(MODEL_MANIFEST);
     if top.exists() {
-        let text = std::fs::read_to_string(&top).map_err(|source| LearnError::Io {
-            path: top.display().to_string(),
-            source,
-        })?;
+        let text =
+            roundup_env::limits::read_text_bounded(&top, roundup_env::limits::MAX_CONFIG_BYTES)
+                .map_err(|source| LearnError::Io {
+                    path: top.display().to_string(),
+                    source,
+                })?;
         return serde_json::from_str(&text).map_err(|e| LearnError::BadRun {
             path: run_dir.display().to_string(),
             detail: format!("{MODEL_MANIFEST}: not a manifest: {e}"),
@@ -160,11 +162,12 @@ fn model_checksums(run_dir: &Path) -> Result<Manifest> {
     }
     match checkpoint_dir(run_dir) {
         Some(ck) => Manifest::read(run_dir, &ck),
+        // Not a run directory at all (missing, or no configs): that is the error to give.
+        None if read_run(run_dir).is_err() => read_run(run_dir).map(|_| Manifest::default()),
         None => Err(LearnError::BadRun {
             path: run_dir.display().to_string(),
             detail: format!(
-                "no checksums of the model ({MODEL_MANIFEST} or checkpoint/manifest.json): it cannot be verified;                  use a run directory written by `roundup train`"
-            ),
+                "no checksums of the model ({MODEL_MANIFEST} or checkpoint/manifest.json): it cannot be verified; use a run directory written by `roundup train`"),
         }),
     }
 }
@@ -226,16 +229,21 @@ pub fn train(
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
     );
     if !cfg.init_weights.is_empty() {
-        learner
-            .load(Path::new(&cfg.init_weights))
-            .map_err(|e| LearnError::InvalidConfig {
-                field: "init_weights".into(),
-                value: cfg.init_weights.clone(),
-                allowed: format!(
-                    "a model file of a {} learner of these sizes ({e})",
-                    cfg.algo.name()
-                ),
-            })?;
+        let refuse = |why: String| LearnError::InvalidConfig {
+            field: "init_weights".into(),
+            value: cfg.init_weights.clone(),
+            allowed: format!(
+                "a model file (model.safetensors) of a {} learner of these sizes ({why})",
+                cfg.algo.name()
+            ),
+        };
+        let path = Path::new(&cfg.init_weights);
+        match std::fs::metadata(path) {
+            Ok(m) if m.is_file() => {}
+            Ok(_) => return Err(refuse("not a regular file".into())),
+            Err(e) => return Err(refuse(e.to_string())),
+        }
+        learner.load(path).map_err(|e| refuse(e.to_string()))?;
     }
     let mut run = RunDir::create(out_root, cfg, scenario, command_line)?;
     let buffer = ReplayBuffer::new(
@@ -677,7 +685,7 @@ fn run_loop(
                 cfg.eval_episodes,
                 cfg.action_repeat,
             )?;
-            run.log_eval(state.env_steps, episode + 1, &ev)?;
+            run.log_eval(state.env_steps, episode + 1, &ev, false)?;
         }
         let last = episode + 1 == cfg.episodes;
         if last || (cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0) {
@@ -714,7 +722,7 @@ fn run_loop(
         cfg.final_eval_episodes,
         cfg.action_repeat,
     )?;
-    run.log_eval(state.env_steps, cfg.episodes, &final_eval)?;
+    run.log_eval(state.env_steps, cfg.episodes, &final_eval, true)?;
     let summary = RunSummary {
         algo: cfg.algo.name().into(),
         scenario: scenario.id.clone(),

@@ -211,3 +211,40 @@ fn a_lock_released_a_moment_later_is_waited_for_not_refused() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Regression (issue 39): `eval` of a run still training sometimes called the model
+/// "damaged or changed after the checkpoint": it read the model between its rename and the
+/// new checksums. While the run's lock is held the load is tried again; without it, a
+/// mismatch is damage and is said at once.
+#[test]
+fn eval_of_a_run_being_trained_waits_out_its_checkpoint() {
+    let root = root("held");
+    let (cfg, scenario) = tiny(Algo::Vdn, 2);
+    let dir = train(&cfg, &scenario, &root, "test", &cpu_device(), &mut go)
+        .unwrap()
+        .run_dir;
+    let model = dir.join("model.safetensors");
+    let orig = flip_byte(&model);
+    let trainer = RunLock::acquire(&dir).unwrap(); // a trainer in the middle of a checkpoint
+    assert!(RunLock::held(&dir));
+    let finisher = {
+        let (model, orig) = (model.clone(), orig.clone());
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(600));
+            std::fs::write(&model, orig).unwrap(); // ... and its checksums agree again
+        })
+    };
+    load_trained(&dir, &cpu_device()).unwrap();
+    finisher.join().unwrap();
+    drop(trainer);
+    assert!(!RunLock::held(&dir));
+    flip_byte(&model);
+    let t0 = std::time::Instant::now();
+    let err = load_trained(&dir, &cpu_device()).err().unwrap().to_string();
+    assert!(err.contains("damaged"), "{err}");
+    assert!(
+        t0.elapsed().as_secs_f64() < 2.0,
+        "no run holds the lock: no waiting"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}

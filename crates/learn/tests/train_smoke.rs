@@ -71,6 +71,19 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
             3,
             "two periodic evaluations and the final one"
         );
+        // Regression (issue 38): the final evaluation at the last episode, also a periodic
+        // one's, was logged under the periodic names: (episode, name) pairs twice.
+        let last: serde_json::Value = serde_json::from_str(evals.lines().last().unwrap()).unwrap();
+        assert_eq!(last["final"], true, "{algo:?}: {last}");
+        assert!(csv.contains("final_eval/success_rate"), "{algo:?}");
+        let mut pairs = std::collections::BTreeSet::new();
+        for row in csv.lines().skip(1) {
+            let f: Vec<&str> = row.split(',').collect();
+            assert!(
+                pairs.insert((f[1].to_string(), f[2].to_string())),
+                "{algo:?}: {row} twice"
+            );
+        }
         // Reload the weights into a fresh learner: the final evaluation is reproduced exactly.
         let (cfg2, scen2) = read_run(&s.run_dir).unwrap();
         assert_eq!(cfg2, cfg);

@@ -228,3 +228,97 @@ def test_the_call_action_widens_the_action_spaces():
     venv = roundup.VectorEnv("s2-simple-v3", num_envs=2, overrides={"uav.backoff_call_steps": 10})
     assert list(venv.single_action_space.nvec) == [6] * venv.n_agents
     assert roundup.parallel_env("s2-simple-v3").action_space("uav_0").n == roundup.N_ACTIONS
+
+
+# ---- bad input (issue 39): refused with the agent and the value, never played ----------
+
+
+@pytest.mark.parametrize("bad", [2.7, 1.0, "3", float("nan"), None, True, np.float32(1.0), [1]])
+def test_parallel_env_refuses_actions_that_are_not_integers(bad):
+    env = roundup.parallel_env("s2-simple-v4")
+    env.reset(seed=0)
+    actions = {a: 0 for a in env.agents}
+    actions["uav_1"] = bad
+    with pytest.raises(TypeError, match="uav_1"):
+        env.step(actions)
+
+
+@pytest.mark.parametrize("bad", [-1, 5, 256, 261, np.int64(2**40)])
+def test_parallel_env_refuses_actions_out_of_range_instead_of_wrapping(bad):
+    env = roundup.parallel_env("s2-simple-v4")
+    env.reset(seed=0)
+    actions = {a: 0 for a in env.agents}
+    actions["uav_2"] = bad
+    with pytest.raises(ValueError, match=r"uav_2.*\[0, 4\]"):
+        env.step(actions)
+
+
+def test_parallel_env_refuses_actions_for_agents_that_do_not_exist():
+    for env in (roundup.parallel_env("s2-simple-v4"), roundup.parallel_env("mpe-tag-v0")):
+        env.reset(seed=0)
+        actions = {a: 0 for a in env.agents}
+        actions["uav_99"] = 1
+        with pytest.raises(KeyError, match="uav_99"):
+            env.step(actions)
+    # numpy integers are integers
+    env = roundup.parallel_env("s2-simple-v4")
+    env.reset(seed=0)
+    env.step({a: np.int64(1) for a in env.agents})
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.bool_])
+def test_vector_env_refuses_actions_that_are_not_integers(dtype):
+    v = roundup.VectorEnv("s2-simple-v4", num_envs=2)
+    with pytest.raises(TypeError, match="dtype"):
+        v.step(np.ones((2, v.n_agents), dtype=dtype))
+
+
+def test_vector_env_refuses_out_of_range_actions_naming_env_and_agent():
+    v = roundup.VectorEnv("s2-simple-v4", num_envs=3)
+    a = np.zeros((3, v.n_agents), dtype=np.int64)
+    a[2, 4] = 261  # 261 would wrap to 5 through uint8
+    with pytest.raises(ValueError, match="env 2, uav_4"):
+        v.step(a)
+    a[2, 4] = -1
+    with pytest.raises(ValueError, match="env 2, uav_4"):
+        v.step(a)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: roundup.VectorEnv(num_envs=2.5),
+        lambda: roundup.VectorEnv(num_envs="4"),
+        lambda: roundup.VectorEnv(seed=1.0),
+        lambda: roundup.parallel_env("s2-simple-v4", max_cycles=2.5),
+        lambda: roundup.parallel_env("mpe-tag-v0", max_cycles=2.5),
+        lambda: roundup.parallel_env("mpe-tag-v0", adversaries=2.0),
+    ],
+)
+def test_sizes_that_are_not_integers_are_refused_not_truncated(make):
+    with pytest.raises(TypeError, match="must be an integer"):
+        make()
+
+
+def test_sizes_out_of_range_and_beyond_memory_are_refused():
+    with pytest.raises(ValueError, match="num_envs"):
+        roundup.VectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="seed"):
+        roundup.VectorEnv(seed=2**63)
+    with pytest.raises(ValueError, match="GiB"):
+        roundup.VectorEnv(num_envs=10**9)
+    env = roundup.parallel_env("s2-simple-v4")
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=-1)
+
+
+def test_an_absurd_thread_count_is_refused(tmp_path):
+    code = "import roundup\ntry:\n    roundup.VectorEnv(num_envs=2)\nexcept ValueError as e:\n    print('refused', e)\n"
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=dict(os.environ, RAYON_NUM_THREADS="100000000"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert "refused" in out.stdout and "RAYON_NUM_THREADS" in out.stdout, out.stdout + out.stderr

@@ -66,10 +66,9 @@ fn err<E: std::fmt::Display>(e: E) -> RenderError {
 /// (plotters picks the image format by it), renamed into place by [`commit_figure`]. A
 /// figure is never seen half-written under its final name, also when the disk is full.
 pub fn temp_figure_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map_or_else(
-        || "figure".into(),
-        |n| n.to_string_lossy().into_owned(),
-    );
+    let name = path
+        .file_name()
+        .map_or_else(|| "figure".into(), |n| n.to_string_lossy().into_owned());
     path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
         .with_extension(path.extension().unwrap_or_default())
 }

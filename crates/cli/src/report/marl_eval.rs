@@ -62,7 +62,12 @@ pub(super) fn marl_eval_json(runs: &[&Run]) -> String {
             format!("{} [{}]", r.algo, r.variant.replace(", ", "; "))
         };
         let mut steps = vec![];
-        for (i, e) in r.evals.iter().enumerate() {
+        // The final evaluation is `absolute_metrics` below, not a step of the curve.
+        let periodic = r
+            .evals
+            .iter()
+            .filter(|e| e["final"] != serde_json::Value::Bool(true));
+        for (i, e) in periodic.enumerate() {
             let m = json!({
                 "step_count": e["env_step"],
                 "success_rate": [e["success_rate"]],
@@ -100,11 +105,14 @@ mod tests {
             algo: "vdn".into(),
             variant: "n_step=5, train_every=2".into(),
             scenario: "s2-simple-v1".into(),
+            scenario_cfg: roundup_env::ScenarioConfig::default(),
             seed: 3,
             curve: vec![],
             evals: vec![
                 serde_json::json!({"env_step": 100, "success_rate": 0.25, "mean_return": -3.0}),
                 serde_json::json!({"env_step": 200, "success_rate": 0.5, "mean_return": -2.0}),
+                // The final evaluation's line: `absolute_metrics`, not a step.
+                serde_json::json!({"env_step": 200, "success_rate": 0.4, "mean_return": -2.5, "final": true}),
             ],
             summary: Some(
                 serde_json::json!({"final_eval": {"success_rate": 0.4, "mean_return": -2.5}}),

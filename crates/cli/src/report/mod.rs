@@ -60,7 +60,8 @@ fn percent_or_dash(v: &serde_json::Value) -> String {
 /// leaves no directory behind).
 fn create_parent(out: &std::path::Path) -> Result<()> {
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
     }
     Ok(())
 }
