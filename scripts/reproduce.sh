@@ -8,7 +8,9 @@
 #   scripts/reproduce.sh                 # everything below, in this order
 #   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios learned regime long
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes;
-#                                        # ablations: HCCL's ablations, 3 seeds, not in the default)
+#                                        # ablations: HCCL's ablations, 3 seeds, not in the default;
+#                                        # table3_every2: Table 3 at one update per 2 steps for
+#                                        # every learner, issue 37, not in the default)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
@@ -76,6 +78,12 @@ for part in $parts; do
           add "$root/table3/$algo" "$algo" "$seed" --scenario "$scenario" $(regime "$algo")
         done
       done ;;
+    table3_every2)  # issue 37: Table 3 with every learner at one update per 2 steps
+      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
+        for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
+          add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" --set train_every=2
+        done
+      done ;;
     v0)
       for seed in 0 1 2; do
         for algo in vdn hccl; do
@@ -117,7 +125,7 @@ for part in $parts; do
       if [ -z "$(regime commnet)" ]; then  # where the campaign runs CommNet at 1
         for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done
       fi ;;
-    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations)"; exit 2 ;;
+    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations table3_every2)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
@@ -148,6 +156,11 @@ report_paired() {  # RECORDS_DIR OUT_PREFIX [PART]
   if has_hccl "$1"; then report "$1" "$2" --paired-with "$(label hccl "${3:-table3}")"; else report "$1" "$2"; fi
 }
 report_paired "$records/table3" "results/table3$sfx"
+if has_hccl "$records/table3_every2"; then
+  report "$records/table3_every2" "results/table3_every2$sfx" --paired-with "hccl [train_every=2]"
+else
+  report "$records/table3_every2" "results/table3_every2$sfx"
+fi
 report "$records/v0" "results/table3_v0$sfx"
 report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx" scenarios
 report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx" scenarios
