@@ -104,19 +104,19 @@ fn exp(x: f32) -> f32 {
 }
 
 #[inline(always)]
-fn sigmoid(x: f32) -> f32 {
+pub(crate) fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
 #[inline(always)]
-fn tanh(x: f32) -> f32 {
+pub(crate) fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
 /// `dst[m×n] (+)= a[m×k] · b[k×n]`; every operand is read through (row, column) strides
 /// (`dst` with column stride 1).
 #[allow(clippy::too_many_arguments)]
-fn matmul(
+pub(crate) fn matmul(
     dst: &mut [f32],
     dst_row_stride: usize,
     accumulate: bool,
@@ -252,6 +252,33 @@ impl Dims {
 /// (a pass no gradient flows through: the target and acting actors) only the output does,
 /// and c and h alternate between two step slots (an eighth of the memory traffic).
 fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if wide_simd() {
+        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
+        return unsafe { forward_avx2(p, links, w, d, buf, keep) };
+    }
+    forward_portable(p, links, w, d, buf, keep)
+}
+
+/// Whether this CPU has AVX2 and FMA (checked once; std caches the answer).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn wide_simd() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// [`forward_portable`] compiled for AVX2 + FMA: the build targets baseline x86-64 (SSE2), so
+/// its element-wise loops ran 4 lanes wide; here they run 8 wide. Rust never contracts a
+/// multiply and an add into one FMA, and none of the loops is a float reduction, so the
+/// results are the portable kernel's bit for bit (tested).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn forward_avx2(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
+    forward_portable(p, links, w, d, buf, keep)
+}
+
+/// The body of [`forward`], inlined into each of its instruction-set variants.
+#[inline(always)]
+fn forward_portable(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
     let (rows, l) = (d.rows(), d.l);
     let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
     let tr = Trace::split(buf, d, keep);
@@ -361,6 +388,38 @@ fn backward(
     d: Dims,
     grad: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if wide_simd() {
+        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
+        return unsafe { backward_avx2(tr, p, links, w, d, grad) };
+    }
+    backward_portable(tr, p, links, w, d, grad)
+}
+
+/// [`backward_portable`] for AVX2 + FMA, bit for bit the same (as [`forward_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn backward_avx2(
+    tr: TraceView,
+    p: &[f32],
+    links: &[f32],
+    w: &[f32],
+    d: Dims,
+    grad: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    backward_portable(tr, p, links, w, d, grad)
+}
+
+/// The body of [`backward`], inlined into each of its instruction-set variants.
+#[inline(always)]
+fn backward_portable(
+    tr: TraceView,
+    p: &[f32],
+    links: &[f32],
+    w: &[f32],
+    d: Dims,
+    grad: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
     let (rows, l) = (d.rows(), d.l);
     let (l2, l4, l8, l16) = (2 * l, 4 * l, 8 * l, 16 * l);
     let mut dp = vec![0.0f32; p.len()];
@@ -461,7 +520,7 @@ fn backward(
 // ---------------------------------------------------------------- the backends
 
 /// A contiguous f32 view of a flex tensor (copied only if it is strided) and its shape.
-fn flex_f32(t: &FlexTensor) -> (std::borrow::Cow<'_, [f32]>, Vec<usize>) {
+pub(crate) fn flex_f32(t: &FlexTensor) -> (std::borrow::Cow<'_, [f32]>, Vec<usize>) {
     let dims = t.layout().shape().to_vec();
     let values = match t.as_slice::<f32>() {
         Some(v) => std::borrow::Cow::Borrowed(v),
@@ -656,6 +715,44 @@ mod tests {
         assert!(exp(-1000.0) >= 0.0 && exp(1000.0).is_finite());
         assert!((sigmoid(-200.0)).abs() < 1e-30 && (sigmoid(200.0) - 1.0).abs() < 1e-7);
         assert!((tanh(50.0) - 1.0).abs() < 1e-7 && (tanh(-50.0) + 1.0).abs() < 1e-7);
+    }
+
+    /// The AVX2 + FMA build of the kernels must give the portable build's numbers bit for bit
+    /// (runs stay reproducible from one CPU to another); on a CPU without AVX2 both calls run
+    /// the portable kernel and the test checks nothing beyond determinism.
+    #[test]
+    fn wide_simd_kernels_give_the_portable_kernels_bit_for_bit() {
+        let d = Dims {
+            b: 5,
+            t: 5,
+            n: 6,
+            l: 32,
+        };
+        let mut x = 0.11f32;
+        let mut next = move || {
+            x = (x * 7.13 + 0.61).fract();
+            4.0 * x - 2.0
+        };
+        let p: Vec<f32> = (0..d.rows() * 16 * d.l).map(|_| next()).collect();
+        let links: Vec<f32> = (0..d.rows() * d.t)
+            .map(|k| (k % 4 != 2) as u8 as f32)
+            .collect();
+        let w: Vec<f32> = (0..2 * d.l * 4 * d.l).map(|_| 0.3 * next()).collect();
+        let grad: Vec<f32> = (0..d.rows() * d.t * 2 * d.l).map(|_| next()).collect();
+        for keep in [true, false] {
+            let mut wide = vec![0.0; Trace::len(d, keep)];
+            forward(&p, &links, &w, d, &mut wide, keep);
+            let mut portable = vec![0.0; Trace::len(d, keep)];
+            forward_portable(&p, &links, &w, d, &mut portable, keep);
+            assert!(wide == portable, "forward, keep = {keep}");
+            assert!(wide.iter().any(|&v| v != 0.0));
+        }
+        let mut tr = vec![0.0; Trace::len(d, true)];
+        forward(&p, &links, &w, d, &mut tr, true);
+        let wide = backward(TraceView::unpack(&tr, d), &p, &links, &w, d, &grad);
+        let portable = backward_portable(TraceView::unpack(&tr, d), &p, &links, &w, d, &grad);
+        assert!(wide == portable, "backward");
+        assert!(wide.0.iter().any(|&v| v != 0.0) && wide.1.iter().any(|&v| v != 0.0));
     }
 
     /// The pass without a backward keeps two step slots of c and h instead of every step's:

@@ -27,6 +27,7 @@ pub mod config;
 pub mod error;
 pub mod eval;
 pub mod fused;
+pub mod fused_lstm;
 pub mod hccl;
 pub mod imitate;
 pub mod learner;

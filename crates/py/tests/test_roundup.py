@@ -223,7 +223,7 @@ def test_the_call_action_widens_the_action_spaces():
     assert env.action_space("uav_0").n == roundup.N_ACTIONS + 1
     env.reset(seed=0)
     env.step({a: 5 for a in env.agents})  # a call with no pinned target is a no-op
-    with pytest.raises(ValueError, match=r"\[0, 6\)"):
+    with pytest.raises(ValueError, match=r"uav_0 must be an integer in \[0, 5\]"):
         env.step({a: 6 for a in env.agents})
     venv = roundup.VectorEnv("s2-simple-v3", num_envs=2, overrides={"uav.backoff_call_steps": 10})
     assert list(venv.single_action_space.nvec) == [6] * venv.n_agents
@@ -310,6 +310,9 @@ def test_sizes_out_of_range_and_beyond_memory_are_refused():
     env = roundup.parallel_env("s2-simple-v4")
     with pytest.raises(ValueError, match="seed"):
         env.reset(seed=-1)
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=2**64)
+    env.reset(seed=2**64 - 1)  # an episode seed spans the full unsigned 64-bit range
 
 
 def test_an_absurd_thread_count_is_refused(tmp_path):

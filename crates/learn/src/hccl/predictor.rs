@@ -168,9 +168,24 @@ impl MergedLstm {
 /// The predictor's LSTM (eq. 32) over `x` `[R, K, in]` in target order, from the zero state;
 /// where `mask` `[R, K, 1]` is 0 the state is carried past the target unchanged. Returns the
 /// output at every target `[R, K, G]`. The same function as burn's `Lstm` one step at a time
-/// (tested), with the input projection of all K steps in one GEMM, one GEMM per step for the
-/// recurrence (none from the zero state) and one sigmoid for the four gates.
+/// (tested), with the input projection of all K steps in one GEMM; the recurrence runs in the
+/// fused kernel of [`crate::fused_lstm`] on burn-flex, elsewhere as
+/// [`lstm_over_visible_composed`].
 pub(crate) fn lstm_over_visible(lstm: &Lstm, x: Tensor<3>, mask: Tensor<3>) -> Tensor<3> {
+    if !crate::fused::supported(&x.device()) {
+        return lstm_over_visible_composed(lstm, x, mask);
+    }
+    let [rows, k, din] = x.dims();
+    let w = MergedLstm::of(lstm);
+    let xproj: Tensor<3> =
+        (x.reshape([rows * k, din]).matmul(w.wx) + w.bias).reshape([rows, k, 4 * w.g]);
+    crate::fused_lstm::masked_lstm_scan(xproj, mask.reshape([rows, k]), w.wh)
+}
+
+/// [`lstm_over_visible`] composed of burn ops (any backend; the fused kernel's reference):
+/// one GEMM per step for the recurrence (none from the zero state) and one sigmoid for the
+/// four gates.
+pub(crate) fn lstm_over_visible_composed(lstm: &Lstm, x: Tensor<3>, mask: Tensor<3>) -> Tensor<3> {
     let [rows, k, din] = x.dims();
     let w = MergedLstm::of(lstm);
     let g = w.g;
@@ -329,10 +344,20 @@ mod tests {
             (to_vec(out), gx, linear_grads(&gp, &layers))
         };
         let (o1, gx1, gw1) = run(reference);
-        let (o2, gx2, gw2) = run(lstm_over_visible);
-        assert_close(&o1, &o2, 1e-5, "output");
-        assert_close(&gx1, &gx2, 1e-5, "input gradient");
-        assert_close(&gw1, &gw2, 1e-5, "weight gradient");
         assert!(gw1.iter().any(|&v| v != 0.0), "the test sees gradients");
+        // The composed formulation, and the fused kernel (the device is burn-flex).
+        assert!(crate::fused::supported(&device));
+        for (name, f) in [
+            (
+                "composed",
+                lstm_over_visible_composed as fn(&Lstm, Tensor<3>, Tensor<3>) -> Tensor<3>,
+            ),
+            ("fused", lstm_over_visible),
+        ] {
+            let (o2, gx2, gw2) = run(f);
+            assert_close(&o1, &o2, 1e-5, &format!("{name}: output"));
+            assert_close(&gx1, &gx2, 1e-5, &format!("{name}: input gradient"));
+            assert_close(&gw1, &gw2, 1e-5, &format!("{name}: weight gradient"));
+        }
     }
 }

@@ -68,6 +68,9 @@ def _int(name: str, value: Any, lo: int, hi: Optional[int] = None) -> int:
 #: The largest seed (seeds are unsigned 64-bit in Rust; the CLI records them in TOML, whose
 #: integers are signed 64-bit).
 MAX_SEED: int = 2**63 - 1
+#: The largest episode seed of `reset` (an episode seed is the full unsigned 64-bit value the
+#: CLI derives as `mix_seed(seed, episode)`, e.g. the `reset_seed` of `simulate --trace`).
+MAX_EPISODE_SEED: int = 2**64 - 1
 
 
 def _actions_of(actions: Dict[str, Any], agents: List[str], n_actions: int) -> np.ndarray:
@@ -188,7 +191,7 @@ class RoundupParallelEnv(ParallelEnv):
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            episode_seed = _int("seed", seed, 0, MAX_SEED)
+            episode_seed = _int("seed", seed, 0, MAX_EPISODE_SEED)
             self._seed_rng = np.random.default_rng(episode_seed)
         else:
             episode_seed = int(self._seed_rng.integers(0, 2**63))
@@ -283,7 +286,7 @@ class MpeTagParallelEnv(ParallelEnv):
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            episode_seed = _int("seed", seed, 0, MAX_SEED)
+            episode_seed = _int("seed", seed, 0, MAX_EPISODE_SEED)
             self._seed_rng = np.random.default_rng(episode_seed)
         else:
             episode_seed = int(self._seed_rng.integers(0, 2**63))
