@@ -44,7 +44,7 @@ md += ["", "Means (± 95 % CI, normal approximation) beside ours on the same sce
        "project's training defaults, which include the target-perception curriculum over the first 1000",
        "episodes (a training aid, docs/learn.md); the outside learner trains on the full task throughout.",
        "Ours on `s2-simple-v0` appear here once the campaign's `v0` part has run (an earlier build's VDN on",
-       "it, without curriculum, is in results/baselines.md: 9.5 / 12.0 / 21.0 %).", "",
+       "it, without curriculum, is in results/archive/baselines.md: 9.5 / 12.0 / 21.0 %).", "",
        "| learner | scenario | runs | final success |", "|---|---|---|---|"]
 by = {}
 for r in rows:

@@ -7,7 +7,7 @@
 #   learned       targets co-trained by MADDPG (--targets learned, Fig. 16)
 #   no_hard       hccl.hard_attention = false (every comm link kept)
 # ONLY="no_opponent nearest" picks some; SEED=1 another seed. Then:
-#   roundup report --runs runs/hccl_v2 runs/ablations --out results/hccl_ablations
+#   roundup report --runs runs/hccl_v2 runs/ablations --out results/archive/hccl_ablations
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p roundup

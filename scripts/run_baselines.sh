@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Trains every baseline on s2-simple-v0 for 2000 episodes (VDN and MADDPG on 3 seeds), two
 # runs at a time, one thread each, into runs/baselines/. Then build the report with
-#   roundup report --runs runs/baselines --out results/baselines
+#   roundup report --runs runs/baselines --out results/archive/baselines
 # MADDPG and NCC-VDN use train_every = 4 (spec A38 allows 2-4 for speed): their updates cost ~5x a VDN update.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -4,7 +4,7 @@
 # costs ~45 ms here, so 4 takes ~1.8 h per run on this machine and two seeds did not fit; see
 # `roundup bench update --algo hccl`), into runs/hccl/. The VDN reference runs are those of
 # scripts/run_baselines.sh (same scenario, seeds, binary behaviour). Then:
-#   roundup report --runs runs/hccl runs/baselines/*vdn* --out results/hccl
+#   roundup report --runs runs/hccl runs/baselines/*vdn* --out results/archive/hccl
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p roundup
