@@ -26,6 +26,7 @@ pub mod bench;
 pub mod config;
 pub mod error;
 pub mod eval;
+mod experiments;
 pub mod fused;
 pub mod fused_lstm;
 pub mod hccl;

@@ -1,6 +1,7 @@
 //! The one training loop of every algorithm (spec §4.5, A40), and greedy evaluation.
 //!
-//! rollout (ε-greedy, or the teacher's episode) → replay → one update every `train_every`
+//! rollout (ε-greedy; the learnability study's switches enter through one hook,
+//! [`crate::experiments`]) → replay → one update every `train_every`
 //! steps after `warmup` → the learner's end-of-episode work (hard target copies every
 //! `target_update_episodes`) → greedy evaluation every `eval_every`
 //! episodes on fixed evaluation seeds → a final greedy evaluation. Metrics go to the run
@@ -17,7 +18,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::prelude::*;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::{mix_seed, stream, RngState, Stream};
 use roundup_env::{RoundupEnv, ScenarioConfig};
@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{LearnError, Result};
 pub use crate::eval::{evaluate, evaluate_repeat, evaluate_with, EVAL_SEED};
+use crate::experiments::{EpisodePlan, Experiments};
 use crate::learner::Learner;
 use crate::memory::check_memory;
 use crate::metrics::Metrics;
@@ -422,245 +423,314 @@ fn check_call_action(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()>
     Ok(())
 }
 
-/// Salt of the guided-start draws' seeds (`guide_episodes`), apart from every other stream.
-const GUIDE_SALT: u64 = 0x6775_6964_655f_7374;
-
-/// Salt of the joint back-off draws (`unpin_episodes`), apart from every other stream.
-const UNPIN_SALT: u64 = 0x756e_7069_6e5f_6261;
-
 #[allow(clippy::too_many_arguments)]
 fn run_loop(
     cfg: &TrainConfig,
     scenario: &ScenarioConfig,
-    mut run: RunDir,
-    mut env: RoundupEnv,
-    mut learner: Box<dyn Learner>,
-    mut buffer: ReplayBuffer,
-    mut targets: Option<TargetSide>,
-    mut state: LoopState,
+    run: RunDir,
+    env: RoundupEnv,
+    learner: Box<dyn Learner>,
+    buffer: ReplayBuffer,
+    targets: Option<TargetSide>,
+    state: LoopState,
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<RunSummary> {
-    let t0 = Instant::now();
     let (n, od, sd) = (env.n_uavs(), env.obs_dim(), env.state_dim());
-    let mut explore = state.explore.restore();
-    let mut sampler = state.sampler.restore();
-    let mut batch = Batch::default();
-    let mut actions = vec![0u8; n];
-    let (mut obs, mut st, mut comm) = (vec![0f32; n * od], vec![0f32; sd], vec![0u8; n * n]);
-    let steps_before = state.env_steps;
-    let full_perception = scenario.target.perception_range;
-    let mut teacher = roundup_env::scripted::HeuristicTeam::new();
-    let mut unpin = if cfg.unpin_episodes > 0 {
-        Some(roundup_env::unpin::UnpinBackoff::for_scenario(
-            scenario,
-            cfg.unpin_after,
-            cfg.unpin_steps,
-            cfg.unpin_reach,
-        )?)
-    } else {
-        None
+    let scratch = Scratch {
+        explore: state.explore.restore(),
+        sampler: state.sampler.restore(),
+        batch: Batch::default(),
+        actions: vec![0u8; n],
+        obs: vec![0f32; n * od],
+        st: vec![0f32; sd],
+        comm: vec![0u8; n * n],
+        macro_rewards: vec![0f32; n],
+        shared: vec![0f32; n],
+        // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes
+        // end at episode boundaries, where checkpoints are taken, so it never holds a row then.
+        n_step: NStep::new(cfg.n_step),
     };
-    let mut macro_rewards = vec![0f32; n];
-    // With `team_reward` > 0, the rewards the learner sees: each UAV's blended with the mean.
-    let mut shared = vec![0f32; n];
-    // Every replay row goes through the n-step assembler (n = 1: as it comes); episodes end
-    // at episode boundaries, where checkpoints are taken, so it never holds a row then.
-    let mut n_step = NStep::new(cfg.n_step);
-    // The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
-    let bootstrap = |terminal: bool, steps: usize| {
-        if terminal {
-            0.0
-        } else {
-            cfg.gamma.powi(steps as i32) as f32
+    Loop {
+        cfg,
+        scenario,
+        t0: Instant::now(),
+        steps_before: state.env_steps,
+        full_perception: scenario.target.perception_range,
+        experiments: Experiments::new(cfg, scenario)?,
+        run,
+        env,
+        learner,
+        buffer,
+        targets,
+        state,
+        s: scratch,
+    }
+    .run(progress)
+}
+
+/// The rollout's scratch buffers and streams, reused from step to step.
+struct Scratch {
+    explore: ChaCha8Rng,
+    sampler: ChaCha8Rng,
+    batch: Batch,
+    actions: Vec<u8>,
+    obs: Vec<f32>,
+    st: Vec<f32>,
+    comm: Vec<u8>,
+    /// The discounted reward sums of a held decision (`action_repeat`).
+    macro_rewards: Vec<f32>,
+    /// With `team_reward` > 0, the rewards the learner sees: each UAV's blended with the mean.
+    shared: Vec<f32>,
+    n_step: NStep,
+}
+
+/// What one training episode gave.
+struct Episode {
+    /// Every target rounded up.
+    success: bool,
+    /// The return, averaged over the UAVs.
+    ret: f64,
+    /// The reward components, summed over the steps and averaged over the UAVs.
+    comps: [f64; roundup_env::reward::N_COMPONENTS],
+}
+
+impl Episode {
+    /// Adds the rewards of the step `env` has just taken.
+    fn add_step(&mut self, env: &RoundupEnv) {
+        let n = env.n_uavs() as f64;
+        self.ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n;
+        for c in env.components() {
+            for (s, v) in self.comps.iter_mut().zip(c.to_array()) {
+                *s += v / n;
+            }
         }
-    };
-    for episode in state.episodes_done..cfg.episodes {
-        if cfg.curriculum_episodes > 0 {
-            env.set_target_perception_range(cfg.curriculum_perception(episode, full_perception))?;
+    }
+}
+
+/// One run of the training loop, from its first (or resumed) episode to its summary.
+struct Loop<'a> {
+    cfg: &'a TrainConfig,
+    scenario: &'a ScenarioConfig,
+    t0: Instant,
+    steps_before: u64,
+    full_perception: f64,
+    experiments: Experiments,
+    run: RunDir,
+    env: RoundupEnv,
+    learner: Box<dyn Learner>,
+    buffer: ReplayBuffer,
+    targets: Option<TargetSide>,
+    state: LoopState,
+    s: Scratch,
+}
+
+impl Loop<'_> {
+    /// Episodes, each followed by its logs, evaluation, checkpoint and progress; then the
+    /// final evaluation and the summary.
+    fn run(mut self, progress: &mut dyn FnMut(Progress) -> ControlFlow<()>) -> Result<RunSummary> {
+        let cfg = self.cfg;
+        for episode in self.state.episodes_done..cfg.episodes {
+            if cfg.curriculum_episodes > 0 {
+                let range = cfg.curriculum_perception(episode, self.full_perception);
+                self.env.set_target_perception_range(range)?;
+            }
+            self.env.reset(mix_seed(cfg.seed, episode as u64))?;
+            let plan = self.experiments.begin_episode(cfg, &self.env, episode);
+            let eps = cfg.epsilon(episode);
+            let played = self.play(&plan, eps)?;
+            let rate = self.end_episode(episode, &plan, &played, eps)?;
+            let last = episode + 1 == cfg.episodes;
+            let flow = progress(Progress {
+                episode: episode + 1,
+                episodes: cfg.episodes,
+                success_rate: rate,
+                sps: self.sps(),
+            });
+            if flow.is_break() && !last {
+                return Err(LearnError::Interrupted {
+                    run_dir: self.run.path().display().to_string(),
+                    episode: episode + 1,
+                });
+            }
         }
-        env.reset(mix_seed(cfg.seed, episode as u64))?;
-        let teaching = cfg.is_teacher_episode(episode);
-        // Guided start: the heuristic acts for the first `head_start` steps. The draw is a
-        // function of (seed, episode), so a resumed run draws the same.
-        let head_start = if cfg.guide_episodes > 0 {
-            let u = stream(
-                mix_seed(cfg.seed ^ GUIDE_SALT, episode as u64),
-                Stream::Policy,
-            )
-            .random::<f64>();
-            cfg.guide_head_start(episode, u)
-        } else {
-            0
+        self.finish()
+    }
+
+    /// Environment steps per second in this process so far.
+    fn sps(&self) -> f64 {
+        (self.state.env_steps - self.steps_before) as f64 / self.t0.elapsed().as_secs_f64()
+    }
+
+    /// Plays one training episode from the reset environment: act, step, store, update.
+    fn play(&mut self, plan: &EpisodePlan, eps: f64) -> Result<Episode> {
+        let mut ep = Episode {
+            success: false,
+            ret: 0.0,
+            comps: [0.0; roundup_env::reward::N_COMPONENTS],
         };
-        if teaching || head_start > 0 {
-            roundup_env::scripted::Team::reset(&mut teacher, &env);
-        }
-        // Joint back-off: drawn from (seed, episode), so a resumed run draws the same.
-        let mut unpinning = unpin.as_mut().filter(|_| {
-            let u = stream(
-                mix_seed(cfg.seed ^ UNPIN_SALT, episode as u64),
-                Stream::Policy,
-            )
-            .random::<f64>();
-            cfg.is_unpin_episode(episode, u)
-        });
-        let overrides_before = unpinning.as_deref().map_or(0, |u| u.overrides());
-        if let Some(u) = unpinning.as_deref_mut() {
-            u.reset(&env);
-        }
-        let eps = cfg.epsilon(episode);
-        let (mut ret, mut comps) = (0.0, [0.0; roundup_env::reward::N_COMPONENTS]);
-        let success = loop {
-            obs.copy_from_slice(env.obs());
-            st.copy_from_slice(env.state());
-            comm.copy_from_slice(env.comm());
-            if teaching || env.t() < head_start {
-                roundup_env::scripted::Team::act(&mut teacher, &env, &mut actions);
+        loop {
+            let s = &mut self.s;
+            s.obs.copy_from_slice(self.env.obs());
+            s.st.copy_from_slice(self.env.state());
+            s.comm.copy_from_slice(self.env.comm());
+            if !self.experiments.act(plan, &self.env, &mut s.actions) {
+                self.learner
+                    .act(&s.obs, &s.comm, eps, &mut s.explore, &mut s.actions);
+            }
+            self.experiments
+                .override_actions(plan, &self.env, &mut s.actions);
+            let out = if self.targets.is_some() {
+                self.step_with_targets(eps)?
+            } else if self.cfg.action_repeat > 1 {
+                let (done, terminal) = self.step_held(&mut ep)?;
+                if done {
+                    ep.success = terminal;
+                    return Ok(ep);
+                }
+                continue;
             } else {
-                learner.act(&obs, &comm, eps, &mut explore, &mut actions);
-            }
-            if let Some(u) = unpinning.as_deref_mut() {
-                u.apply(&env, &mut actions);
-            }
-            let out = match targets.as_mut() {
-                Some(t) => {
-                    t.obs.copy_from_slice(env.target_obs());
-                    t.state.copy_from_slice(env.state());
-                    t.learner
-                        .act(&t.obs, &t.no_comm, eps, &mut t.explore, &mut t.actions);
-                    let out = env.step_with_targets(&actions, &t.actions)?;
-                    env.target_rewards(&mut t.rewards);
-                    t.buffer.push(&TransitionRef {
-                        obs: &t.obs,
-                        state: &t.state,
-                        comm: &t.no_comm,
-                        actions: &t.actions,
-                        rewards: &t.rewards,
-                        next_obs: env.target_obs(),
-                        next_state: env.state(),
-                        next_comm: &t.no_comm,
-                        discount: bootstrap(out.terminal, 1),
-                    });
-                    out
-                }
-                None if cfg.action_repeat > 1 => {
-                    // One decision held for up to `action_repeat` steps: a macro-transition
-                    // with the discounted sum of its rewards, bootstrapping with γ^taken.
-                    macro_rewards.iter_mut().for_each(|r| *r = 0.0);
-                    let mut discount = 1.0f64;
-                    let mut taken = 0;
-                    let out = loop {
-                        let out = env.step(&actions)?;
-                        taken += 1;
-                        for (m, &r) in macro_rewards.iter_mut().zip(env.rewards()) {
-                            *m += (discount * r as f64) as f32;
-                        }
-                        discount *= cfg.gamma;
-                        ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-                        for c in env.components() {
-                            for (s, v) in comps.iter_mut().zip(c.to_array()) {
-                                *s += v / n as f64;
-                            }
-                        }
-                        if out.done() || taken == cfg.action_repeat {
-                            break out;
-                        }
-                    };
-                    let row = TransitionRef {
-                        obs: &obs,
-                        state: &st,
-                        comm: &comm,
-                        actions: &actions,
-                        rewards: learner_rewards(cfg.team_reward, &macro_rewards, &mut shared),
-                        next_obs: env.obs(),
-                        next_state: env.state(),
-                        next_comm: env.comm(),
-                        discount: bootstrap(out.terminal, taken),
-                    };
-                    n_step.push(&mut buffer, &row, out.done());
-                    for _ in 0..taken {
-                        state.env_steps += 1;
-                        if buffer.len() >= cfg.warmup
-                            && state.env_steps.is_multiple_of(cfg.train_every as u64)
-                        {
-                            buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
-                            state.last_update = learner.update(&batch);
-                        }
-                    }
-                    if out.done() {
-                        break out.terminal;
-                    }
-                    continue;
-                }
-                None => env.step(&actions)?,
+                self.env.step(&self.s.actions)?
             };
             // What the UAVs did, as the replay credits it (a called back-off moves UAVs).
-            actions.copy_from_slice(env.taken_actions());
-            state.env_steps += 1;
-            ret += env.rewards().iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-            for c in env.components() {
-                for (s, v) in comps.iter_mut().zip(c.to_array()) {
-                    *s += v / n as f64;
-                }
-            }
+            let s = &mut self.s;
+            s.actions.copy_from_slice(self.env.taken_actions());
+            self.state.env_steps += 1;
+            ep.add_step(&self.env);
             let row = TransitionRef {
-                obs: &obs,
-                state: &st,
-                comm: &comm,
-                actions: &actions,
-                rewards: learner_rewards(cfg.team_reward, env.rewards(), &mut shared),
-                next_obs: env.obs(),
-                next_state: env.state(),
-                next_comm: env.comm(),
-                discount: bootstrap(out.terminal, 1),
+                obs: &s.obs,
+                state: &s.st,
+                comm: &s.comm,
+                actions: &s.actions,
+                rewards: learner_rewards(self.cfg.team_reward, self.env.rewards(), &mut s.shared),
+                next_obs: self.env.obs(),
+                next_state: self.env.state(),
+                next_comm: self.env.comm(),
+                discount: bootstrap(self.cfg, out.terminal, 1),
             };
-            n_step.push(&mut buffer, &row, out.done());
-            if buffer.len() >= cfg.warmup && state.env_steps.is_multiple_of(cfg.train_every as u64)
-            {
-                buffer.sample_into(&mut sampler, cfg.batch_size, &mut batch);
-                state.last_update = learner.update(&batch);
-                if let Some(t) = targets.as_mut() {
-                    t.buffer
-                        .sample_into(&mut t.sampler, cfg.batch_size, &mut t.batch);
-                    let tm = t.learner.update(&t.batch);
-                    if let Some(v) = tm.get("losses/td") {
-                        state.last_update.set("targets/losses_td", v);
-                    }
-                    if let Some(v) = tm.get("losses/actor") {
-                        state.last_update.set("targets/losses_actor", v);
-                    }
-                }
-            }
+            s.n_step.push(&mut self.buffer, &row, out.done());
+            self.maybe_update();
             if out.done() {
-                break out.terminal;
+                ep.success = out.terminal;
+                return Ok(ep);
+            }
+        }
+    }
+
+    /// One update of the learner (and of learned targets) when this step is due one.
+    fn maybe_update(&mut self) {
+        let cfg = self.cfg;
+        if self.buffer.len() < cfg.warmup
+            || !self.state.env_steps.is_multiple_of(cfg.train_every as u64)
+        {
+            return;
+        }
+        self.buffer
+            .sample_into(&mut self.s.sampler, cfg.batch_size, &mut self.s.batch);
+        self.state.last_update = self.learner.update(&self.s.batch);
+        if let Some(t) = self.targets.as_mut() {
+            t.buffer
+                .sample_into(&mut t.sampler, cfg.batch_size, &mut t.batch);
+            let tm = t.learner.update(&t.batch);
+            if let Some(v) = tm.get("losses/td") {
+                self.state.last_update.set("targets/losses_td", v);
+            }
+            if let Some(v) = tm.get("losses/actor") {
+                self.state.last_update.set("targets/losses_actor", v);
+            }
+        }
+    }
+
+    /// One step with learned targets: they act from their own observations and store their
+    /// own transition.
+    fn step_with_targets(&mut self, eps: f64) -> Result<roundup_env::StepOutcome> {
+        let t = self.targets.as_mut().expect("learned targets");
+        t.obs.copy_from_slice(self.env.target_obs());
+        t.state.copy_from_slice(self.env.state());
+        t.learner
+            .act(&t.obs, &t.no_comm, eps, &mut t.explore, &mut t.actions);
+        let out = self.env.step_with_targets(&self.s.actions, &t.actions)?;
+        self.env.target_rewards(&mut t.rewards);
+        t.buffer.push(&TransitionRef {
+            obs: &t.obs,
+            state: &t.state,
+            comm: &t.no_comm,
+            actions: &t.actions,
+            rewards: &t.rewards,
+            next_obs: self.env.target_obs(),
+            next_state: self.env.state(),
+            next_comm: &t.no_comm,
+            discount: bootstrap(self.cfg, out.terminal, 1),
+        });
+        Ok(out)
+    }
+
+    /// One decision held for up to `action_repeat` steps: a macro-transition with the
+    /// discounted sum of its rewards, bootstrapping with γ^taken. Returns (done, terminal).
+    fn step_held(&mut self, ep: &mut Episode) -> Result<(bool, bool)> {
+        let cfg = self.cfg;
+        self.s.macro_rewards.iter_mut().for_each(|r| *r = 0.0);
+        let mut discount = 1.0f64;
+        let mut taken = 0;
+        let out = loop {
+            let out = self.env.step(&self.s.actions)?;
+            taken += 1;
+            for (m, &r) in self.s.macro_rewards.iter_mut().zip(self.env.rewards()) {
+                *m += (discount * r as f64) as f32;
+            }
+            discount *= cfg.gamma;
+            ep.add_step(&self.env);
+            if out.done() || taken == cfg.action_repeat {
+                break out;
             }
         };
-        learner.end_episode(episode + 1);
+        let s = &mut self.s;
+        let row = TransitionRef {
+            obs: &s.obs,
+            state: &s.st,
+            comm: &s.comm,
+            actions: &s.actions,
+            rewards: learner_rewards(cfg.team_reward, &s.macro_rewards, &mut s.shared),
+            next_obs: self.env.obs(),
+            next_state: self.env.state(),
+            next_comm: self.env.comm(),
+            discount: bootstrap(cfg, out.terminal, taken),
+        };
+        s.n_step.push(&mut self.buffer, &row, out.done());
+        for _ in 0..taken {
+            self.state.env_steps += 1;
+            self.maybe_update();
+        }
+        Ok((out.done(), out.terminal))
+    }
+
+    /// The episode's end: the learner's end-of-episode work, the episode's charts, a periodic
+    /// evaluation and a checkpoint when due. Returns the training success rate.
+    fn end_episode(
+        &mut self,
+        episode: usize,
+        plan: &EpisodePlan,
+        ep: &Episode,
+        eps: f64,
+    ) -> Result<f64> {
+        let cfg = self.cfg;
+        self.learner.end_episode(episode + 1);
+        let state = &mut self.state;
         state.episodes_done = episode + 1;
-        if !teaching {
+        if !plan.teaching {
             if state.recent.len() == 100 {
                 state.recent.pop_front();
             }
-            state.recent.push_back(success);
+            state.recent.push_back(ep.success);
         }
         let rate = success_rate(&state.recent);
-        let sps = (state.env_steps - steps_before) as f64 / t0.elapsed().as_secs_f64();
+        let env = &self.env;
         let mut m = state.last_update.clone();
-        m.set("charts/episode_return", ret);
+        m.set("charts/episode_return", ep.ret);
         m.set("charts/episode_steps", env.t() as f64);
-        m.set("charts/success", success as u8 as f64);
-        if cfg.teacher_every > 0 {
-            m.set("charts/teacher", teaching as u8 as f64);
-        }
-        if cfg.guide_episodes > 0 {
-            m.set("charts/guide_steps", head_start.min(env.t()) as f64);
-        }
-        if scenario.uav.backoff_call_steps > 0 {
+        m.set("charts/success", ep.success as u8 as f64);
+        self.experiments.log(cfg, plan, env, &mut m);
+        if self.scenario.uav.backoff_call_steps > 0 {
             m.set("charts/backoff_moves", env.backoff_moves() as f64);
-        }
-        if cfg.unpin_episodes > 0 {
-            let overridden = unpinning.as_ref().map_or(0, |u| u.overrides()) - overrides_before;
-            m.set("charts/unpin_overrides", overridden as f64);
         }
         m.set(
             "charts/targets_captured",
@@ -672,71 +742,76 @@ fn run_loop(
             "charts/target_perception",
             env.config().target.perception_range,
         );
-        m.set("charts/sps", sps);
-        for (name, v) in roundup_env::reward::COMPONENT_NAMES.iter().zip(comps) {
+        m.set("charts/sps", self.sps());
+        for (name, v) in roundup_env::reward::COMPONENT_NAMES.iter().zip(ep.comps) {
             m.set(component_metric(name), v);
         }
-        run.log(state.env_steps, episode + 1, &m)?;
+        self.run.log(self.state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
             let ev = evaluate_repeat(
-                learner.as_ref(),
-                targets.as_ref().map(|t| t.learner.as_ref()),
-                scenario,
+                self.learner.as_ref(),
+                self.targets.as_ref().map(|t| t.learner.as_ref()),
+                self.scenario,
                 cfg.eval_episodes,
                 cfg.action_repeat,
             )?;
-            run.log_eval(state.env_steps, episode + 1, &ev, false)?;
+            self.run
+                .log_eval(self.state.env_steps, episode + 1, &ev, false)?;
         }
         let last = episode + 1 == cfg.episodes;
         if last || (cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0) {
-            let wall = state.wall_s;
-            state.wall_s = wall + t0.elapsed().as_secs_f64();
+            let wall = self.state.wall_s;
+            self.state.wall_s = wall + self.t0.elapsed().as_secs_f64();
             checkpoint(
-                &mut run,
-                learner.as_ref(),
-                &buffer,
-                targets.as_ref(),
-                &mut state,
-                &explore,
-                &sampler,
+                &mut self.run,
+                self.learner.as_ref(),
+                &self.buffer,
+                self.targets.as_ref(),
+                &mut self.state,
+                &self.s.explore,
+                &self.s.sampler,
             )?;
-            state.wall_s = wall;
+            self.state.wall_s = wall;
         }
-        let flow = progress(Progress {
-            episode: episode + 1,
-            episodes: cfg.episodes,
-            success_rate: rate,
-            sps,
-        });
-        if flow.is_break() && !last {
-            return Err(LearnError::Interrupted {
-                run_dir: run.path().display().to_string(),
-                episode: episode + 1,
-            });
-        }
+        Ok(rate)
     }
-    let final_eval = evaluate_repeat(
-        learner.as_ref(),
-        targets.as_ref().map(|t| t.learner.as_ref()),
-        scenario,
-        cfg.final_eval_episodes,
-        cfg.action_repeat,
-    )?;
-    run.log_eval(state.env_steps, cfg.episodes, &final_eval, true)?;
-    let summary = RunSummary {
-        algo: cfg.algo.name().into(),
-        scenario: scenario.id.clone(),
-        seed: cfg.seed,
-        episodes: cfg.episodes,
-        final_eval,
-        train_success_last100: success_rate(&state.recent),
-        env_steps: state.env_steps,
-        updates: learner.updates(),
-        wall_s: state.wall_s + t0.elapsed().as_secs_f64(),
-        run_dir: run.path().to_path_buf(),
-    };
-    run.finish(&summary)?;
-    Ok(summary)
+
+    /// The final greedy evaluation, logged apart, and the run's summary.
+    fn finish(mut self) -> Result<RunSummary> {
+        let cfg = self.cfg;
+        let final_eval = evaluate_repeat(
+            self.learner.as_ref(),
+            self.targets.as_ref().map(|t| t.learner.as_ref()),
+            self.scenario,
+            cfg.final_eval_episodes,
+            cfg.action_repeat,
+        )?;
+        self.run
+            .log_eval(self.state.env_steps, cfg.episodes, &final_eval, true)?;
+        let summary = RunSummary {
+            algo: cfg.algo.name().into(),
+            scenario: self.scenario.id.clone(),
+            seed: cfg.seed,
+            episodes: cfg.episodes,
+            final_eval,
+            train_success_last100: success_rate(&self.state.recent),
+            env_steps: self.state.env_steps,
+            updates: self.learner.updates(),
+            wall_s: self.state.wall_s + self.t0.elapsed().as_secs_f64(),
+            run_dir: self.run.path().to_path_buf(),
+        };
+        self.run.finish(&summary)?;
+        Ok(summary)
+    }
+}
+
+/// The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
+fn bootstrap(cfg: &TrainConfig, terminal: bool, steps: usize) -> f32 {
+    if terminal {
+        0.0
+    } else {
+        cfg.gamma.powi(steps as i32) as f32
+    }
 }
 
 /// The rewards a replay row holds: each UAV's own, or with a team share `w > 0`
