@@ -10,7 +10,9 @@
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes;
 #                                        # ablations: HCCL's ablations, 3 seeds, not in the default;
 #                                        # table3_every2: Table 3 at one update per 2 steps for
-#                                        # every learner, issue 37, not in the default)
+#                                        # every learner, issue 37, not in the default;
+#                                        # paper: every experiment of the paper at that rate,
+#                                        # issue 37, results/paper.{md,json}, not in the default)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
@@ -84,6 +86,41 @@ for part in $parts; do
           add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" --set train_every=2
         done
       done ;;
+    paper)  # issue 37: the paper's experiments on the -v4 family, every learner at one update per
+      # PAPER_EVERY (2) steps: Table 3 (= part table3_every2), Table 4 / Fig. 17, Figs. 18, 19, 16,
+      # the component ablations, S2-complex and S3. Records under $records/paper/ (Table 3's under
+      # table3_every2/); the defaults' rows of Table 4 (alpha/beta = 0.2/0.8), Fig. 18 (cognition)
+      # and Fig. 19 (with opponent reasoning) are Table 3's HCCL runs. results/paper.{md,json}.
+      pe="--set train_every=${PAPER_EVERY:-2}"
+      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
+        for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
+          add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $pe
+        done
+        for w in 0.8:0.2 0.5:0.5; do  # alpha = reward.w_round, beta = reward.w_succ
+          tag=w$(echo "${w%%:*}_${w#*:}" | tr -d .)
+          add "$root/paper/table4/$tag" hccl "$seed" --scenario "$scenario" $pe --scenario-set "id=$scenario-$tag" \
+            --scenario-set "reward.w_round=${w%%:*}" --scenario-set "reward.w_succ=${w#*:}"
+        done
+        add "$root/paper/fig18/nearest" hccl "$seed" --scenario "$scenario" $pe --set hccl.assignment=nearest
+        add "$root/paper/fig19/no_opponent" hccl "$seed" --scenario "$scenario" $pe --set hccl.opponent_reasoning=false
+        for algo in vdn hccl; do  # Fig. 16: scripted targets on each scenario, learned ones on S2-simple
+          add "$root/paper/fig16/learned/$algo" "$algo" "$seed" --scenario "$scenario" $pe --targets learned
+          case $seed in 0|1|2) ;; *)
+            for s in "s2-complex-$ver" "s3-simple-$ver"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done ;;
+          esac
+        done
+      done
+      for seed in 0 1 2; do
+        for ab in no_hard:hccl.hard_attention=false no_soft:hccl.soft_attention=false \
+                  no_scd:hccl.lambda_scd=0 no_tcd:hccl.lambda_tcd=0 no_gcd:hccl.lambda_gcd=0; do
+          add "$root/paper/ablations/${ab%%:*}" hccl "$seed" --scenario "$scenario" $pe --set "${ab#*:}"
+        done
+        for s in "s2-complex-$ver" "s3-simple-$ver"; do
+          for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
+            add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe
+          done
+        done
+      done ;;
     v0)
       for seed in 0 1 2; do
         for algo in vdn hccl; do
@@ -125,7 +162,7 @@ for part in $parts; do
       if [ -z "$(regime commnet)" ]; then  # where the campaign runs CommNet at 1
         for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done
       fi ;;
-    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations table3_every2)"; exit 2 ;;
+    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations table3_every2 paper)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
@@ -162,6 +199,8 @@ else
   report "$records/table3_every2" "results/table3_every2$sfx"
 fi
 report "$records/v0" "results/table3_v0$sfx"
+# The paper's experiments side by side with the paper's figures (issue 37): results/paper.{md,json}.
+[ -d "$records/paper" ] || [ -d "$records/table3_every2" ] && python3 scripts/paper.py "$records" "$scenario" || true
 report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx" scenarios
 report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx" scenarios
 # The regime checks: each cheaper regime beside the same learner's Table 3 runs, paired by seed.
