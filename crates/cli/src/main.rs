@@ -54,6 +54,12 @@ enum Command {
     Bench(bench::BenchCommand),
 }
 
+/// mimalloc instead of glibc's allocator: an HCCL update allocates and frees thousands of
+/// tensors of a few KB to a few MB, and glibc's trimming and `mmap` churn cost page faults and
+/// zeroing on every one (docs/hccl.md, "Performance").
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     if let Err(message) = check_process_inputs() {
         output::errln(&format!("error: {message}"));
