@@ -12,6 +12,7 @@ use roundup_env::record::EpisodeRecord;
 use roundup_env::registry::{roundup_scenario, DEFAULT_SCENARIO, SCENARIOS};
 use roundup_env::reward::COMPONENT_NAMES;
 use roundup_env::{BatchEnv, EnvError, RoundupEnv, ScenarioConfig};
+use roundup_learn::learner::Learner;
 
 fn err(e: EnvError) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -397,12 +398,91 @@ fn component_names() -> Vec<&'static str> {
     COMPONENT_NAMES.to_vec()
 }
 
+/// A trained team loaded from a run directory of `roundup train` (or a model directory of
+/// `models/`): its learner acts on joint observations as `roundup eval` plays it (verified
+/// weights, the run's own config).
+#[pyclass(module = "roundup._core", unsendable)]
+struct Team {
+    learner: Box<dyn Learner>,
+    n: usize,
+    obs_dim: usize,
+    algo: String,
+    scenario: String,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+#[pymethods]
+impl Team {
+    #[new]
+    fn new(path: &str, seed: u64) -> PyResult<Self> {
+        let device = roundup_learn::cpu_device();
+        let (cfg, scenario, learner, _targets) =
+            roundup_learn::trainer::load_trained(std::path::Path::new(path), &device)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let env = RoundupEnv::new(scenario.clone()).map_err(err)?;
+        Ok(Self {
+            learner,
+            n: env.n_uavs(),
+            obs_dim: env.obs_dim(),
+            algo: cfg.algo.name().into(),
+            scenario: scenario.id.clone(),
+            rng: roundup_env::rng::stream(seed, roundup_env::rng::Stream::Policy),
+        })
+    }
+
+    /// Actions of `b` joint observations: `obs` `[B, N, obs_dim]` little-endian f32 bytes,
+    /// `comm` `[B, N, N]` u8 bytes (the communication adjacency); `epsilon` as `roundup eval
+    /// --epsilon` (0 = greedy). Returns `[B, N]` actions.
+    fn act(&mut self, obs: &[u8], comm: &[u8], b: usize, epsilon: f64) -> PyResult<Vec<u8>> {
+        let (n, od) = (self.n, self.obs_dim);
+        if obs.len() != 4 * b * n * od || comm.len() != b * n * n {
+            return Err(PyValueError::new_err(format!(
+                "obs must be [{b}, {n}, {od}] float32 and comm [{b}, {n}, {n}] uint8"
+            )));
+        }
+        let o: Vec<f32> = obs
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let mut out = vec![0u8; b * n];
+        for i in 0..b {
+            self.learner.act(
+                &o[i * n * od..(i + 1) * n * od],
+                &comm[i * n * n..(i + 1) * n * n],
+                epsilon,
+                &mut self.rng,
+                &mut out[i * n..(i + 1) * n],
+            );
+        }
+        Ok(out)
+    }
+
+    #[getter]
+    fn n_agents(&self) -> usize {
+        self.n
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    #[getter]
+    fn algo(&self) -> String {
+        self.algo.clone()
+    }
+    #[getter]
+    fn scenario_id(&self) -> String {
+        self.scenario.clone()
+    }
+}
+
 /// The native module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
     m.add_class::<VectorEnv>()?;
     m.add_class::<MpeTag>()?;
+    m.add_class::<Team>()?;
+    m.add("EVAL_SEED", roundup_learn::eval::EVAL_SEED)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
     m.add_function(wrap_pyfunction!(component_names, m)?)?;

@@ -325,3 +325,50 @@ def test_an_absurd_thread_count_is_refused(tmp_path):
         timeout=60,
     )
     assert "refused" in out.stdout and "RAYON_NUM_THREADS" in out.stdout, out.stdout + out.stderr
+
+
+_MODELS = Path(__file__).resolve().parents[3] / "models"
+
+
+@pytest.mark.parametrize("model", ["vdn-s2-simple-v4", "hccl-s2-simple-v4"])
+def test_a_loaded_team_plays_the_evaluation_episodes_as_roundup_eval(model):
+    episodes = 10
+    out = subprocess.run([_cli(), "eval", "--run", str(_MODELS / model), "--episodes", str(episodes), "--json"],
+                         check=True, capture_output=True, text=True)
+    want = json.loads(out.stdout.strip().splitlines()[-1])
+    team = roundup.load_team(_MODELS / model)
+    assert team.scenario_id == "s2-simple-v4" and team.algo == model.split("-")[0]
+    env = roundup.parallel_env(team.scenario_id)
+    wins, steps = 0, []
+    for e in range(episodes):
+        obs, infos = env.reset(seed=roundup.mix_seed(roundup.EVAL_SEED, e))
+        t = 0
+        while env.agents:
+            obs, rew, term, trunc, infos = env.step(team.act(obs, infos))
+            t += 1
+        if all(term.values()):
+            wins += 1
+            steps.append(t)
+    assert wins / episodes == want["success_rate"]
+    if steps:
+        assert np.mean(steps) == pytest.approx(want["mean_steps"], abs=1e-9)
+
+
+def test_a_loaded_team_acts_in_batches_as_one_by_one_and_refuses_bad_input():
+    team = roundup.load_team(_MODELS / "hccl-s2-simple-v4")
+    env = roundup.parallel_env(team.scenario_id)
+    obs, infos = env.reset(seed=3)
+    one = team.act(obs, infos)
+    o = np.stack([obs[a] for a in team.agents])[None]
+    c = np.stack([infos[a]["comm"] for a in team.agents])[None]
+    batch = team.act_batch(np.repeat(o, 4, axis=0), np.repeat(c, 4, axis=0))
+    assert batch.shape == (4, team.n_agents)
+    assert all(list(row) == [one[a] for a in team.agents] for row in batch)
+    with pytest.raises(KeyError, match="comm"):
+        team.act(obs, {})
+    with pytest.raises(ValueError, match="shape"):
+        team.act_batch(o[:, :, :3], c)
+    with pytest.raises(ValueError, match="epsilon"):
+        roundup.load_team(_MODELS / "vdn-s2-simple-v4", epsilon=2.0)
+    with pytest.raises(ValueError, match="bad run directory"):
+        roundup.load_team(_MODELS / "no-such-model")

@@ -17,6 +17,7 @@ a scenario `.toml` file, and `--set`-style overrides (`{"target.max_speed": 1.0}
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -31,6 +32,8 @@ __all__ = [
     "RoundupParallelEnv",
     "MpeTagParallelEnv",
     "VectorEnv",
+    "Team",
+    "load_team",
     "scenarios",
     "mix_seed",
     "component_names",
@@ -43,6 +46,9 @@ N_ACTIONS: int = _core.N_ACTIONS
 DEFAULT_SCENARIO: str = _core.DEFAULT_SCENARIO
 __version__: str = _core.VERSION
 mix_seed = _core.mix_seed
+#: The seed of the fixed evaluation episodes: evaluation episode e is reset from
+#: `mix_seed(EVAL_SEED, e)`, for every run and learner (`roundup eval`).
+EVAL_SEED: int = _core.EVAL_SEED
 component_names = _core.component_names
 
 
@@ -393,3 +399,74 @@ class VectorEnv:
             {"env": i, "success": s, "steps": k, "mean_return": r} for (i, s, k, r) in self._v.ended()
         ]
         return self._obs(), rewards, terminated, truncated, {"ended": ended}
+
+
+class Team:
+    """A trained team (`load_team`): the learner of a `roundup train` run directory or of a
+    `models/` directory, acting as `roundup eval` plays it (weights verified against the run's
+    checksums, the run's own config). Greedy by default; `epsilon > 0` is the exploring policy
+    of `roundup eval --epsilon` (sampled softmax for the actor-critic learners, epsilon-greedy
+    for the value learners), drawn from the stream of `seed`."""
+
+    def __init__(self, path: Any, seed: int = 0, epsilon: float = 0.0):
+        seed = _int("seed", seed, 0, MAX_SEED)
+        if isinstance(epsilon, (bool, np.bool_)) or not isinstance(epsilon, (int, float, np.integer, np.floating)):
+            raise TypeError(f"epsilon must be a number in [0, 1], not {epsilon!r}")
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise ValueError(f"epsilon must be a number in [0, 1], not {epsilon!r}")
+        self._t = _core.Team(os.fspath(path), seed)
+        self.epsilon = float(epsilon)
+        self.agents = [f"uav_{i}" for i in range(self._t.n_agents)]
+
+    @property
+    def algo(self) -> str:
+        return self._t.algo
+
+    @property
+    def scenario_id(self) -> str:
+        """The scenario it was trained on (`parallel_env(team.scenario_id)` plays it)."""
+        return self._t.scenario_id
+
+    @property
+    def n_agents(self) -> int:
+        return self._t.n_agents
+
+    @property
+    def obs_dim(self) -> int:
+        return self._t.obs_dim
+
+    def act(self, obs: Dict[str, Any], infos: Dict[str, Dict[str, Any]]) -> Dict[str, int]:
+        """Actions `{agent: int}` for a `ParallelEnv`'s `obs` and `infos` (as `reset` and `step`
+        return them: the communication links an agent may use are `infos[agent]["comm"]`)."""
+        o, c = [], []
+        for a in self.agents:
+            if a not in obs:
+                raise KeyError(f"obs has no {a} (the team has {self.n_agents} agents)")
+            if a not in infos or "comm" not in infos[a]:
+                raise KeyError(f"infos[{a!r}]['comm'] is missing: pass the infos that reset / step returned")
+            v = np.asarray(obs[a], dtype=np.float32).reshape(-1)
+            if v.shape != (self.obs_dim,):
+                raise ValueError(f"obs[{a!r}] must have {self.obs_dim} entries, not {v.size}")
+            o.append(v)
+            c.append(np.asarray(infos[a]["comm"], dtype=np.uint8).reshape(-1))
+        acts = self._t.act(np.stack(o).tobytes(), np.stack(c).tobytes(), 1, self.epsilon)
+        return dict(zip(self.agents, (int(x) for x in acts)))
+
+    def act_batch(self, obs: np.ndarray, comm: np.ndarray) -> np.ndarray:
+        """Actions `[B, N]` for observations `[B, N, obs_dim]` and communication links
+        `[B, N, N]` (1 = linked)."""
+        o = np.ascontiguousarray(obs, dtype=np.float32)
+        c = np.ascontiguousarray(comm, dtype=np.uint8)
+        n, od = self.n_agents, self.obs_dim
+        if o.ndim != 3 or o.shape[1:] != (n, od):
+            raise ValueError(f"obs must have shape [B, {n}, {od}], not {list(o.shape)}")
+        if c.shape != (o.shape[0], n, n):
+            raise ValueError(f"comm must have shape [{o.shape[0]}, {n}, {n}], not {list(c.shape)}")
+        acts = self._t.act(o.tobytes(), c.tobytes(), o.shape[0], self.epsilon)
+        return np.frombuffer(bytes(acts), dtype=np.uint8).reshape(o.shape[0], n).astype(np.int64)
+
+
+def load_team(path: Any, seed: int = 0, epsilon: float = 0.0) -> Team:
+    """The trained team of a run or model directory (see `Team`), e.g.
+    `roundup.load_team("models/hccl-s2-simple-v4")`."""
+    return Team(path, seed=seed, epsilon=epsilon)
