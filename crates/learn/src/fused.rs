@@ -611,6 +611,46 @@ impl PairBiLstmBackend for Flex {
     }
 }
 
+/// Registers the gradients of a kernel whose backward packs them as `[dx | dw]` (flattened):
+/// `dx` for the parent `parents[0]` in `x_shape`, `dw` for `parents[1]` in `w_shape`.
+pub(crate) fn register_packed<B: Backend>(
+    grads: &mut Gradients,
+    parents: [Option<burn::backend::autodiff::NodeId>; 2],
+    packed: FloatTensor<B>,
+    x_shape: burn::tensor::Shape,
+    w_shape: burn::tensor::Shape,
+) {
+    let nx = x_shape.num_elements();
+    let nw = w_shape.num_elements();
+    let [px, pw] = parents;
+    if let Some(id) = px {
+        let dx = B::float_reshape(
+            B::float_slice(packed.clone(), &[burn::tensor::Slice::from(0..nx)]),
+            x_shape,
+        );
+        grads.register::<B>(id, dx);
+    }
+    if let Some(id) = pw {
+        let dw = B::float_reshape(
+            B::float_slice(packed, &[burn::tensor::Slice::from(nx..nx + nw)]),
+            w_shape,
+        );
+        grads.register::<B>(id, dw);
+    }
+}
+
+/// The output of a traced kernel: the first `shape.num_elements()` entries of its `trace`.
+pub(crate) fn traced_output<B: Backend>(
+    trace: FloatTensor<B>,
+    shape: burn::tensor::Shape,
+) -> FloatTensor<B> {
+    let n = shape.num_elements();
+    B::float_reshape(
+        B::float_slice(trace, &[burn::tensor::Slice::from(0..n)]),
+        shape,
+    )
+}
+
 #[derive(Debug)]
 struct ScanBackward;
 
@@ -627,23 +667,8 @@ impl<B: Backend + PairBiLstmBackend> Backward<B, 2> for ScanBackward {
         let (x_shape, w_shape) = (x.shape(), w.shape());
         let grad = grads.consume::<B>(&ops.node);
         let packed = B::pair_bilstm_scan_backward(trace, x, links, w, grad);
-        let nx = x_shape.num_elements();
-        let nw = w_shape.num_elements();
-        let [px, pw] = ops.parents;
-        if let Some(node) = px {
-            let dx = B::float_reshape(
-                B::float_slice(packed.clone(), &[burn::tensor::Slice::from(0..nx)]),
-                x_shape,
-            );
-            grads.register::<B>(node.id, dx);
-        }
-        if let Some(node) = pw {
-            let dw = B::float_reshape(
-                B::float_slice(packed, &[burn::tensor::Slice::from(nx..nx + nw)]),
-                w_shape,
-            );
-            grads.register::<B>(node.id, dw);
-        }
+        let parents = ops.parents.map(|p| p.map(|node| node.id));
+        register_packed::<B>(grads, parents, packed, x_shape, w_shape);
     }
 }
 
@@ -667,13 +692,7 @@ impl<B: Backend + PairBiLstmBackend, C: CheckpointStrategy> PairBiLstmBackend fo
                 let [b, n, p16] = xp.shape().dims::<3>();
                 let out_shape = burn::tensor::Shape::new([b, n, n - 1, p16 / 8]);
                 let trace = B::pair_bilstm_scan_traced(xp.clone(), lp.clone(), wp.clone());
-                let out = B::float_reshape(
-                    B::float_slice(
-                        trace.clone(),
-                        &[burn::tensor::Slice::from(0..out_shape.num_elements())],
-                    ),
-                    out_shape,
-                );
+                let out = traced_output::<B>(trace.clone(), out_shape);
                 prep.finish((trace, xp, lp, wp), out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::pair_bilstm_scan(xp, lp, wp)),

@@ -27,7 +27,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
-use crate::fused::{flex_f32, matmul, sigmoid, tanh};
+use crate::fused::{flex_f32, matmul, register_packed, sigmoid, tanh, traced_output};
 
 /// The fused masked LSTM recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -367,23 +367,8 @@ impl<B: Backend + MaskedLstmBackend> Backward<B, 2> for ScanBackward {
         let w_shape = wh.shape();
         let grad = grads.consume::<B>(&ops.node);
         let packed = B::masked_lstm_scan_backward(trace, mask, wh, grad);
-        let nx = x_shape.num_elements();
-        let nw = w_shape.num_elements();
-        let [px, pw] = ops.parents;
-        if let Some(node) = px {
-            let dx = B::float_reshape(
-                B::float_slice(packed.clone(), &[burn::tensor::Slice::from(0..nx)]),
-                x_shape,
-            );
-            grads.register::<B>(node.id, dx);
-        }
-        if let Some(node) = pw {
-            let dw = B::float_reshape(
-                B::float_slice(packed, &[burn::tensor::Slice::from(nx..nx + nw)]),
-                w_shape,
-            );
-            grads.register::<B>(node.id, dw);
-        }
+        let parents = ops.parents.map(|p| p.map(|node| node.id));
+        register_packed::<B>(grads, parents, packed, x_shape, w_shape);
     }
 }
 
@@ -407,13 +392,7 @@ impl<B: Backend + MaskedLstmBackend, C: CheckpointStrategy> MaskedLstmBackend fo
                 let [r, k, g4] = xp.shape().dims::<3>();
                 let out_shape = burn::tensor::Shape::new([r, k, g4 / 4]);
                 let trace = B::masked_lstm_scan_traced(xp.clone(), mp.clone(), wp.clone());
-                let out = B::float_reshape(
-                    B::float_slice(
-                        trace.clone(),
-                        &[burn::tensor::Slice::from(0..out_shape.num_elements())],
-                    ),
-                    out_shape,
-                );
+                let out = traced_output::<B>(trace.clone(), out_shape);
                 prep.finish((trace, mp, wp, xp.shape()), out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::masked_lstm_scan(xp, mp, wp)),

@@ -748,13 +748,7 @@ impl Loop<'_> {
         }
         self.run.log(self.state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
-            let ev = evaluate_repeat(
-                self.learner.as_ref(),
-                self.targets.as_ref().map(|t| t.learner.as_ref()),
-                self.scenario,
-                cfg.eval_episodes,
-                cfg.action_repeat,
-            )?;
+            let ev = self.evaluate(cfg.eval_episodes)?;
             self.run
                 .log_eval(self.state.env_steps, episode + 1, &ev, false)?;
         }
@@ -776,16 +770,22 @@ impl Loop<'_> {
         Ok(rate)
     }
 
-    /// The final greedy evaluation, logged apart, and the run's summary.
-    fn finish(mut self) -> Result<RunSummary> {
-        let cfg = self.cfg;
-        let final_eval = evaluate_repeat(
+    /// A greedy evaluation of the current team (and learned targets) on `episodes` fixed
+    /// evaluation episodes.
+    fn evaluate(&self, episodes: usize) -> Result<EvalResult> {
+        evaluate_repeat(
             self.learner.as_ref(),
             self.targets.as_ref().map(|t| t.learner.as_ref()),
             self.scenario,
-            cfg.final_eval_episodes,
-            cfg.action_repeat,
-        )?;
+            episodes,
+            self.cfg.action_repeat,
+        )
+    }
+
+    /// The final greedy evaluation, logged apart, and the run's summary.
+    fn finish(mut self) -> Result<RunSummary> {
+        let cfg = self.cfg;
+        let final_eval = self.evaluate(cfg.final_eval_episodes)?;
         self.run
             .log_eval(self.state.env_steps, cfg.episodes, &final_eval, true)?;
         let summary = RunSummary {
