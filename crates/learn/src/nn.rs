@@ -295,3 +295,28 @@ pub(crate) mod parity {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression test for burn-flex 0.22.1's `FlexTensor::empty` (vendor/README.md): it
+    /// allocated a `Vec<u8>`, so every matmul output was allocated a second time, 16-aligned,
+    /// and copied there. With the patch the output is allocated once with its elements'
+    /// alignment, which `into_data` hands on without a copy (alignment 4, not 16).
+    #[test]
+    fn flex_matmul_output_is_allocated_once_with_the_elements_alignment() {
+        let device = Device::flex();
+        let a = tensor2(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 2, 3, &device);
+        let b = tensor2(&[1.0, 0.0, 0.0, 1.0, 1.0, 1.0], 3, 2, &device);
+        let data = a.matmul(b).into_data();
+        assert_eq!(data.bytes().align(), std::mem::align_of::<f32>());
+        assert_eq!(
+            data.try_to_vec::<f32>().expect("f32"),
+            vec![4.0, 5.0, 10.0, 11.0]
+        );
+        let zeros = Tensor::<2>::zeros([3, 5], &device).into_data();
+        assert_eq!(zeros.bytes().align(), std::mem::align_of::<f32>());
+        assert!(zeros.try_to_vec::<f32>().expect("f32") == vec![0.0; 15]);
+    }
+}
