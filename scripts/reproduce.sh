@@ -31,6 +31,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 default_scenario=s2-simple-v4  # = roundup_env::registry::DEFAULT_SCENARIO (a CLI test checks it)
+default_every=2  # = TrainConfig::default().train_every: runs at it carry no [train_every=…] label (a CLI test checks it)
 scenario=${SCENARIO:-$default_scenario}
 ver=${scenario##*-}  # v3: the reward version of the campaign (docs/env.md, reward versions)
 root=${OUT:-runs/campaign/$ver}
@@ -51,6 +52,8 @@ fi
 # side campaign) keep the regimes they ran at: VDN, IDQN, QMIX at 1, MADDPG and NCC-VDN at 4,
 # HCCL at 8, CommNet at 1 (v0-v3) or 4. The -v4 `scenarios` part ran before the change and
 # keeps those regimes too until it is rerun (its records are under results/campaign/v4/).
+# Every job names its rate: the built-in default moved from 1 to 2 (issue 37), and a job that
+# relied on it would no longer be the run that was recorded.
 regime() {  # ALGO [PART]
   local part=${2:-table3}
   case $ver in
@@ -59,9 +62,9 @@ regime() {  # ALGO [PART]
   esac
   case $1 in
     maddpg|ncc_vdn) echo "--set train_every=4" ;;
-    commnet) case $ver in v[0-3]) echo "" ;; *) echo "--set train_every=4" ;; esac ;;
+    commnet) case $ver in v[0-3]) echo "--set train_every=1" ;; *) echo "--set train_every=4" ;; esac ;;
     hccl) echo "--set train_every=8" ;;
-    *) echo "" ;;
+    *) echo "--set train_every=1" ;;
   esac
 }
 jobs=()
@@ -73,7 +76,7 @@ add() {  # OUT_DIR ALGO SEED ARGS...
 for part in $parts; do
   case $part in
     long)
-      jobs+=("$root/long/vdn vdn 0 --scenario $scenario --episodes ${EPISODES_LONG:-10000}") ;;
+      jobs+=("$root/long/vdn vdn 0 --scenario $scenario --set train_every=1 --episodes ${EPISODES_LONG:-10000}") ;;
     table3)
       for seed in ${SEED_ORDER:-0 1 2 3 4}; do
         for algo in vdn hccl idqn qmix commnet ncc_vdn maddpg; do
@@ -152,7 +155,7 @@ for part in $parts; do
     regime)
       if [ -n "$(regime vdn)" ]; then  # the uniform regime: the earlier ones beside it, 5 seeds
         for seed in 0 1 2 3 4; do
-          for algo in vdn idqn qmix; do add "$root/regime/${algo}_every1" "$algo" "$seed" --scenario "$scenario"; done
+          for algo in vdn idqn qmix; do add "$root/regime/${algo}_every1" "$algo" "$seed" --scenario "$scenario" --set train_every=1; done
           add "$root/regime/hccl_every8" hccl "$seed" --scenario "$scenario" --set train_every=8
         done
       fi
@@ -181,7 +184,7 @@ report() {  # RECORDS_DIR OUT_PREFIX [report args...]
 # Every learner beside HCCL, paired by seed (the seeds both have).
 label() {  # ALGO [PART]: the report's label of ALGO's runs in the campaign's regime
   local r; r=$(regime "$1" "${2:-table3}" | sed 's/--set //')
-  if [ -n "$r" ]; then echo "$1 [$r]"; else echo "$1"; fi
+  if [ -n "$r" ] && [ "$r" != "train_every=$default_every" ]; then echo "$1 [$r]"; else echo "$1"; fi
 }
 hccl=$(label hccl)
 mkdir -p results
@@ -194,7 +197,7 @@ report_paired() {  # RECORDS_DIR OUT_PREFIX [PART]
 }
 report_paired "$records/table3" "results/table3$sfx"
 if has_hccl "$records/table3_every2"; then
-  report "$records/table3_every2" "results/table3_every2$sfx" --paired-with "hccl [train_every=2]"
+  report "$records/table3_every2" "results/table3_every2$sfx" --paired-with hccl
 else
   report "$records/table3_every2" "results/table3_every2$sfx"
 fi

@@ -150,6 +150,42 @@ fn reproduce_script_defaults_to_the_registry_default_scenario() {
     assert!(help.contains(&format!("[default: {default}]")));
 }
 
+/// `run_job.sh` compares a job's update rate with its runs' and records': a job that names no
+/// rate asks the built-in default, so the script's idea of it must be `TrainConfig`'s (issue
+/// 37 moved it from 1 to 2), and the campaign's jobs all name theirs.
+#[test]
+fn campaign_scripts_know_the_built_in_update_rate() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let every = roundup_learn::config::TrainConfig::default().train_every;
+    let job = std::fs::read_to_string(format!("{root}/scripts/run_job.sh")).unwrap();
+    assert!(
+        job.contains(&format!("want_every=${{want_every:-{every}}}")),
+        "scripts/run_job.sh must default to train_every = {every}"
+    );
+    let campaign = std::fs::read_to_string(format!("{root}/scripts/reproduce.sh")).unwrap();
+    assert!(campaign.contains(&format!("\ndefault_every={every} ")));
+    let defaults = std::fs::read_to_string(format!("{root}/configs/defaults.toml")).unwrap();
+    assert!(defaults.contains(&format!("\ntrain_every = {every} ")));
+    let dry = Command::new("bash")
+        .arg(format!("{root}/scripts/reproduce.sh"))
+        .env("DRY", "1")
+        .env(
+            "PARTS",
+            "table3 v0 scenarios learned regime long ablations paper",
+        )
+        .output()
+        .unwrap();
+    let listed = String::from_utf8(dry.stdout).unwrap();
+    let jobs: Vec<&str> = listed
+        .lines()
+        .filter(|l| l.contains("--episodes"))
+        .collect();
+    assert!(jobs.len() > 100, "{listed}");
+    for j in jobs {
+        assert!(j.contains("train_every="), "a job without its rate: {j}");
+    }
+}
+
 /// Regression: when the campaign moved its learners to one update regime, `run_job.sh` found
 /// the old regime's record of the same algo and seed and skipped the job as done. A record (or
 /// a run) made at another `train_every` is now an error that names both, not a skip.
@@ -180,9 +216,14 @@ fn run_job_refuses_a_record_made_at_another_update_regime() {
     let said = String::from_utf8_lossy(&other.stdout).to_string();
     assert!(!other.status.success(), "{said}");
     assert!(said.contains("train_every = 1, the job asks 4"), "{said}");
-    let same = job(None);
+    let same = job(Some("train_every=1"));
     let said = String::from_utf8_lossy(&same.stdout).to_string();
     assert!(same.status.success() && said.starts_with("skip"), "{said}");
+    // A job that names no rate asks the built-in default (2 since issue 37), not the record's.
+    let unnamed = job(None);
+    let said = String::from_utf8_lossy(&unnamed.stdout).to_string();
+    assert!(!unnamed.status.success(), "{said}");
+    assert!(said.contains("train_every = 1, the job asks 2"), "{said}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -111,7 +111,9 @@ pub struct TrainConfig {
     pub buffer_size: usize,
     /// Transitions collected before the first update (A38: 2000).
     pub warmup: usize,
-    /// One update every this many environment steps (A38: 1; 2–4 for speed).
+    /// One update every this many environment steps (A38: 1; 2–4 for speed). 2: the rate of
+    /// the paper's experiments here (issue 37, docs/learn.md "Deviations"), where every learner
+    /// does at least as well as at 4 and HCCL at 1 would take ~100 min a run.
     pub train_every: usize,
     /// Global gradient-norm clip (A38: 10).
     pub grad_clip: f64,
@@ -230,7 +232,7 @@ impl Default for TrainConfig {
             batch_size: 64,
             buffer_size: 100_000,
             warmup: 2000,
-            train_every: 1,
+            train_every: 2,
             grad_clip: 10.0,
             hidden: 64,
             eps_start: 1.0,

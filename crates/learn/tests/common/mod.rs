@@ -19,6 +19,7 @@ pub fn tiny(algo: Algo, episodes: usize) -> (TrainConfig, ScenarioConfig) {
         algo,
         episodes,
         warmup: 30,
+        train_every: 1,
         batch_size: 8,
         buffer_size: 60,
         eval_every: 2,
