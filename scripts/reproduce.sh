@@ -28,6 +28,10 @@
 # it, and a later session
 # on a fresh machine skips what is recorded there and runs only the rest. The tables are
 # made from the records.
+# The whole script is one block, read before it runs: bash reads a script as it goes, so an
+# edit during a campaign (hours) used to break the jobs already started (a syntax error at the
+# old offset, the finished run left unrecorded).
+{
 set -euo pipefail
 cd "$(dirname "$0")/.."
 default_scenario=s2-simple-v4  # = roundup_env::registry::DEFAULT_SCENARIO (a CLI test checks it)
@@ -224,3 +228,5 @@ fi
 fig16=()
 for d in "$records/table3" "$records/s2-complex-$ver" "$records/s3-simple-$ver" "$records/learned"; do [ -d "$d" ] && fig16+=("$d"/*); done
 [ ${#fig16[@]} -eq 0 ] || "$bin" report --runs "${fig16[@]}" --out "results/fig16$sfx" || true
+exit
+}

@@ -15,6 +15,10 @@
 # (results/learnability.md, "Is VDN capped, or slow?"). With EXTEND_FROM="DIR ..." a job
 # with no run of its own starts from a copy of a finished run of the same algo and seed
 # found there (e.g. the campaign's 2000-episode runs), which is left as it was.
+# The whole script is one block, read before it runs: bash reads a script as it goes, so an
+# edit during a campaign (hours) used to break the jobs already started (a syntax error at the
+# old offset, the finished run left unrecorded).
+{
 set -uo pipefail
 bin=$1 out=$2 algo=$3 seed=$4; shift 4
 mkdir -p "$out"
@@ -88,3 +92,5 @@ if [ $rc -eq 0 ]; then
 else
   echo "FAILED $out $algo seed $seed (exit $rc, see $log)"
 fi
+exit
+}
