@@ -182,9 +182,10 @@ def test_report_export_loads_into_marl_eval(tmp_path):
     raw = json.loads(out.with_suffix(".marl_eval.json").read_text())
     processed = mp.data_process_pipeline(raw, metrics_to_normalize=["return"])
     assert processed["extra"]["number_of_runs"] == 2
-    assert processed["extra"]["algorithm_list"] == ["vdn [n_step=5]"]
+    # The runs were made at train_every = 1; the built-in default is 2 since issue 37.
+    assert processed["extra"]["algorithm_list"] == ["vdn [n_step=5; train_every=1]"]
     final, curves = mp.create_matrices_for_rliable(processed, environment_name="roundup", metrics_to_normalize=["return"])
-    assert final["mean_success_rate"]["vdn [n_step=5]"].shape == (2, 1)
+    assert final["mean_success_rate"]["vdn [n_step=5; train_every=1]"].shape == (2, 1)
 
 
 def test_ray_sweep_runs_a_grid_and_a_rerun_skips_finished_trials(tmp_path):
