@@ -55,6 +55,12 @@ if [ -z "$dir" ] && [ -n "${EXTEND_FROM:-}" ]; then
   done
 fi
 [ -z "$dir" ] || check_regime "$dir"
+# A run that a live process is training (its `lock` held: roundup takes it with flock) is not
+# this job's to resume or remove: a second lane once removed a run still without checkpoint
+# from under the process training it.
+if [ -n "$dir" ] && [ -e "$dir/lock" ] && command -v flock >/dev/null && ! flock -n "$dir/lock" true; then
+  echo "FAILED $out $algo seed $seed ($dir is being trained by another process; left as it is)"; exit 1
+fi
 run_episodes() {  # RUN_DIR: the training length its config asks
   sed -n 's/^episodes = \([0-9]*\)$/\1/p' "$1/config.resolved.toml" 2>/dev/null | head -1
 }

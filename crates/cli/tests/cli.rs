@@ -227,6 +227,63 @@ fn run_job_refuses_a_record_made_at_another_update_regime() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Regression: a second lane given the same job found the run a first one was training, saw
+/// no checkpoint yet, and removed the directory from under the live process (HCCL seed 3,
+/// 2026-12-23). A run whose lock is held is now refused and left as it is.
+#[test]
+fn run_job_leaves_a_run_that_another_process_is_training() {
+    if Command::new("flock").arg("--version").output().is_err() {
+        eprintln!("no flock(1) here: the script skips the check, and so does this test");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("roundup-cli-busy-{}", std::process::id()));
+    let run = dir.join("out/s2-simple-v4__vdn__0__1");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("config.resolved.toml"),
+        "seed = 0\ntrain_every = 2\n",
+    )
+    .unwrap();
+    std::fs::write(run.join("lock"), "").unwrap();
+    // The lock held, as a training process holds it, while the job runs.
+    let mut holder = Command::new("flock")
+        .arg(run.join("lock"))
+        .args(["sleep", "30"])
+        .spawn()
+        .unwrap();
+    let lock_is_held = || {
+        !Command::new("flock")
+            .args(["-n"])
+            .arg(run.join("lock"))
+            .arg("true")
+            .status()
+            .unwrap()
+            .success()
+    };
+    let t = std::time::Instant::now();
+    while !lock_is_held() && t.elapsed().as_secs() < 10 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
+    let job = Command::new("bash")
+        .arg(script)
+        .arg("/bin/false")
+        .arg(dir.join("out"))
+        .args(["vdn", "0", "--set", "train_every=2"])
+        .output()
+        .unwrap();
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    let said = String::from_utf8_lossy(&job.stdout).to_string();
+    assert!(!job.status.success(), "{said}");
+    assert!(said.contains("being trained by another process"), "{said}");
+    assert!(
+        run.join("config.resolved.toml").exists(),
+        "the run was removed"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `run_job.sh` extends a finished run shorter than the job's `--episodes` (from a copy when
 /// the run lives elsewhere, `EXTEND_FROM`), leaves the source as it was, and skips the
 /// extended run the next time.
