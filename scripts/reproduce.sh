@@ -60,6 +60,7 @@ fi
 # relied on it would no longer be the run that was recorded.
 regime() {  # ALGO [PART]
   local part=${2:-table3}
+  [ "$part" = table3_every2 ] && { echo "--set train_every=2"; return; }  # issue 37, every learner
   case $ver in
     v[0-35]) ;;
     *) [ "$part" = scenarios ] || { echo "--set train_every=4"; return; } ;;
@@ -90,7 +91,7 @@ for part in $parts; do
     table3_every2)  # issue 37: Table 3 with every learner at one update per 2 steps
       for seed in ${SEED_ORDER:-0 1 2 3 4}; do
         for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
-          add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" --set train_every=2
+          add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $(regime "$algo" table3_every2)
         done
       done ;;
     paper)  # issue 37: the paper's experiments on the -v4 family, every learner at one update per
@@ -200,11 +201,7 @@ report_paired() {  # RECORDS_DIR OUT_PREFIX [PART]
   if has_hccl "$1"; then report "$1" "$2" --paired-with "$(label hccl "${3:-table3}")"; else report "$1" "$2"; fi
 }
 report_paired "$records/table3" "results/table3$sfx"
-if has_hccl "$records/table3_every2"; then
-  report "$records/table3_every2" "results/table3_every2$sfx" --paired-with hccl
-else
-  report "$records/table3_every2" "results/table3_every2$sfx"
-fi
+report_paired "$records/table3_every2" "results/table3_every2$sfx" table3_every2
 report "$records/v0" "results/table3_v0$sfx"
 # The paper's experiments side by side with the paper's figures (issue 37): results/paper.{md,json}.
 [ -d "$records/paper" ] || [ -d "$records/table3_every2" ] && python3 scripts/paper.py "$records" "$scenario" || true

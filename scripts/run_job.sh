@@ -23,8 +23,8 @@ set -uo pipefail
 bin=$1 out=$2 algo=$3 seed=$4; shift 4
 mkdir -p "$out"
 archive=${ARCHIVE:-}
-# The job's update regime (`--set train_every=N`, 2 by default: the built-in default, a CLI test checks it): a run found for the same
-# algo and seed but made at another regime is not this job (the campaign moved its learners
+# The job's update regime (`--set train_every=N`; 2, the built-in default, when it names none:
+# a CLI test checks it): a run found for the same algo and seed but made at another regime is not this job (the campaign moved its learners
 # to one regime, scripts/reproduce.sh); it is an error, not a skip or a resume.
 want_every=$(printf '%s\n' "$@" | sed -n 's/^train_every=\([0-9]*\)$/\1/p' | tail -1)
 want_every=${want_every:-2}

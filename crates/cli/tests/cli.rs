@@ -186,27 +186,43 @@ fn campaign_scripts_know_the_built_in_update_rate() {
     }
 }
 
+/// `bash scripts/run_job.sh BIN OUT ALGO SEED` (the campaign's job runner); add the job's
+/// arguments and environment.
+fn run_job(bin: &str, out: &std::path::Path, algo: &str, seed: &str) -> Command {
+    let mut cmd = Command::new("bash");
+    cmd.arg(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scripts/run_job.sh"
+    ))
+    .arg(bin)
+    .arg(out)
+    .args([algo, seed]);
+    cmd
+}
+
+/// A run (or record) directory of VDN seed 0 under `parent` with only a config made at
+/// `train_every`.
+fn stub_vdn_run(parent: &std::path::Path, train_every: usize) -> std::path::PathBuf {
+    let run = parent.join("s2-simple-v4__vdn__0__1");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("config.resolved.toml"),
+        format!("seed = 0\ntrain_every = {train_every}\n"),
+    )
+    .unwrap();
+    run
+}
+
 /// Regression: when the campaign moved its learners to one update regime, `run_job.sh` found
 /// the old regime's record of the same algo and seed and skipped the job as done. A record (or
 /// a run) made at another `train_every` is now an error that names both, not a skip.
 #[test]
 fn run_job_refuses_a_record_made_at_another_update_regime() {
     let dir = std::env::temp_dir().join(format!("roundup-cli-runjob-{}", std::process::id()));
-    let record = dir.join("archive/s2-simple-v4__vdn__0__1");
-    std::fs::create_dir_all(&record).unwrap();
-    std::fs::write(
-        record.join("config.resolved.toml"),
-        "seed = 0\ntrain_every = 1\n",
-    )
-    .unwrap();
+    let record = stub_vdn_run(&dir.join("archive"), 1);
     std::fs::write(record.join("summary.json"), "{}").unwrap();
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
     let job = |every: Option<&str>| {
-        let mut cmd = Command::new("bash");
-        cmd.arg(script)
-            .arg("/bin/false")
-            .arg(dir.join("out"))
-            .args(["vdn", "0"]);
+        let mut cmd = run_job("/bin/false", &dir.join("out"), "vdn", "0");
         if let Some(every) = every {
             cmd.args(["--set", every]);
         }
@@ -237,13 +253,7 @@ fn run_job_leaves_a_run_that_another_process_is_training() {
         return;
     }
     let dir = std::env::temp_dir().join(format!("roundup-cli-busy-{}", std::process::id()));
-    let run = dir.join("out/s2-simple-v4__vdn__0__1");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(
-        run.join("config.resolved.toml"),
-        "seed = 0\ntrain_every = 2\n",
-    )
-    .unwrap();
+    let run = stub_vdn_run(&dir.join("out"), 2);
     std::fs::write(run.join("lock"), "").unwrap();
     // The lock held, as a training process holds it, while the job runs.
     let mut holder = Command::new("flock")
@@ -264,12 +274,8 @@ fn run_job_leaves_a_run_that_another_process_is_training() {
     while !lock_is_held() && t.elapsed().as_secs() < 10 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
-    let job = Command::new("bash")
-        .arg(script)
-        .arg("/bin/false")
-        .arg(dir.join("out"))
-        .args(["vdn", "0", "--set", "train_every=2"])
+    let job = run_job("/bin/false", &dir.join("out"), "vdn", "0")
+        .args(["--set", "train_every=2"])
         .output()
         .unwrap();
     holder.kill().unwrap();
@@ -303,14 +309,9 @@ fn run_job_extends_a_shorter_finished_run_from_a_copy() {
         "--set",
         "final_eval_episodes=1",
     ];
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/run_job.sh");
     let job = |out: &str, episodes: &str, extend_from: Option<&std::path::Path>| {
-        let mut cmd = Command::new("bash");
-        cmd.arg(script)
-            .arg(env!("CARGO_BIN_EXE_roundup"))
-            .arg(dir.join(out))
-            .args(["idqn", "0", "--episodes", episodes])
-            .args(small);
+        let mut cmd = run_job(env!("CARGO_BIN_EXE_roundup"), &dir.join(out), "idqn", "0");
+        cmd.args(["--episodes", episodes]).args(small);
         if let Some(from) = extend_from {
             cmd.env("EXTEND_FROM", from);
         }
