@@ -225,6 +225,21 @@ impl<'a> TraceView<'a> {
     }
 }
 
+/// A buffer of `len` floats, not zeroed, for a forward kernel that writes every entry before
+/// it reads any (both kernels' traces: their wide-SIMD tests fill the buffer with NaN first and
+/// compare it bit for bit with a zeroed one). Zeroing a traced pass's ~4 MB cost a memset and
+/// the page clearing of fresh pages at every update (`perf` of `roundup bench update`).
+pub(crate) fn buffer_for_overwrite(len: usize) -> Vec<f32> {
+    let mut buf = Vec::with_capacity(len);
+    // SAFETY: the capacity is `len`, f32 has no invalid bit patterns and no drop, and the
+    // callers (the kernels' `forward`) write each entry before reading it (their tests).
+    #[allow(clippy::uninit_vec)]
+    unsafe {
+        buf.set_len(len)
+    };
+    buf
+}
+
 /// Sizes: batch rows, steps, agents, and the hidden size L of one direction.
 #[derive(Clone, Copy)]
 struct Dims {
@@ -565,7 +580,7 @@ fn traced_forward(
     let (lv, ld) = flex_f32(links);
     let (wv, wd) = flex_f32(w);
     let d = dims_of(&pd, &ld, &wd);
-    let mut buf = vec![0.0; Trace::len(d, keep)];
+    let mut buf = buffer_for_overwrite(Trace::len(d, keep));
     forward(&pv, &lv, &wv, d, &mut buf, keep);
     (d, buf)
 }
@@ -759,7 +774,8 @@ mod tests {
         let w: Vec<f32> = (0..2 * d.l * 4 * d.l).map(|_| 0.3 * next()).collect();
         let grad: Vec<f32> = (0..d.rows() * d.t * 2 * d.l).map(|_| next()).collect();
         for keep in [true, false] {
-            let mut wide = vec![0.0; Trace::len(d, keep)];
+            // NaN first: the forward must overwrite every entry (`buffer_for_overwrite`).
+            let mut wide = vec![f32::NAN; Trace::len(d, keep)];
             forward(&p, &links, &w, d, &mut wide, keep);
             let mut portable = vec![0.0; Trace::len(d, keep)];
             forward_portable(&p, &links, &w, d, &mut portable, keep);
@@ -797,7 +813,7 @@ mod tests {
             let w: Vec<f32> = (0..2 * d.l * 4 * d.l).map(|_| 0.5 * next()).collect();
             let mut traced = vec![0.0; Trace::len(d, true)];
             forward(&p, &links, &w, d, &mut traced, true);
-            let mut plain = vec![0.0; Trace::len(d, false)];
+            let mut plain = vec![f32::NAN; Trace::len(d, false)];
             forward(&p, &links, &w, d, &mut plain, false);
             let out = d.rows() * d.t * 2 * d.l;
             assert!(plain.len() < traced.len());

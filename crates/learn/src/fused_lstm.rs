@@ -306,7 +306,7 @@ fn traced_forward(
     let (mv, md) = flex_f32(mask);
     let (wv, wd) = flex_f32(wh);
     let d = dims_of(&xd, &md, &wd);
-    let mut buf = vec![0.0; trace_len(d, keep)];
+    let mut buf = crate::fused::buffer_for_overwrite(trace_len(d, keep));
     forward(&xv, &mv, &wv, d, &mut buf, keep);
     (d, buf)
 }
@@ -441,9 +441,10 @@ mod tests {
             let grad: Vec<f32> = (0..d.r * k * d.g).map(|_| next()).collect();
             let mut traced = vec![0.0; trace_len(d, true)];
             forward_portable(&x, &mask, &wh, d, &mut traced, true);
-            let mut wide = vec![0.0; trace_len(d, true)];
+            // NaN first: the forward must overwrite every entry (`buffer_for_overwrite`).
+            let mut wide = vec![f32::NAN; trace_len(d, true)];
             forward(&x, &mask, &wh, d, &mut wide, true);
-            let mut plain = vec![0.0; trace_len(d, false)];
+            let mut plain = vec![f32::NAN; trace_len(d, false)];
             forward(&x, &mask, &wh, d, &mut plain, false);
             let out = d.k * d.step();
             assert!(traced == wide, "k = {k}: wide forward");

@@ -319,4 +319,30 @@ mod tests {
         assert_eq!(zeros.bytes().align(), std::mem::align_of::<f32>());
         assert!(zeros.try_to_vec::<f32>().expect("f32") == vec![0.0; 15]);
     }
+
+    /// The vendored burn-flex leaves a matmul's output buffer unzeroed (`for_overwrite`,
+    /// vendor/README.md) because gemm writes every element, zeros when the inner dimension
+    /// is empty. Checked where it could fail: `k = 0`, after a product of the same size freed
+    /// a buffer of non-zero values for the allocator to hand back, in 2-D and batched shapes.
+    #[test]
+    fn flex_matmul_writes_every_output_element_even_with_an_empty_inner_dimension() {
+        let device = Device::flex();
+        for _ in 0..3 {
+            let ones = Tensor::<2>::ones([4, 3], &device);
+            drop(
+                ones.clone()
+                    .matmul(Tensor::<2>::ones([3, 5], &device))
+                    .into_data(),
+            );
+            let empty =
+                Tensor::<2>::zeros([4, 0], &device).matmul(Tensor::<2>::zeros([0, 5], &device));
+            assert!(empty.into_data().try_to_vec::<f32>().expect("f32") == vec![0.0; 20]);
+            let batched = Tensor::<3>::zeros([2, 4, 0], &device)
+                .matmul(Tensor::<3>::zeros([2, 0, 5], &device));
+            assert!(batched.into_data().try_to_vec::<f32>().expect("f32") == vec![0.0; 40]);
+        }
+        let a = Tensor::<3>::ones([2, 2, 3], &device);
+        let b = Tensor::<3>::ones([2, 3, 2], &device);
+        assert!(a.matmul(b).into_data().try_to_vec::<f32>().expect("f32") == vec![3.0; 8]);
+    }
 }
