@@ -1,0 +1,111 @@
+//! What the pieces of HCCL's actor cost at the sizes of one update (issue 36): the pair
+//! Bi-LSTM of the hard attention (traced forward and its backward; the untraced forward of
+//! the target pass) and the whole actor pass, with and without autodiff. Medians on one
+//! thread, S2 sizes, batch 64:
+//!
+//! ```sh
+//! cargo run --release -p roundup-learn --example actor_cost
+//! ```
+//!
+//! docs/hccl.md ("Performance") reads the figures against the update's ~22 ms.
+
+use burn::nn::BiLstmConfig;
+use burn::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use roundup_learn::hccl::{pair_bilstm, ActorNoise, CommFlags, HcclActor};
+use roundup_learn::{Algo, TrainConfig};
+use std::time::Instant;
+
+/// µs of `f` per call, the median of `reps` timed calls after 5 untimed ones.
+fn time(reps: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..5 {
+        f();
+    }
+    let mut v: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() {
+    let d = roundup_learn::cpu_device();
+    let di = d.clone().inner();
+    let cfg = TrainConfig {
+        algo: Algo::Hccl,
+        ..Default::default()
+    };
+    let scenario = roundup_env::registry::roundup_scenario(roundup_env::registry::DEFAULT_SCENARIO)
+        .expect("registered");
+    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let (b, n, od, k) = (cfg.batch_size, env.n_uavs(), env.obs_dim(), env.n_targets());
+    let (h, l) = (cfg.hidden, cfg.hccl.lstm_hidden);
+    let reps = 200;
+    let rand3 = |dims: [usize; 3], dev: &Device| {
+        Tensor::<3>::random(dims, burn::tensor::Distribution::Default, dev)
+    };
+    println!("| piece (S2, batch {b}, {n} UAVs) | µs |\n|---|---|");
+    // The pair Bi-LSTM alone (burn's BiLstm weights, laid out for the fused kernel per call,
+    // as the update's passes do).
+    let lstm = BiLstmConfig::new(2 * h, l, true).init(&d);
+    let hx = rand3([b, n, h], &d).require_grad();
+    let links = Tensor::<3>::ones([b, n, n - 1], &d);
+    let us = time(reps, || {
+        let seq = pair_bilstm(&lstm, hx.clone(), links.clone());
+        std::hint::black_box(seq.sum().backward());
+    });
+    println!("| pair Bi-LSTM, traced forward + backward (autodiff) | {us:.0} |");
+    let lstm_i = BiLstmConfig::new(2 * h, l, true).init(&di);
+    let (hxi, links_i) = (rand3([b, n, h], &di), Tensor::<3>::ones([b, n, n - 1], &di));
+    let us = time(reps, || {
+        std::hint::black_box(pair_bilstm(&lstm_i, hxi.clone(), links_i.clone()));
+    });
+    println!("| pair Bi-LSTM, forward without autodiff (the target pass) | {us:.0} |");
+    // The whole actor pass.
+    let flags = CommFlags {
+        hard: cfg.hccl.hard_attention,
+        soft: cfg.hccl.soft_attention,
+        renormalise: cfg.hccl.renormalise_messages,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for (name, dev, grad) in [
+        (
+            "actor pass, stochastic, forward + backward (autodiff)",
+            &d,
+            true,
+        ),
+        (
+            "actor pass, deterministic, no autodiff (the target pass)",
+            &di,
+            false,
+        ),
+    ] {
+        let actor = HcclActor::new(&cfg, n, od, k, 5, dev);
+        let x = Tensor::<2>::random([b * n, od + n], burn::tensor::Distribution::Default, dev);
+        let comm = Tensor::<3>::ones([b, n, n], dev);
+        let preds = Tensor::<2>::zeros([b * n, 5 * k], dev);
+        let noise = ActorNoise::draw(&mut rng, b, n, cfg.hccl.cognition_dim, dev);
+        let us = time(reps, || {
+            let out = actor.forward(
+                x.clone(),
+                comm.clone(),
+                preds.clone(),
+                grad.then_some(&noise),
+                flags,
+            );
+            if grad {
+                std::hint::black_box(
+                    (out.logits.sum() + out.mu.sum() + out.logstd.sum()).backward(),
+                );
+            } else {
+                std::hint::black_box(out.logits);
+            }
+        });
+        println!("| {name} | {us:.0} |");
+    }
+}
