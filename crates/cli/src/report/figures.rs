@@ -26,26 +26,44 @@ const PALETTE: [RGBColor; 7] = [
     RGBColor(227, 119, 194),
 ];
 
-/// Fig. 15: the mean of `metric` over the seeds of each learner, with its 95 % CI band.
-pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
-    ensure_font();
+/// The curves' groups, named as the report's summary table names them: by algorithm and
+/// variant, and by scenario too where the runs come from more than one (a Table 4 report
+/// holds HCCL on three reward settings, each its own scenario id).
+fn curve_groups(runs: &[Run]) -> BTreeMap<String, Vec<&Run>> {
+    let several = runs.iter().any(|r| r.scenario != runs[0].scenario);
     let mut groups: BTreeMap<String, Vec<&Run>> = BTreeMap::new();
     for r in runs {
         groups
-            .entry(label(&r.algo, &r.variant, None))
+            .entry(label(
+                &r.algo,
+                &r.variant,
+                several.then_some(r.scenario.as_str()),
+            ))
             .or_default()
             .push(r);
     }
+    groups
+}
+
+/// Fig. 15: the mean of `metric` over the seeds of each learner, with its 95 % CI band.
+pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
+    ensure_font();
+    let groups = curve_groups(runs);
     let max_ep = runs
         .iter()
         .flat_map(|r| r.curve.iter().map(|p| p.0))
         .fold(1.0, f64::max);
     let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let scenario = runs.first().map(|r| r.scenario.clone()).unwrap_or_default();
+    let scenarios: std::collections::BTreeSet<&str> =
+        runs.iter().map(|r| r.scenario.as_str()).collect();
+    let on = match scenarios.len() {
+        1 => format!(" on {}", runs[0].scenario),
+        _ => String::new(), // each group's label names its scenario
+    };
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("{metric} on {scenario} (mean and 95% CI over seeds)"),
+            format!("{metric}{on} (mean and 95% CI over seeds)"),
             ("sans-serif", 18),
         )
         .margin(12)
@@ -196,4 +214,47 @@ pub(super) fn plot_steps(rows: &[serde_json::Value], out: &Path) -> Result<()> {
         .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(algo: &str, scenario: &str, seed: u64) -> Run {
+        Run {
+            dir: format!("{scenario}__{algo}__{seed}").into(),
+            algo: algo.into(),
+            variant: String::new(),
+            scenario: scenario.into(),
+            scenario_cfg: roundup_env::registry::roundup_scenario("s2-simple-v4")
+                .expect("registered"),
+            seed,
+            curve: vec![(1.0, 0.5)],
+            evals: vec![],
+            summary: None,
+        }
+    }
+
+    /// Regression: the curves pooled every run of one algorithm, whatever its scenario, and
+    /// titled the figure with the first run's scenario (HCCL at three reward settings, each
+    /// its own scenario id, became one curve), while the summary table kept them apart.
+    #[test]
+    fn curves_of_runs_on_different_scenarios_are_not_pooled() {
+        let runs = vec![
+            run("hccl", "s2-simple-v4", 0),
+            run("hccl", "s2-simple-v4", 1),
+            run("hccl", "s2-simple-v4-w08_02", 0),
+        ];
+        let groups = curve_groups(&runs);
+        let sizes: Vec<(&str, usize)> = groups.iter().map(|(k, v)| (k.as_str(), v.len())).collect();
+        assert_eq!(
+            sizes,
+            vec![
+                ("hccl on s2-simple-v4", 2),
+                ("hccl on s2-simple-v4-w08_02", 1)
+            ]
+        );
+        let one = curve_groups(&runs[..2]);
+        assert_eq!(one.keys().collect::<Vec<_>>(), vec!["hccl"]);
+    }
 }
