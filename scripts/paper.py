@@ -110,7 +110,11 @@ md = ["# The paper's experiments beside ours", "",
       "final 200-episode greedy evaluation, mean ± Student-t 95 % over seeds; `results/paper.json` has one row per "
       "run. Reading: each row against its experiment's reference (HCCL with the defaults), paired by seed: "
       "*reproduced* (the paper's side, the interval excludes 0), *reversed* (the other side), *not separated* "
-      "(the interval holds 0), *too few seeds* (< 2 paired). A `–` in 'ours' means the runs are not there yet.", ""]
+      "(the interval holds 0), *too few seeds* (< 2 paired). A `–` in 'ours' means the runs are not there yet.", "",
+      "The curves (success over training, mean and 95 % band over seeds; `scripts/reproduce.sh` makes them with "
+      "`roundup report` where their runs exist): `paper_fig17.png` (Table 4 / Fig. 17), `paper_fig18.png`, "
+      "`paper_fig19.png`, `paper_ablations.png`; Fig. 16's mean steps: `paper_fig16.steps.png` (scripted targets, "
+      "the three scenarios) and `paper_fig16_learned.steps.png`; each with its `.md` table.", ""]
 for exp, title in TITLES.items():
     er = [r for r in rows if r["experiment"] == exp]
     md += [f"## {title}", ""]

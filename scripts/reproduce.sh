@@ -205,6 +205,26 @@ report_paired "$records/table3_every2" "results/table3_every2$sfx" table3_every2
 report "$records/v0" "results/table3_v0$sfx"
 # The paper's experiments side by side with the paper's figures (issue 37): results/paper.{md,json}.
 [ -d "$records/paper" ] || [ -d "$records/table3_every2" ] && python3 scripts/paper.py "$records" "$scenario" || true
+# Their curves with 95 % bands (Fig. 17: Table 4's reward weights; Figs. 18, 19; the ablations)
+# beside Table 3's HCCL runs (the defaults), paired by seed, and Fig. 16's mean steps.
+paper_fig() {  # OUT_PREFIX PAIRED_LABEL ('' for none) RECORD_DIR...: the directories with runs
+  local out=$1 with=$2 ds=() d; shift 2
+  for d in "$@"; do ls "$d"/*/summary.json >/dev/null 2>&1 && ds+=("$d"); done
+  if [ -n "$with" ]; then  # a comparison needs the reference and one more group
+    [ ${#ds[@]} -ge 2 ] && { "$bin" report --runs "${ds[@]}" --out "$out" --paired-with "$with" || true; }
+  else
+    [ ${#ds[@]} -ge 1 ] && { "$bin" report --runs "${ds[@]}" --out "$out" || true; }
+  fi
+  return 0
+}
+t3=$records/table3_every2 pp=$records/paper
+paper_fig "results/paper_fig17$sfx" "hccl on $scenario" "$t3/hccl" "$pp/table4/w08_02" "$pp/table4/w05_05"
+paper_fig "results/paper_fig18$sfx" hccl "$t3/hccl" "$pp/fig18/nearest"
+paper_fig "results/paper_fig19$sfx" hccl "$t3/hccl" "$pp/fig19/no_opponent"
+paper_fig "results/paper_ablations$sfx" hccl "$t3/hccl" "$pp"/ablations/*
+paper_fig "results/paper_fig16$sfx" "" "$t3/vdn" "$t3/hccl" "$pp/s2-complex-$ver/vdn" "$pp/s2-complex-$ver/hccl" \
+  "$pp/s3-simple-$ver/vdn" "$pp/s3-simple-$ver/hccl"
+paper_fig "results/paper_fig16_learned$sfx" "" "$pp/fig16/learned/vdn" "$pp/fig16/learned/hccl"
 report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx" scenarios
 report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx" scenarios
 # The regime checks: each cheaper regime beside the same learner's Table 3 runs, paired by seed.
