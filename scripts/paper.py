@@ -127,15 +127,27 @@ for exp, title in TITLES.items():
         if k[0] == exp and (k[1], k[2]) not in keys:
             keys.append((k[1], k[2]))
     if exp == "fig16":
-        md += ["| learner | scenario and targets | seeds | ours: mean steps | ours: success |", "|---|---|---|---|---|"]
+        md += ["| learner | scenario and targets | seeds | ours: mean steps | ours: success | "
+               "HCCL minus VDN, steps, paired | reading |", "|---|---|---|---|---|---|---|"]
         for algo, var in keys:
             rs = [r for r in er if (r["algo"], r["variant"]) == (algo, var)]
             st = [r["mean_steps"] for r in rs if r["mean_steps"] is not None]
             m, h = interval(st) if st else (None, None)
             sm, sh = interval([r["success_rate"] for r in rs]) if rs else (None, None)
-            md.append(f"| {algo} | {var} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} |")
+            diff, reading = "–", "–"
+            if algo == "hccl":  # the paper: HCCL needs fewer steps than VDN (sign -1)
+                vdn = {r["seed"]: r["mean_steps"] for r in er if (r["algo"], r["variant"]) == ("vdn", var)}
+                d = [r["mean_steps"] - vdn[r["seed"]] for r in rs
+                     if r["mean_steps"] is not None and vdn.get(r["seed"]) is not None]
+                if len(d) < 2:
+                    reading = "too few seeds"
+                else:
+                    dm, dh = interval(d)
+                    diff = f"{dm:+.1f} ± {dh:.1f}"
+                    reading = "not separated" if dm - dh <= 0 <= dm + dh else ("reproduced" if dm < 0 else "reversed")
+            md.append(f"| {algo} | {var} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
         md += ["", "The paper: HCCL needs the fewest steps in every scenario, with either target strategy "
-               "(its Fig. 16 gives no numbers).", ""]
+               "(its Fig. 16 gives no numbers); the reading pairs HCCL with VDN by seed on each row's scenario.", ""]
         continue
     ref = REFERENCE[exp]
     ref_by_seed = {r["seed"]: r["success_rate"] for r in er if (r["algo"], r["variant"]) == ref}
