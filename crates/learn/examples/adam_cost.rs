@@ -56,7 +56,8 @@ fn main() {
         v.sort_by(|a, b| a.total_cmp(b));
     }
     println!(
-        "actor pass forward + backward {:.0} µs, gradient clipping {:.0} µs, Adam step {:.0} µs",
+        "actor ({} parameters): pass forward + backward {:.0} µs, gradient clipping {:.0} µs, Adam step {:.0} µs",
+        burn::module::Module::num_params(&actor),
         tg[50], tc[50], ts[50]
     );
 }
