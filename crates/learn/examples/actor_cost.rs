@@ -1,7 +1,8 @@
 //! What the pieces of HCCL's actor cost at the sizes of one update (issue 36): the pair
 //! Bi-LSTM of the hard attention (traced forward and its backward; the untraced forward of
-//! the target pass) and the whole actor pass, with and without autodiff. Medians on one
-//! thread, S2 sizes, batch 64:
+//! the target pass), the whole actor pass, with and without autodiff, and the optimiser's
+//! share of an actor step (the gradient clipping and burn's Adam). Medians on one thread, S2
+//! sizes, batch 64:
 //!
 //! ```sh
 //! cargo run --release -p roundup-learn --example actor_cost
@@ -10,6 +11,7 @@
 //! docs/hccl.md ("Performance") reads the figures against the update's ~22 ms.
 
 use burn::nn::BiLstmConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -108,4 +110,37 @@ fn main() {
         });
         println!("| {name} | {us:.0} |");
     }
+    // The optimiser's share of an actor step: the clipping (`nn::clip_grad_norm`, one sum and
+    // read-back per parameter tensor) and burn's Adam step, each timed alone, 100 steps after 20.
+    let mut actor = HcclActor::new(&cfg, n, od, k, 5, &d);
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let x = Tensor::<2>::random([b * n, od + n], burn::tensor::Distribution::Default, &d);
+    let (comm, preds) = (
+        Tensor::<3>::ones([b, n, n], &d),
+        Tensor::<2>::zeros([b * n, 5 * k], &d),
+    );
+    let (mut clip, mut step) = (vec![], vec![]);
+    for i in 0..120 {
+        let noise = ActorNoise::draw(&mut rng, b, n, cfg.hccl.cognition_dim, &d);
+        let out = actor.forward(x.clone(), comm.clone(), preds.clone(), Some(&noise), flags);
+        let g = (out.logits.sum() + out.mu.sum() + out.logstd.sum()).backward();
+        let mut grads = GradientsParams::from_grads(g, &actor);
+        let t = Instant::now();
+        roundup_learn::nn::clip_grad_norm(&actor, &mut grads, cfg.grad_clip);
+        let t1 = Instant::now();
+        actor = optim.step(cfg.lr, actor.clone(), grads);
+        if i >= 20 {
+            clip.push((t1 - t).as_secs_f64() * 1e6);
+            step.push(t1.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    for v in [&mut clip, &mut step] {
+        v.sort_by(|a, b| a.total_cmp(b));
+    }
+    let params = burn::module::Module::num_params(&actor);
+    println!(
+        "| actor step ({params} parameters): gradient clipping | {:.0} |",
+        clip[50]
+    );
+    println!("| actor step: burn's Adam | {:.0} |", step[50]);
 }
