@@ -15,7 +15,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use roundup_learn::hccl::{pair_bilstm, ActorNoise, CommFlags, HcclActor};
+use roundup_learn::hccl::{pair_bilstm, ActorNoise, CommFlags, HcclActor, HcclCritic};
 use roundup_learn::{Algo, TrainConfig};
 use std::time::Instant;
 
@@ -143,4 +143,41 @@ fn main() {
         clip[50]
     );
     println!("| actor step: burn's Adam | {:.0} |", step[50]);
+    // The same for the critic's step (the gradients of a pass like the TD pass's).
+    let sd = env.state_dim();
+    let mut critic = HcclCritic::new(&cfg, n, od, sd, 5, &d);
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let rand2 =
+        |dims: [usize; 2]| Tensor::<2>::random(dims, burn::tensor::Distribution::Default, &d);
+    let (state, joint) = (rand2([b, sd]), rand2([b * n, 5 * n]));
+    let (obs, groups) = (rand3([b, n, od], &d), Tensor::<3>::ones([b, n, n], &d));
+    let (mut clip, mut step) = (vec![], vec![]);
+    for i in 0..120 {
+        let out = critic.forward(
+            state.clone(),
+            joint.clone(),
+            obs.clone(),
+            groups.clone(),
+            None,
+        );
+        let g = (out.q.sum() + out.mu.sum() + out.logstd.sum()).backward();
+        let mut grads = GradientsParams::from_grads(g, &critic);
+        let t = Instant::now();
+        roundup_learn::nn::clip_grad_norm(&critic, &mut grads, cfg.grad_clip);
+        let t1 = Instant::now();
+        critic = optim.step(cfg.lr, critic.clone(), grads);
+        if i >= 20 {
+            clip.push((t1 - t).as_secs_f64() * 1e6);
+            step.push(t1.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    for v in [&mut clip, &mut step] {
+        v.sort_by(|a, b| a.total_cmp(b));
+    }
+    let params = burn::module::Module::num_params(&critic);
+    println!(
+        "| critic step ({params} parameters): gradient clipping | {:.0} |",
+        clip[50]
+    );
+    println!("| critic step: burn's Adam | {:.0} |", step[50]);
 }
