@@ -110,62 +110,55 @@ fn main() {
         });
         println!("| {name} | {us:.0} |");
     }
-    // The optimiser's share of an actor step: the clipping (`nn::clip_grad_norm`, one sum and
-    // read-back per parameter tensor) and burn's Adam step, each timed alone, 100 steps after 20.
-    let mut actor = HcclActor::new(&cfg, n, od, k, 5, &d);
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let x = Tensor::<2>::random([b * n, od + n], burn::tensor::Distribution::Default, &d);
-    let (comm, preds) = (
+    // The optimiser's share of a step, for the actor and the critic (the gradients of a pass
+    // like the update's): the clipping (`nn::clip_grad_norm`, one sum and read-back per
+    // parameter tensor) and burn's Adam step.
+    let (x, comm, preds) = (
+        Tensor::<2>::random([b * n, od + n], burn::tensor::Distribution::Default, &d),
         Tensor::<3>::ones([b, n, n], &d),
         Tensor::<2>::zeros([b * n, 5 * k], &d),
     );
-    let (mut clip, mut step) = (vec![], vec![]);
-    for i in 0..120 {
-        let noise = ActorNoise::draw(&mut rng, b, n, cfg.hccl.cognition_dim, &d);
-        let out = actor.forward(x.clone(), comm.clone(), preds.clone(), Some(&noise), flags);
-        let g = (out.logits.sum() + out.mu.sum() + out.logstd.sum()).backward();
-        let mut grads = GradientsParams::from_grads(g, &actor);
-        let t = Instant::now();
-        roundup_learn::nn::clip_grad_norm(&actor, &mut grads, cfg.grad_clip);
-        let t1 = Instant::now();
-        actor = optim.step(cfg.lr, actor.clone(), grads);
-        if i >= 20 {
-            clip.push((t1 - t).as_secs_f64() * 1e6);
-            step.push(t1.elapsed().as_secs_f64() * 1e6);
-        }
-    }
-    for v in [&mut clip, &mut step] {
-        v.sort_by(|a, b| a.total_cmp(b));
-    }
-    let params = burn::module::Module::num_params(&actor);
-    println!(
-        "| actor step ({params} parameters): gradient clipping | {:.0} |",
-        clip[50]
-    );
-    println!("| actor step: burn's Adam | {:.0} |", step[50]);
-    // The same for the critic's step (the gradients of a pass like the TD pass's).
+    let dc = cfg.hccl.cognition_dim;
+    let actor = HcclActor::new(&cfg, n, od, k, 5, &d);
+    optimiser_rows("actor", actor, &cfg, |m| {
+        let noise = ActorNoise::draw(&mut rng, b, n, dc, &d);
+        let out = m.forward(x.clone(), comm.clone(), preds.clone(), Some(&noise), flags);
+        (out.logits.sum() + out.mu.sum() + out.logstd.sum()).backward()
+    });
     let sd = env.state_dim();
-    let mut critic = HcclCritic::new(&cfg, n, od, sd, 5, &d);
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
     let rand2 =
         |dims: [usize; 2]| Tensor::<2>::random(dims, burn::tensor::Distribution::Default, &d);
     let (state, joint) = (rand2([b, sd]), rand2([b * n, 5 * n]));
     let (obs, groups) = (rand3([b, n, od], &d), Tensor::<3>::ones([b, n, n], &d));
-    let (mut clip, mut step) = (vec![], vec![]);
-    for i in 0..120 {
-        let out = critic.forward(
+    let critic = HcclCritic::new(&cfg, n, od, sd, 5, &d);
+    optimiser_rows("critic", critic, &cfg, |m| {
+        let out = m.forward(
             state.clone(),
             joint.clone(),
             obs.clone(),
             groups.clone(),
             None,
         );
-        let g = (out.q.sum() + out.mu.sum() + out.logstd.sum()).backward();
-        let mut grads = GradientsParams::from_grads(g, &critic);
+        (out.q.sum() + out.mu.sum() + out.logstd.sum()).backward()
+    });
+}
+
+/// Prints the medians over 100 steps (after 20) of the gradient clipping and of burn's Adam
+/// step of `module`, whose gradients `backward` makes from the module as it is.
+fn optimiser_rows<M: burn::module::Module>(
+    name: &str,
+    mut module: M,
+    cfg: &TrainConfig,
+    mut backward: impl FnMut(&M) -> burn::tensor::Gradients,
+) {
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let (mut clip, mut step) = (vec![], vec![]);
+    for i in 0..120 {
+        let mut grads = GradientsParams::from_grads(backward(&module), &module);
         let t = Instant::now();
-        roundup_learn::nn::clip_grad_norm(&critic, &mut grads, cfg.grad_clip);
+        roundup_learn::nn::clip_grad_norm(&module, &mut grads, cfg.grad_clip);
         let t1 = Instant::now();
-        critic = optim.step(cfg.lr, critic.clone(), grads);
+        module = optim.step(cfg.lr, module.clone(), grads);
         if i >= 20 {
             clip.push((t1 - t).as_secs_f64() * 1e6);
             step.push(t1.elapsed().as_secs_f64() * 1e6);
@@ -174,10 +167,10 @@ fn main() {
     for v in [&mut clip, &mut step] {
         v.sort_by(|a, b| a.total_cmp(b));
     }
-    let params = burn::module::Module::num_params(&critic);
+    let params = module.num_params();
     println!(
-        "| critic step ({params} parameters): gradient clipping | {:.0} |",
+        "| {name} step ({params} parameters): gradient clipping | {:.0} |",
         clip[50]
     );
-    println!("| critic step: burn's Adam | {:.0} |", step[50]);
+    println!("| {name} step: burn's Adam | {:.0} |", step[50]);
 }
