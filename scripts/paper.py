@@ -90,6 +90,20 @@ def interval(xs):
     return m, T95[min(len(xs) - 2, len(T95) - 1)] * statistics.stdev(xs) / len(xs) ** 0.5
 
 
+def paired_reading(d, sign, scale=100.0):
+    """(the text of the mean paired difference, its reading) for paired differences d, where the
+    paper's side is sign (+1: ours above the reference, -1: below, None: the paper gives none)."""
+    if len(d) < 2:
+        return "–", "too few seeds"
+    dm, dh = interval(d)
+    diff = f"{dm * scale:+.1f} ± {dh * scale:.1f}"
+    if dm - dh <= 0 <= dm + dh:
+        return diff, "not separated"
+    if sign is None:
+        return diff, "separated (the paper gives no side)"
+    return diff, "reproduced" if (dm > 0) == (sign > 0) else "reversed"
+
+
 def fmt(m, h, scale=100.0, unit=" %"):
     if m is None:
         return "–"
@@ -139,12 +153,7 @@ for exp, title in TITLES.items():
                 vdn = {r["seed"]: r["mean_steps"] for r in er if (r["algo"], r["variant"]) == ("vdn", var)}
                 d = [r["mean_steps"] - vdn[r["seed"]] for r in rs
                      if r["mean_steps"] is not None and vdn.get(r["seed"]) is not None]
-                if len(d) < 2:
-                    reading = "too few seeds"
-                else:
-                    dm, dh = interval(d)
-                    diff = f"{dm:+.1f} ± {dh:.1f}"
-                    reading = "not separated" if dm - dh <= 0 <= dm + dh else ("reproduced" if dm < 0 else "reversed")
+                diff, reading = paired_reading(d, -1, scale=1.0)
             md.append(f"| {algo} | {var} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
         md += ["", "The paper: HCCL needs the fewest steps in every scenario, with either target strategy "
                "(its Fig. 16 gives no numbers); the reading pairs HCCL with VDN by seed on each row's scenario.", ""]
@@ -161,17 +170,9 @@ for exp, title in TITLES.items():
             diff, reading = "–", "the reference"
         else:
             d = [r["success_rate"] - ref_by_seed[r["seed"]] for r in rs if r["seed"] in ref_by_seed]
-            if len(d) < 2:
-                diff, reading = "–", "too few seeds"
-            else:
-                dm, dh = interval(d)
-                diff = f"{dm * 100:+.1f} ± {dh * 100:.1f}"
-                ref_paper = PAPER.get((exp, ref[0], ref[1]))
-                sign = (1 if paper > ref_paper else -1) if paper is not None and ref_paper is not None else PAPER_SIGN.get(exp)
-                if dm - dh <= 0 <= dm + dh or sign is None:
-                    reading = "not separated" if dm - dh <= 0 <= dm + dh else "separated (the paper gives no side)"
-                else:
-                    reading = "reproduced" if (dm > 0) == (sign > 0) else "reversed"
+            ref_paper = PAPER.get((exp, ref[0], ref[1]))
+            sign = (1 if paper > ref_paper else -1) if paper is not None and ref_paper is not None else PAPER_SIGN.get(exp)
+            diff, reading = paired_reading(d, sign)
         md.append(f"| {algo} | {var or '–'} | {len(rs)} | {fmt(m, h)} | {f'{paper:.1f} %' if paper else '–'} | {diff} | {reading} |")
     md.append("")
 os.makedirs("results", exist_ok=True)

@@ -208,14 +208,12 @@ report "$records/v0" "results/table3_v0$sfx"
 # Their curves with 95 % bands (Fig. 17: Table 4's reward weights; Figs. 18, 19; the ablations)
 # beside Table 3's HCCL runs (the defaults), paired by seed, and Fig. 16's mean steps.
 paper_fig() {  # OUT_PREFIX PAIRED_LABEL ('' for none) RECORD_DIR...: the directories with runs
-  local out=$1 with=$2 ds=() d; shift 2
+  local out=$1 with=$2 ds=() d paired=() need=1; shift 2
   for d in "$@"; do ls "$d"/*/summary.json >/dev/null 2>&1 && ds+=("$d"); done
-  if [ -n "$with" ]; then  # a comparison needs the reference and one more group
-    [ ${#ds[@]} -ge 2 ] && { "$bin" report --runs "${ds[@]}" --out "$out" --paired-with "$with" || true; }
-  else
-    [ ${#ds[@]} -ge 1 ] && { "$bin" report --runs "${ds[@]}" --out "$out" || true; }
-  fi
-  return 0
+  # A comparison needs the reference and one more group.
+  [ -z "$with" ] || { paired=(--paired-with "$with"); need=2; }
+  [ ${#ds[@]} -ge $need ] || return 0
+  "$bin" report --runs "${ds[@]}" --out "$out" "${paired[@]}" || true
 }
 t3=$records/table3_every2 pp=$records/paper
 paper_fig "results/paper_fig17$sfx" "hccl on $scenario" "$t3/hccl" "$pp/table4/w08_02" "$pp/table4/w05_05"

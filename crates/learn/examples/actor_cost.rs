@@ -15,6 +15,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use roundup_learn::bench::{median, median_us};
 use roundup_learn::hccl::{pair_bilstm, ActorNoise, CommFlags, HcclActor, HcclCritic};
 use roundup_learn::{Algo, TrainConfig};
 use std::time::Instant;
@@ -24,15 +25,7 @@ fn time(reps: usize, mut f: impl FnMut()) -> f64 {
     for _ in 0..5 {
         f();
     }
-    let mut v: Vec<f64> = (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    median_us(reps, |_| f())
 }
 
 fn main() {
@@ -164,13 +157,10 @@ fn optimiser_rows<M: burn::module::Module>(
             step.push(t1.elapsed().as_secs_f64() * 1e6);
         }
     }
-    for v in [&mut clip, &mut step] {
-        v.sort_by(|a, b| a.total_cmp(b));
-    }
     let params = module.num_params();
     println!(
         "| {name} step ({params} parameters): gradient clipping | {:.0} |",
-        clip[50]
+        median(clip)
     );
-    println!("| {name} step: burn's Adam | {:.0} |", step[50]);
+    println!("| {name} step: burn's Adam | {:.0} |", median(step));
 }

@@ -12,24 +12,8 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
+use roundup_learn::bench::{median, median_us};
 use std::time::Instant;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
-/// µs of `f` per call, the median of `reps` timed calls.
-fn time(reps: usize, mut f: impl FnMut()) -> f64 {
-    let runs = (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    median(runs)
-}
 
 fn main() {
     let d = roundup_learn::cpu_device();
@@ -55,7 +39,7 @@ fn main() {
             bwd.push(t.elapsed().as_secs_f64() * 1e6 / 200.0);
         }
         let xi = x.clone().inner();
-        let plain = time(300, || {
+        let plain = median_us(300, |_| {
             std::hint::black_box(chain(xi.clone()));
         }) / 200.0;
         println!(
@@ -68,18 +52,18 @@ fn main() {
     let lin: Linear = LinearConfig::new(64, 64).init(&d);
     let x = Tensor::<2>::random([384, 64], burn::tensor::Distribution::Default, &d).require_grad();
     let w = lin.weight.val();
-    let layer = time(2000, || {
+    let layer = median_us(2000, |_| {
         std::hint::black_box(relu(lin.forward(x.clone())).sum().backward());
     });
-    let gemm = time(2000, || {
+    let gemm = median_us(2000, |_| {
         std::hint::black_box(x.clone().matmul(w.clone()).sum().backward());
     });
     let (li, xi) = (lin.valid(), x.clone().inner());
     let wi = li.weight.val();
-    let layer_fwd = time(2000, || {
+    let layer_fwd = median_us(2000, |_| {
         std::hint::black_box(relu(li.forward(xi.clone())));
     });
-    let gemm_fwd = time(2000, || {
+    let gemm_fwd = median_us(2000, |_| {
         std::hint::black_box(xi.clone().matmul(wi.clone()));
     });
     println!();

@@ -101,16 +101,23 @@ pub fn act_us(algo: Algo, iters: usize, device: &Device) -> [f64; 2] {
     [time(0.1), time(0.0)]
 }
 
-fn median_us(iters: usize, mut f: impl FnMut(usize)) -> f64 {
-    let mut t: Vec<f64> = (0..iters)
-        .map(|i| {
-            let t0 = Instant::now();
-            f(i);
-            t0.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    t.sort_by(|a, b| a.total_cmp(b));
-    t[t.len() / 2]
+/// The median of `v` (the upper one of an even count).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// The median µs of `iters` timed calls `f(i)`, `i` the call's index.
+pub fn median_us(iters: usize, mut f: impl FnMut(usize)) -> f64 {
+    median(
+        (0..iters)
+            .map(|i| {
+                let t0 = Instant::now();
+                f(i);
+                t0.elapsed().as_secs_f64() * 1e6
+            })
+            .collect(),
+    )
 }
 
 /// Median µs of one MLP 40→128→128→5 MSE + Adam step at `batch` (JAX anchor cases a/b/c).

@@ -30,7 +30,7 @@ const PALETTE: [RGBColor; 7] = [
 /// variant, and by scenario too where the runs come from more than one (a Table 4 report
 /// holds HCCL on three reward settings, each its own scenario id).
 fn curve_groups(runs: &[Run]) -> BTreeMap<String, Vec<&Run>> {
-    let several = runs.iter().any(|r| r.scenario != runs[0].scenario);
+    let several = one_scenario(runs).is_none();
     let mut groups: BTreeMap<String, Vec<&Run>> = BTreeMap::new();
     for r in runs {
         groups
@@ -45,6 +45,12 @@ fn curve_groups(runs: &[Run]) -> BTreeMap<String, Vec<&Run>> {
     groups
 }
 
+/// The scenario of all `runs`, or `None` where they come from more than one (or none).
+fn one_scenario(runs: &[Run]) -> Option<&str> {
+    let first = runs.first()?.scenario.as_str();
+    runs.iter().all(|r| r.scenario == first).then_some(first)
+}
+
 /// Fig. 15: the mean of `metric` over the seeds of each learner, with its 95 % CI band.
 pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
     ensure_font();
@@ -55,12 +61,8 @@ pub(super) fn plot(runs: &[Run], out: &Path, metric: &str) -> Result<()> {
         .fold(1.0, f64::max);
     let root = BitMapBackend::new(out, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let scenarios: std::collections::BTreeSet<&str> =
-        runs.iter().map(|r| r.scenario.as_str()).collect();
-    let on = match scenarios.len() {
-        1 => format!(" on {}", runs[0].scenario),
-        _ => String::new(), // each group's label names its scenario
-    };
+    // Runs of several scenarios: each group's label names its scenario.
+    let on = one_scenario(runs).map_or(String::new(), |s| format!(" on {s}"));
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!("{metric}{on} (mean and 95% CI over seeds)"),
