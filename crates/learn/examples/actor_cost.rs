@@ -137,30 +137,47 @@ fn main() {
 }
 
 /// Prints the medians over 100 steps (after 20) of the gradient clipping and of burn's Adam
-/// step of `module`, whose gradients `backward` makes from the module as it is.
+/// step of `module`, whose gradients `backward` makes from the module as it is, and of
+/// roundup's one-pass clip + Adam (`optim::Adam`, the same step bit for bit).
 fn optimiser_rows<M: burn::module::Module>(
     name: &str,
-    mut module: M,
+    module: M,
     cfg: &TrainConfig,
     mut backward: impl FnMut(&M) -> burn::tensor::Gradients,
 ) {
+    let params = module.num_params();
     let mut optim: ModuleOptimizer = AdamConfig::new().init();
     let (mut clip, mut step) = (vec![], vec![]);
+    let mut burns = module.clone();
     for i in 0..120 {
-        let mut grads = GradientsParams::from_grads(backward(&module), &module);
+        let mut grads = GradientsParams::from_grads(backward(&burns), &burns);
         let t = Instant::now();
-        roundup_learn::nn::clip_grad_norm(&module, &mut grads, cfg.grad_clip);
+        roundup_learn::nn::clip_grad_norm(&burns, &mut grads, cfg.grad_clip);
         let t1 = Instant::now();
-        module = optim.step(cfg.lr, module.clone(), grads);
+        burns = optim.step(cfg.lr, burns.clone(), grads);
         if i >= 20 {
             clip.push((t1 - t).as_secs_f64() * 1e6);
             step.push(t1.elapsed().as_secs_f64() * 1e6);
         }
     }
-    let params = module.num_params();
+    let mut flat = roundup_learn::optim::Adam::new();
+    let mut ours = module;
+    let mut both = vec![];
+    for i in 0..120 {
+        let grads = GradientsParams::from_grads(backward(&ours), &ours);
+        let t = Instant::now();
+        ours = flat.step(cfg.lr, ours.clone(), grads, cfg.grad_clip).0;
+        if i >= 20 {
+            both.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+    }
     println!(
         "| {name} step ({params} parameters): gradient clipping | {:.0} |",
         median(clip)
     );
     println!("| {name} step: burn's Adam | {:.0} |", median(step));
+    println!(
+        "| {name} step: roundup's clip + Adam in one pass (`optim::Adam`) | {:.0} |",
+        median(both)
+    );
 }

@@ -5,6 +5,8 @@
 //!
 //! * [`nn`]: building blocks (MLP, seeded init, polyak updates, global-norm clipping,
 //!   Gumbel-softmax ST, Gaussian KL).
+//! * [`optim`]: Adam with global-norm clipping in one pass per parameter (burn's step,
+//!   bit for bit, in burn's record format).
 //! * [`replay`]: the replay buffer.
 //! * [`q_learning`]: IDQN / VDN / QMIX / CommNet / NCC-VDN: one learner, pluggable agent
 //!   network and mixer.
@@ -36,6 +38,7 @@ pub mod maddpg;
 pub mod memory;
 pub mod metrics;
 pub mod nn;
+pub mod optim;
 pub mod partition;
 pub mod persist;
 pub mod q_learning;

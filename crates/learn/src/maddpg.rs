@@ -14,7 +14,7 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -25,9 +25,10 @@ use crate::error::Result;
 use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
-    clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec,
-    with_ids, xavier_init, Mlp,
+    gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec, with_ids, xavier_init,
+    Mlp,
 };
+use crate::optim::Adam;
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
@@ -52,8 +53,8 @@ pub struct Maddpg {
     nets: MaddpgNets,
     target: MaddpgNets,
     acting: Mlp,
-    actor_optim: ModuleOptimizer,
-    critic_optim: ModuleOptimizer,
+    actor_optim: Adam,
+    critic_optim: Adam,
     noise: ChaCha8Rng,
     updates: u64,
 }
@@ -90,8 +91,8 @@ impl Maddpg {
             acting: nets.actor.valid(),
             target,
             nets,
-            actor_optim: AdamConfig::new().init(),
-            critic_optim: AdamConfig::new().init(),
+            actor_optim: Adam::new(),
+            critic_optim: Adam::new(),
             noise,
             updates: 0,
         }
@@ -184,11 +185,14 @@ impl Learner for Maddpg {
             .reshape([b, n]);
         let critic_loss = (q.clone() - y).powf_scalar(2.0).mean();
         let td: f32 = critic_loss.clone().into_scalar();
-        let mut grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm = clip_grad_norm(&self.nets.critic, &mut grads, self.cfg.grad_clip);
-        self.nets.critic = self
-            .critic_optim
-            .step(self.cfg.lr, self.nets.critic.clone(), grads);
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
+        let critic_norm;
+        (self.nets.critic, critic_norm) = self.critic_optim.step(
+            self.cfg.lr,
+            self.nets.critic.clone(),
+            grads,
+            self.cfg.grad_clip,
+        );
         // Actor: replace agent i's buffer action by its ST Gumbel sample, per agent row.
         let logits = self.nets.actor.forward(x); // [B·N, 5]
         let g = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &d);
@@ -206,11 +210,14 @@ impl Learner for Maddpg {
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();
-        let mut grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm = clip_grad_norm(&self.nets.actor, &mut grads, self.cfg.grad_clip);
-        self.nets.actor = self
-            .actor_optim
-            .step(self.cfg.lr, self.nets.actor.clone(), grads);
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
+        let actor_norm;
+        (self.nets.actor, actor_norm) = self.actor_optim.step(
+            self.cfg.lr,
+            self.nets.actor.clone(),
+            grads,
+            self.cfg.grad_clip,
+        );
         self.target = soft_update(self.target.clone(), &self.nets, self.cfg.maddpg.tau);
         self.acting = self.nets.actor.valid();
         self.updates += 1;

@@ -95,7 +95,7 @@ pub fn flat_params<M: Module>(module: &M) -> Vec<Tensor<1>> {
 }
 
 struct Polyak {
-    source: std::vec::IntoIter<Tensor<1>>,
+    source: std::vec::IntoIter<Vec<f32>>,
     tau: f64,
 }
 
@@ -105,15 +105,30 @@ impl ModuleMapper for Polyak {
             .source
             .next()
             .expect("polyak: modules of the same structure");
-        let tau = self.tau;
+        // `t·(1 − τ) + s·τ` with both factors rounded to f32, as the tensor ops
+        // `t.mul_scalar(1 − τ) + s.mul_scalar(τ)` compute it (bit for bit), in one pass over
+        // the values instead of three tensor ops per parameter.
+        let (keep, take) = ((1.0 - self.tau) as f32, self.tau as f32);
         param.map(|t| {
-            let shape = t.shape();
-            // A target kept on the inner (autodiff-free) device stays there.
-            let src = if t.is_autodiff() { src } else { src.inner() };
-            t.mul_scalar(1.0 - tau)
-                .add(src.reshape(shape).mul_scalar(tau))
-                .detach()
+            let (dims, device) = (t.dims(), t.device());
+            let mut v = to_vec(t);
+            assert_eq!(v.len(), src.len(), "polyak: modules of the same structure");
+            for (v, &s) in v.iter_mut().zip(&src) {
+                *v = *v * keep + s * take;
+            }
+            // On the target's own device (a target kept autodiff-free stays so), untracked.
+            Tensor::<D>::from_data(TensorData::new(v, dims.to_vec()), &device)
         })
+    }
+}
+
+struct Values {
+    out: Vec<Vec<f32>>,
+}
+
+impl ModuleVisitor for Values {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.out.push(to_vec(param.val()));
     }
 }
 
@@ -122,13 +137,11 @@ impl ModuleMapper for Polyak {
 /// trained, and untracked parameters keep autodiff from recording its forward passes (for
 /// HCCL's target actor that was a Bi-LSTM graph built and thrown away on every update).
 pub fn soft_update<M: Module>(target: M, online: &M, tau: f64) -> M {
-    let source = flat_params(online)
-        .into_iter()
-        .map(|t| t.detach())
-        .collect::<Vec<_>>();
+    let mut values = Values { out: vec![] };
+    online.visit(&mut values);
     target
         .map(&mut Polyak {
-            source: source.into_iter(),
+            source: values.out.into_iter(),
             tau,
         })
         .no_grad()

@@ -7,10 +7,11 @@ use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
+use burn::optim::{ModuleOptimizer, OptimizerRecord};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 
 use crate::error::{LearnError, Result};
+use crate::optim::Adam;
 
 /// The error of a failed read or write of `path`.
 pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
@@ -61,7 +62,8 @@ pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Resu
     Ok(out)
 }
 
-/// Saves an optimiser's state (Adam moments and step counts).
+/// Saves a burn `ModuleOptimizer`'s state (Adam moments and step counts). The learners'
+/// own optimiser is [`crate::optim::Adam`], which writes the same format.
 pub fn save_optim(o: &ModuleOptimizer, path: &Path) -> Result<()> {
     o.to_record()
         .save(path)
@@ -137,7 +139,7 @@ pub fn save_learner_checkpoint<M, T, S>(
     dir: &Path,
     nets: &M,
     target: &T,
-    optims: &[(&str, &ModuleOptimizer)],
+    optims: &[(&str, &Adam)],
     state: &S,
 ) -> Result<()>
 where
@@ -148,7 +150,7 @@ where
     save_pack(nets, &dir.join("nets.bpk"))?;
     save_pack(target, &dir.join("target.bpk"))?;
     for (name, o) in optims {
-        save_optim(o, &dir.join(format!("{name}.bpk")))?;
+        o.save(&dir.join(format!("{name}.bpk")))?;
     }
     save_json(state, &dir.join("learner.json"))
 }
@@ -160,7 +162,7 @@ pub fn load_learner_checkpoint<M, T, S>(
     nets: &M,
     target: &T,
     optim_names: &[&str],
-) -> Result<(M, T, std::vec::IntoIter<ModuleOptimizer>, S)>
+) -> Result<(M, T, std::vec::IntoIter<Adam>, S)>
 where
     M: Module + ModuleSnapshot + Clone,
     T: Module + ModuleSnapshot + Clone,
@@ -171,7 +173,7 @@ where
     let target = load_pack(target, &dir.join("target.bpk"))?;
     let optims = optim_names
         .iter()
-        .map(|name| load_optim(AdamConfig::new().init(), &dir.join(format!("{name}.bpk"))))
+        .map(|name| Adam::load(&dir.join(format!("{name}.bpk"))))
         .collect::<Result<Vec<_>>>()?;
     Ok((nets, target, optims.into_iter(), state))
 }

@@ -13,7 +13,7 @@
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::{elu, log_softmax, relu};
 use burn::tensor::{Int, TensorData};
@@ -24,9 +24,8 @@ use roundup_env::rng::NormalStream;
 use crate::config::{Algo, TrainConfig};
 use crate::learner::Learner;
 use crate::metrics::Metrics;
-use crate::nn::{
-    clip_grad_norm, soft_update, tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
-};
+use crate::nn::{soft_update, tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp};
+use crate::optim::Adam;
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
 
@@ -278,7 +277,7 @@ pub struct QLearner {
     nets: QNets,
     target: QNets,
     acting: QNets,
-    optim: ModuleOptimizer,
+    optim: Adam,
     noise: NormalStream,
     /// Gradient steps taken.
     pub updates: u64,
@@ -358,7 +357,7 @@ impl QLearner {
             acting: nets.valid(),
             target,
             nets,
-            optim: AdamConfig::new().init(),
+            optim: Adam::new(),
             noise: NormalStream::new(noise_rng),
             updates: 0,
         }
@@ -478,9 +477,11 @@ impl QLearner {
                 + rec.mul_scalar(self.cfg.ncc.alpha_rec);
         }
         let q_mean: f32 = q_taken.detach().mean().into_scalar();
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets);
-        let grad_norm = clip_grad_norm(&self.nets, &mut grads, self.cfg.grad_clip);
-        self.nets = self.optim.step(self.cfg.lr, self.nets.clone(), grads);
+        let grads = GradientsParams::from_grads(loss.backward(), &self.nets);
+        let grad_norm;
+        (self.nets, grad_norm) =
+            self.optim
+                .step(self.cfg.lr, self.nets.clone(), grads, self.cfg.grad_clip);
         self.acting = self.nets.valid();
         self.updates += 1;
         let mut m = Metrics::default();

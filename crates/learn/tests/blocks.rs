@@ -32,6 +32,39 @@ fn soft_update_moves_parameters_by_exactly_tau() {
     }
 }
 
+/// The one-pass polyak update computes what burn's tensor ops `t·(1 − τ) + s·τ` computed
+/// before it, bit for bit, and leaves the target untracked on its own device.
+#[test]
+fn soft_update_equals_the_tensor_op_formula_bit_for_bit() {
+    let d = device();
+    let a = xavier_init(Mlp::new(&[7, 33, 5], &d), ChaCha8Rng::seed_from_u64(3));
+    let b = xavier_init(Mlp::new(&[7, 33, 5], &d), ChaCha8Rng::seed_from_u64(4));
+    for tau in [0.01, 0.25, 1.0] {
+        let expected: Vec<Vec<u32>> = flat_params(&a)
+            .into_iter()
+            .zip(flat_params(&b))
+            .map(|(t, s)| {
+                to_vec(t.mul_scalar(1.0 - tau).add(s.mul_scalar(tau)))
+                    .into_iter()
+                    .map(f32::to_bits)
+                    .collect()
+            })
+            .collect();
+        let moved = soft_update(a.clone(), &b, tau);
+        let got: Vec<Vec<u32>> = flat_params(&moved)
+            .into_iter()
+            .map(|t| {
+                assert!(!t.is_require_grad() && t.is_autodiff());
+                to_vec(t).into_iter().map(f32::to_bits).collect()
+            })
+            .collect();
+        assert_eq!(got, expected, "tau {tau}");
+    }
+    // A target kept on the inner device stays there.
+    let inner = soft_update(a.clone().valid(), &b, 0.5);
+    assert!(flat_params(&inner).iter().all(|t| !t.is_autodiff()));
+}
+
 #[test]
 fn tanh_via_sigmoid_matches_burns_tanh_in_value_and_gradient() {
     let d = device();

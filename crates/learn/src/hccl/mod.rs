@@ -36,7 +36,7 @@ use std::time::Instant;
 
 use burn::module::{Module, Param};
 use burn::nn::{BiLstm, BiLstmConfig, GateController, Linear, LinearConfig, Lstm, LstmConfig};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::{elu, leaky_relu, relu, sigmoid, softmax};
 use burn::tensor::{s, Int, TensorData};
@@ -52,6 +52,7 @@ use crate::nn::{
     bias_row, clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update,
     tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
 };
+use crate::optim::Adam;
 use crate::partition::{nearest_groups, Partitioner};
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
 use crate::replay::Batch;
@@ -106,9 +107,9 @@ pub struct Hccl {
     /// The acting actor's Bi-LSTM weights in the fused layout (made at each weight refresh;
     /// `None` where the fused kernel does not run or hard attention is off).
     acting_pair: Option<PairWeights>,
-    actor_optim: ModuleOptimizer,
-    critic_optim: ModuleOptimizer,
-    pred_optim: ModuleOptimizer,
+    actor_optim: Adam,
+    critic_optim: Adam,
+    pred_optim: Adam,
     noise: ChaCha8Rng,
     partitioner: Partitioner,
     updates: u64,
@@ -207,9 +208,9 @@ impl Hccl {
             acting_pair: None,
             target,
             nets,
-            actor_optim: AdamConfig::new().init(),
-            critic_optim: AdamConfig::new().init(),
-            pred_optim: AdamConfig::new().init(),
+            actor_optim: Adam::new(),
+            critic_optim: Adam::new(),
+            pred_optim: Adam::new(),
             noise,
             partitioner: Partitioner::new(n, k.max(1)),
             updates: 0,
@@ -562,11 +563,13 @@ impl Hccl {
                 "diag/intrinsic",
                 ri.iter().map(|&x| x as f64).sum::<f64>() / ri.len().max(1) as f64,
             );
-            let mut grads = GradientsParams::from_grads(loss.backward(), &self.nets.predictor);
-            clip_grad_norm(&self.nets.predictor, &mut grads, self.cfg.grad_clip);
-            self.nets.predictor =
-                self.pred_optim
-                    .step(self.cfg.lr, self.nets.predictor.clone(), grads);
+            let grads = GradientsParams::from_grads(loss.backward(), &self.nets.predictor);
+            (self.nets.predictor, _) = self.pred_optim.step(
+                self.cfg.lr,
+                self.nets.predictor.clone(),
+                grads,
+                self.cfg.grad_clip,
+            );
             r_in = ri;
         }
         self.phase_s.predictor += t.elapsed().as_secs_f64();
@@ -600,11 +603,14 @@ impl Hccl {
             ct.logstd.clone().detach().exp().mean().into_scalar::<f32>() as f64,
         );
         let (global_mu, global_logstd) = (ct.mu.clone().detach(), ct.logstd.clone().detach());
-        let mut grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm = clip_grad_norm(&self.nets.critic, &mut grads, self.cfg.grad_clip);
-        self.nets.critic = self
-            .critic_optim
-            .step(self.cfg.lr, self.nets.critic.clone(), grads);
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
+        let critic_norm;
+        (self.nets.critic, critic_norm) = self.critic_optim.step(
+            self.cfg.lr,
+            self.nets.critic.clone(),
+            grads,
+            self.cfg.grad_clip,
+        );
         m.set("diag/grad_norm", critic_norm);
         self.phase_s.critic += t.elapsed().as_secs_f64();
         // 4. Actor, through the updated critic.
@@ -659,11 +665,14 @@ impl Hccl {
                 .mean()
                 .into_scalar::<f32>() as f64,
         );
-        let mut grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm = clip_grad_norm(&self.nets.actor, &mut grads, self.cfg.grad_clip);
-        self.nets.actor = self
-            .actor_optim
-            .step(self.cfg.lr, self.nets.actor.clone(), grads);
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
+        let actor_norm;
+        (self.nets.actor, actor_norm) = self.actor_optim.step(
+            self.cfg.lr,
+            self.nets.actor.clone(),
+            grads,
+            self.cfg.grad_clip,
+        );
         m.set("diag/actor_grad_norm", actor_norm);
         self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
