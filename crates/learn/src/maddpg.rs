@@ -186,11 +186,10 @@ impl Learner for Maddpg {
         let critic_loss = (q.clone() - y).powf_scalar(2.0).mean();
         let td: f32 = critic_loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm;
-        (self.nets.critic, critic_norm) = self.critic_optim.step(
-            self.cfg.lr,
-            self.nets.critic.clone(),
+        let critic_norm = self.critic_optim.update(
+            &mut self.nets.critic,
             grads,
+            self.cfg.lr,
             self.cfg.grad_clip,
         );
         // Actor: replace agent i's buffer action by its ST Gumbel sample, per agent row.
@@ -211,13 +210,9 @@ impl Learner for Maddpg {
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm;
-        (self.nets.actor, actor_norm) = self.actor_optim.step(
-            self.cfg.lr,
-            self.nets.actor.clone(),
-            grads,
-            self.cfg.grad_clip,
-        );
+        let actor_norm =
+            self.actor_optim
+                .update(&mut self.nets.actor, grads, self.cfg.lr, self.cfg.grad_clip);
         self.target = soft_update(self.target.clone(), &self.nets, self.cfg.maddpg.tau);
         self.acting = self.nets.actor.valid();
         self.updates += 1;

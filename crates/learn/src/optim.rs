@@ -93,6 +93,20 @@ impl Adam {
         (module.map(&mut apply), norm)
     }
 
+    /// [`Adam::step`] on a module held in place (a learner's field); returns the norm before
+    /// clipping.
+    pub fn update<M: Module>(
+        &mut self,
+        module: &mut M,
+        grads: GradientsParams,
+        lr: f64,
+        max_norm: f64,
+    ) -> f64 {
+        let norm;
+        (*module, norm) = self.step(lr, module.clone(), grads, max_norm);
+        norm
+    }
+
     /// Saves the state in burn's optimiser record format (burnpack; written to a temporary
     /// file and renamed, as burn's writer does).
     pub fn save(&self, path: &Path) -> Result<()> {

@@ -478,10 +478,9 @@ impl QLearner {
         }
         let q_mean: f32 = q_taken.detach().mean().into_scalar();
         let grads = GradientsParams::from_grads(loss.backward(), &self.nets);
-        let grad_norm;
-        (self.nets, grad_norm) =
-            self.optim
-                .step(self.cfg.lr, self.nets.clone(), grads, self.cfg.grad_clip);
+        let grad_norm = self
+            .optim
+            .update(&mut self.nets, grads, self.cfg.lr, self.cfg.grad_clip);
         self.acting = self.nets.valid();
         self.updates += 1;
         let mut m = Metrics::default();

@@ -564,10 +564,10 @@ impl Hccl {
                 ri.iter().map(|&x| x as f64).sum::<f64>() / ri.len().max(1) as f64,
             );
             let grads = GradientsParams::from_grads(loss.backward(), &self.nets.predictor);
-            (self.nets.predictor, _) = self.pred_optim.step(
-                self.cfg.lr,
-                self.nets.predictor.clone(),
+            self.pred_optim.update(
+                &mut self.nets.predictor,
                 grads,
+                self.cfg.lr,
                 self.cfg.grad_clip,
             );
             r_in = ri;
@@ -604,11 +604,10 @@ impl Hccl {
         );
         let (global_mu, global_logstd) = (ct.mu.clone().detach(), ct.logstd.clone().detach());
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm;
-        (self.nets.critic, critic_norm) = self.critic_optim.step(
-            self.cfg.lr,
-            self.nets.critic.clone(),
+        let critic_norm = self.critic_optim.update(
+            &mut self.nets.critic,
             grads,
+            self.cfg.lr,
             self.cfg.grad_clip,
         );
         m.set("diag/grad_norm", critic_norm);
@@ -666,13 +665,9 @@ impl Hccl {
                 .into_scalar::<f32>() as f64,
         );
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm;
-        (self.nets.actor, actor_norm) = self.actor_optim.step(
-            self.cfg.lr,
-            self.nets.actor.clone(),
-            grads,
-            self.cfg.grad_clip,
-        );
+        let actor_norm =
+            self.actor_optim
+                .update(&mut self.nets.actor, grads, self.cfg.lr, self.cfg.grad_clip);
         m.set("diag/actor_grad_norm", actor_norm);
         self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
