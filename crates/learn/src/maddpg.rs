@@ -14,7 +14,6 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::prelude::*;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -185,10 +184,9 @@ impl Learner for Maddpg {
             .reshape([b, n]);
         let critic_loss = (q.clone() - y).powf_scalar(2.0).mean();
         let td: f32 = critic_loss.clone().into_scalar();
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm = self.critic_optim.update(
+        let critic_norm = self.critic_optim.minimise(
             &mut self.nets.critic,
-            grads,
+            critic_loss,
             self.cfg.lr,
             self.cfg.grad_clip,
         );
@@ -209,10 +207,12 @@ impl Learner for Maddpg {
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm =
-            self.actor_optim
-                .update(&mut self.nets.actor, grads, self.cfg.lr, self.cfg.grad_clip);
+        let actor_norm = self.actor_optim.minimise(
+            &mut self.nets.actor,
+            actor_loss,
+            self.cfg.lr,
+            self.cfg.grad_clip,
+        );
         self.target = soft_update(self.target.clone(), &self.nets, self.cfg.maddpg.tau);
         self.acting = self.nets.actor.valid();
         self.updates += 1;

@@ -93,15 +93,17 @@ impl Adam {
         (module.map(&mut apply), norm)
     }
 
-    /// [`Adam::step`] on a module held in place (a learner's field); returns the norm before
+    /// One step down `loss` for a module held in place (a learner's field): its gradients
+    /// with respect to `module`'s parameters, then [`Adam::step`]; returns the norm before
     /// clipping.
-    pub fn update<M: Module>(
+    pub fn minimise<M: Module>(
         &mut self,
         module: &mut M,
-        grads: GradientsParams,
+        loss: Tensor<1>,
         lr: f64,
         max_norm: f64,
     ) -> f64 {
+        let grads = GradientsParams::from_grads(loss.backward(), module);
         let norm;
         (*module, norm) = self.step(lr, module.clone(), grads, max_norm);
         norm

@@ -13,7 +13,6 @@
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::{elu, log_softmax, relu};
 use burn::tensor::{Int, TensorData};
@@ -477,10 +476,9 @@ impl QLearner {
                 + rec.mul_scalar(self.cfg.ncc.alpha_rec);
         }
         let q_mean: f32 = q_taken.detach().mean().into_scalar();
-        let grads = GradientsParams::from_grads(loss.backward(), &self.nets);
         let grad_norm = self
             .optim
-            .update(&mut self.nets, grads, self.cfg.lr, self.cfg.grad_clip);
+            .minimise(&mut self.nets, loss, self.cfg.lr, self.cfg.grad_clip);
         self.acting = self.nets.valid();
         self.updates += 1;
         let mut m = Metrics::default();

@@ -563,10 +563,9 @@ impl Hccl {
                 "diag/intrinsic",
                 ri.iter().map(|&x| x as f64).sum::<f64>() / ri.len().max(1) as f64,
             );
-            let grads = GradientsParams::from_grads(loss.backward(), &self.nets.predictor);
-            self.pred_optim.update(
+            self.pred_optim.minimise(
                 &mut self.nets.predictor,
-                grads,
+                loss,
                 self.cfg.lr,
                 self.cfg.grad_clip,
             );
@@ -603,10 +602,9 @@ impl Hccl {
             ct.logstd.clone().detach().exp().mean().into_scalar::<f32>() as f64,
         );
         let (global_mu, global_logstd) = (ct.mu.clone().detach(), ct.logstd.clone().detach());
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.nets.critic);
-        let critic_norm = self.critic_optim.update(
+        let critic_norm = self.critic_optim.minimise(
             &mut self.nets.critic,
-            grads,
+            critic_loss,
             self.cfg.lr,
             self.cfg.grad_clip,
         );
@@ -664,10 +662,12 @@ impl Hccl {
                 .mean()
                 .into_scalar::<f32>() as f64,
         );
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.nets.actor);
-        let actor_norm =
-            self.actor_optim
-                .update(&mut self.nets.actor, grads, self.cfg.lr, self.cfg.grad_clip);
+        let actor_norm = self.actor_optim.minimise(
+            &mut self.nets.actor,
+            actor_loss,
+            self.cfg.lr,
+            self.cfg.grad_clip,
+        );
         m.set("diag/actor_grad_norm", actor_norm);
         self.phase_s.actor += t.elapsed().as_secs_f64();
         // 5. Polyak targets.
