@@ -294,7 +294,7 @@ impl ModuleMapper for ApplyAdam<'_> {
             s.m2 = vec![0.0; g.len()];
         }
         s.time += 1;
-        adam_update(&mut w, &mut s.m1, &mut s.m2, &g, s.time, self.lr);
+        adam_update(&mut w, s, &g, self.lr);
         let updated = Tensor::<D>::from_data(TensorData::new(w, shape), &device);
         let mut updated = Tensor::from_inner(updated);
         if require_grad {
@@ -304,45 +304,33 @@ impl ModuleMapper for ApplyAdam<'_> {
     }
 }
 
-/// One Adam step of burn's `AdaptiveMomentum` over a parameter's values `w` with moments
-/// `m1`, `m2`, gradient `g`, step `time` (from 1; at 1 the moments are set, not read). The
-/// same operations in the same order as burn's tensor ops, element by element.
-fn adam_update(w: &mut [f32], m1: &mut [f32], m2: &mut [f32], g: &[f32], time: usize, lr: f32) {
+/// One Adam step of burn's `AdaptiveMomentum` over a parameter's values `w` with its moments
+/// and step count `s` (already advanced: at step 1 the moments are set, not read) and
+/// gradient `g`. The same operations in the same order as burn's tensor ops, element by
+/// element.
+fn adam_update(w: &mut [f32], s: &mut Moments, g: &[f32], lr: f32) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 is present (checked above).
-        return unsafe { adam_update_avx2(w, m1, m2, g, time, lr) };
+        return unsafe { adam_update_avx2(w, s, g, lr) };
     }
-    adam_update_portable(w, m1, m2, g, time, lr)
+    adam_update_portable(w, s, g, lr)
 }
 
-/// [`adam_update_portable`] compiled for AVX2: the compiler vectorises its loop with 8-lane
+/// [`adam_update_portable`] compiled for AVX2: the compiler vectorises its loops with 8-lane
 /// IEEE operations (no fused multiply-add: Rust never contracts `a·b + c`), so each lane
 /// rounds as the scalar code does and the results are the same bit for bit.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn adam_update_avx2(
-    w: &mut [f32],
-    m1: &mut [f32],
-    m2: &mut [f32],
-    g: &[f32],
-    time: usize,
-    lr: f32,
-) {
-    adam_update_portable(w, m1, m2, g, time, lr)
+unsafe fn adam_update_avx2(w: &mut [f32], s: &mut Moments, g: &[f32], lr: f32) {
+    adam_update_portable(w, s, g, lr)
 }
 
 #[inline(always)]
-fn adam_update_portable(
-    w: &mut [f32],
-    m1: &mut [f32],
-    m2: &mut [f32],
-    g: &[f32],
-    time: usize,
-    lr: f32,
-) {
+fn adam_update_portable(w: &mut [f32], s: &mut Moments, g: &[f32], lr: f32) {
+    let time = s.time;
     let n = w.len();
-    let (m1, m2, g) = (&mut m1[..n], &mut m2[..n], &g[..n]);
+    let (m1, m2, g) = (&mut s.m1[..n], &mut s.m2[..n], &g[..n]);
     let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
     let t = time as i32;
     let bias_correction2_sqrt = (1.0 - BETA_2.powi(t)).sqrt();
