@@ -47,5 +47,13 @@ pub enum LearnError {
     },
 }
 
+/// The error of a run-directory file that is not what it should be.
+pub(crate) fn bad_run(path: &std::path::Path, detail: String) -> LearnError {
+    LearnError::BadRun {
+        path: path.display().to_string(),
+        detail,
+    }
+}
+
 /// Shorthand.
 pub type Result<T> = std::result::Result<T, LearnError>;

@@ -23,8 +23,7 @@ use burn::prelude::*;
 use burn::tensor::{DType, TensorData};
 use burn_pack::{Reader, Scalar, Writer};
 
-use crate::error::Result;
-use crate::persist::bad_run;
+use crate::error::{bad_run, Result};
 
 /// burn's `AdamConfig::new()` defaults.
 const BETA_1: f32 = 0.9;

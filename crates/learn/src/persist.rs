@@ -32,13 +32,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
-/// The error of a run-directory file that is not what it should be.
-pub(crate) fn bad_run(path: &Path, detail: String) -> LearnError {
-    LearnError::BadRun {
-        path: path.display().to_string(),
-        detail,
-    }
-}
+pub(crate) use crate::error::bad_run;
 
 /// Saves a module with burn's burnpack store, which, unlike safetensors, keeps the parameter
 /// ids that the optimiser state is keyed by.
