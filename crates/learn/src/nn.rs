@@ -122,26 +122,15 @@ impl ModuleMapper for Polyak {
     }
 }
 
-struct Values {
-    out: Vec<Vec<f32>>,
-}
-
-impl ModuleVisitor for Values {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.out.push(to_vec(param.val()));
-    }
-}
-
 /// Soft target update `θ' ← (1 − τ)θ' + τθ` (τ = 1 is a hard copy). Both modules must have
 /// the same structure. The result does not require gradients: a target network is never
 /// trained, and untracked parameters keep autodiff from recording its forward passes (for
 /// HCCL's target actor that was a Bi-LSTM graph built and thrown away on every update).
 pub fn soft_update<M: Module>(target: M, online: &M, tau: f64) -> M {
-    let mut values = Values { out: vec![] };
-    online.visit(&mut values);
+    let source: Vec<Vec<f32>> = flat_params(online).into_iter().map(to_vec).collect();
     target
         .map(&mut Polyak {
-            source: values.out.into_iter(),
+            source: source.into_iter(),
             tau,
         })
         .no_grad()

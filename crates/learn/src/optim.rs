@@ -283,15 +283,11 @@ impl ModuleMapper for ApplyAdam<'_> {
             .expect("f32 parameters (every network here is f32)");
         let s = self.states.entry(id).or_insert_with(|| Moments {
             time: 0,
-            m1: vec![],
-            m2: vec![],
+            m1: vec![0.0; g.len()],
+            m2: vec![0.0; g.len()],
             shape: shape.clone(),
             path: self.path.join("."),
         });
-        if s.time == 0 {
-            s.m1 = vec![0.0; g.len()];
-            s.m2 = vec![0.0; g.len()];
-        }
         s.time += 1;
         adam_update(&mut w, s, &g, self.lr);
         let updated = Tensor::<D>::from_data(TensorData::new(w, shape), &device);
@@ -359,7 +355,7 @@ fn adam_update_portable(w: &mut [f32], s: &mut Moments, g: &[f32], lr: f32) {
 mod tests {
     use super::*;
     use crate::nn::{clip_grad_norm, xavier_init, Mlp};
-    use burn::optim::{AdamConfig, ModuleOptimizer};
+    use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
     use burn::tensor::activation::relu;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -439,11 +435,13 @@ mod tests {
         }
         let (ours_file, burns_file) = (dir.join("ours.bpk"), dir.join("burns.bpk"));
         a.save(&ours_file).unwrap();
-        crate::persist::save_optim(&b, &burns_file).unwrap();
+        b.to_record().save(&burns_file).unwrap();
         // Resumed: ours from burn's file, burn's from ours (each with the module whose
         // parameter ids its record is keyed by).
         let mut a2 = Adam::load(&burns_file).unwrap();
-        let mut b2 = crate::persist::load_optim(AdamConfig::new().init(), &ours_file).unwrap();
+        let mut b2 = AdamConfig::new()
+            .init()
+            .load_record(OptimizerRecord::load(&ours_file).unwrap());
         assert_eq!(a2.steps(), 3);
         let (mut from_burns, mut from_ours) = (theirs.clone(), ours.clone());
         for step in 3..6 {

@@ -7,10 +7,9 @@ use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{ModuleOptimizer, OptimizerRecord};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 
-use crate::error::{LearnError, Result};
+use crate::error::{bad_run, LearnError, Result};
 use crate::optim::Adam;
 
 /// The error of a failed read or write of `path`.
@@ -32,8 +31,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
-pub(crate) use crate::error::bad_run;
-
 /// Saves a module with burn's burnpack store, which, unlike safetensors, keeps the parameter
 /// ids that the optimiser state is keyed by.
 pub fn save_pack<M: Module + ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
@@ -54,21 +51,6 @@ pub fn load_pack<M: Module + ModuleSnapshot + Clone>(m: &M, path: &Path) -> Resu
     out.load_from(&mut store)
         .map_err(|e| bad_run(path, format!("cannot load module: {e}")))?;
     Ok(out)
-}
-
-/// Saves a burn `ModuleOptimizer`'s state (Adam moments and step counts). The learners'
-/// own optimiser is [`crate::optim::Adam`], which writes the same format.
-pub fn save_optim(o: &ModuleOptimizer, path: &Path) -> Result<()> {
-    o.to_record()
-        .save(path)
-        .map_err(|e| bad_run(path, format!("cannot save optimiser state: {e}")))
-}
-
-/// Restores an optimiser's state saved by [`save_optim`].
-pub fn load_optim(o: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer> {
-    let record = OptimizerRecord::load(path)
-        .map_err(|e| bad_run(path, format!("cannot load optimiser state: {e}")))?;
-    Ok(o.load_record(record))
 }
 
 /// Writes a small JSON state file.

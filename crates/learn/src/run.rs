@@ -30,10 +30,11 @@ use roundup_env::ScenarioConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
+use crate::error::bad_run;
 use crate::error::{LearnError, Result};
 use crate::metrics::Metrics;
+use crate::persist::io;
 pub use crate::persist::write_atomic;
-use crate::persist::{bad_run, io};
 use crate::tensorboard::{crc32c, EventWriter};
 
 /// Result of a greedy evaluation.
