@@ -299,9 +299,20 @@ fn forward_portable(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32
     let tr = Trace::split(buf, d, keep);
     // The step slot of c and h (and, for tanh c, its slot at step s is `at_tc`).
     let slot = |s: usize| if keep { s } else { s % 2 };
-    let mut z = vec![0.0f32; rows * l8];
+    // A traced pass forms each step's gates in its slot of the trace (no copy afterwards);
+    // an untraced one in a scratch buffer of one step.
+    let mut scratch = if keep {
+        vec![]
+    } else {
+        vec![0.0f32; rows * l8]
+    };
     let zeros = vec![0.0f32; rows * l2];
     for s in 0..d.t {
+        let z: &mut [f32] = if keep {
+            &mut tr.gates[s * rows * l8..(s + 1) * rows * l8]
+        } else {
+            &mut scratch
+        };
         if s > 0 {
             // z_d = h_d(s−1) · U_d for each direction d (no block-diagonal zeros).
             let h_prev = &tr.h[slot(s - 1) * rows * l2..(slot(s - 1) + 1) * rows * l2];
@@ -358,9 +369,6 @@ fn forward_portable(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32
                 for v in zr[dir * l4 + 3 * l..(dir + 1) * l4].iter_mut() {
                     *v = tanh(*v);
                 }
-            }
-            if keep {
-                tr.gates[(s * rows + r) * l8..(s * rows + r + 1) * l8].copy_from_slice(zr);
             }
             let base = (slot(s) * rows + r) * l2;
             let base_tc = if keep { base } else { r * l2 };

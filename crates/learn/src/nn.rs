@@ -347,4 +347,66 @@ mod tests {
         let b = Tensor::<3>::ones([2, 3, 2], &device);
         assert!(a.matmul(b).into_data().try_to_vec::<f32>().expect("f32") == vec![3.0; 8]);
     }
+
+    /// The vendored burn-flex adds a select's gradient back row by row in 3-D and higher
+    /// (`select_update_rows`, vendor/README.md) instead of element by element: the same
+    /// additions in the same order, so the gradient is the sequential sum bit for bit. Checked
+    /// with repeated and unordered indices (the gradient of a repeated row is a sum), on the
+    /// middle dimension (HCCL's `gather_others`) and the first, in place and on a shared
+    /// buffer (both branches of the kernel), and with `select_assign`'s last-write-wins.
+    #[test]
+    fn select_gradient_in_3d_is_the_sequential_sum_of_its_rows() {
+        let device = Device::flex().autodiff();
+        let (b, n, f) = (3usize, 4usize, 5usize);
+        let idx: Vec<i64> = vec![2, 0, 2, 3, 1, 2];
+        let m = idx.len();
+        let x: Vec<f32> = (0..b * n * f).map(|k| (k as f32 * 0.37).sin()).collect();
+        let w: Vec<f32> = (0..b * m * f)
+            .map(|k| (k as f32 * 0.91).cos() / 3.0)
+            .collect();
+        for dim in [1usize, 0] {
+            let (shape, wshape) = if dim == 1 {
+                ([b, n, f], [b, m, f])
+            } else {
+                ([n, b, f], [m, b, f])
+            };
+            let xt =
+                Tensor::<3>::from_data(TensorData::new(x.clone(), shape), &device).require_grad();
+            let wt = Tensor::<3>::from_data(TensorData::new(w.clone(), wshape), &device);
+            let it = Tensor::<1, Int>::from_data(TensorData::new(idx.clone(), [m]), &device);
+            let grads = (xt.clone().select(dim, it) * wt).sum().backward();
+            let got = crate::nn::to_vec(xt.grad(&grads).expect("gradient"));
+            // The reference: value element k of [outer, m, inner] adds into
+            // [outer, idx, inner], in k's order, from zero.
+            let (outer, rows, inner) = (shape[..dim].iter().product::<usize>(), shape[dim], {
+                shape[dim + 1..].iter().product::<usize>()
+            });
+            let mut want = vec![0.0f32; b * n * f];
+            for o in 0..outer {
+                for (i, &r) in idx.iter().enumerate() {
+                    for k in 0..inner {
+                        want[(o * rows + r as usize) * inner + k] += w[(o * m + i) * inner + k];
+                    }
+                }
+            }
+            assert!(got == want, "dim {dim}: {got:?} != {want:?}");
+        }
+        // select_assign through the shared-buffer branch: the last write of a row wins.
+        let inner = Device::flex();
+        let base = Tensor::<3>::zeros([2, 3, 2], &inner);
+        let keep = base.clone();
+        let vals = Tensor::<3>::from_data(
+            TensorData::new((1..=8).map(|v| v as f32).collect::<Vec<_>>(), [2, 2, 2]),
+            &inner,
+        );
+        let it = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64, 1], [2]), &inner);
+        let out = crate::nn::to_vec(base.select_assign(
+            1,
+            it,
+            vals,
+            burn::tensor::IndexingUpdateOp::Assign,
+        ));
+        assert_eq!(out, vec![0., 0., 3., 4., 0., 0., 0., 0., 7., 8., 0., 0.]);
+        assert!(crate::nn::to_vec(keep) == vec![0.0; 12]);
+    }
 }
