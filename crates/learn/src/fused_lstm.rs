@@ -129,12 +129,19 @@ fn forward_portable(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32
     let slot = |s: usize| if keep { s } else { s % 2 };
     let mut z = vec![0.0f32; r * g4];
     let mut tc_row = vec![0.0f32; g];
+    let zeros = vec![0.0f32; step];
     for s in 0..k {
         // z = h(s−1) · Wh (nothing from the zero state), then + x_s per row.
         if s > 0 {
             let h_prev = &hs[slot(s - 1) * step..(slot(s - 1) + 1) * step];
             matmul(&mut z, g4, false, h_prev, (g, 1), wh, (g4, 1), (r, g, g4));
         }
+        // The carried states before and after this step as disjoint slices (the zero state
+        // before the first), so that the per-row loop below vectorises: indexing one slice
+        // at two computed slots made the compiler assume they might overlap.
+        let prev = (s > 0).then(|| slot(s - 1));
+        let (c_prev_all, c_cur_all) = prev_and_current(cs, prev, slot(s), step, &zeros);
+        let (h_prev_all, h_cur_all) = prev_and_current(hs, prev, slot(s), step, &zeros);
         for row in 0..r {
             let zr = &mut z[row * g4..(row + 1) * g4];
             let xr = &x[(row * k + s) * g4..(row * k + s + 1) * g4];
@@ -156,32 +163,54 @@ fn forward_portable(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32
             let (og, sg) = rest.split_at(g);
             let m = mask[row * k + s];
             let at = row * g..(row + 1) * g;
-            let cur = slot(s) * step;
+            let (c_prev, c_cur) = (&c_prev_all[at.clone()], &mut c_cur_all[at.clone()]);
+            let (h_prev, h_cur) = (&h_prev_all[at.clone()], &mut h_cur_all[at]);
             let o = &mut out[(row * k + s) * g..(row * k + s + 1) * g];
             for j in 0..g {
                 let cand = 2.0 * sg[j] - 1.0;
-                let c_prev = if s > 0 {
-                    cs[slot(s - 1) * step + at.start + j]
-                } else {
-                    0.0
-                };
-                let h_prev = if s > 0 {
-                    hs[slot(s - 1) * step + at.start + j]
-                } else {
-                    0.0
-                };
-                let c_new = fg[j] * c_prev + ig[j] * cand;
+                let c_new = fg[j] * c_prev[j] + ig[j] * cand;
                 let t = tanh(c_new);
                 tc_row[j] = t;
                 let h_new = og[j] * t;
                 o[j] = h_new;
                 // The state moves on only where the target is visible (m is 0 or 1).
-                cs[cur + at.start + j] = c_new * m + c_prev * (1.0 - m);
-                hs[cur + at.start + j] = h_new * m + h_prev * (1.0 - m);
+                c_cur[j] = c_new * m + c_prev[j] * (1.0 - m);
+                h_cur[j] = h_new * m + h_prev[j] * (1.0 - m);
             }
             if keep {
                 tanh_c[(s * r + row) * g..(s * r + row + 1) * g].copy_from_slice(&tc_row);
             }
+        }
+    }
+}
+
+/// The state slot `prev` of `slots` (`zeros` where `None`: the zero state) and the slot `cur`
+/// (≠ `prev`), each `step` long, as disjoint slices.
+fn prev_and_current<'a>(
+    slots: &'a mut [f32],
+    prev: Option<usize>,
+    cur: usize,
+    step: usize,
+    zeros: &'a [f32],
+) -> (&'a [f32], &'a mut [f32]) {
+    match prev {
+        None => (&zeros[..step], &mut slots[cur * step..(cur + 1) * step]),
+        Some(p) if p < cur => {
+            let (before, from_cur) = slots.split_at_mut(cur * step);
+            let before: &'a [f32] = before;
+            (&before[p * step..(p + 1) * step], &mut from_cur[..step])
+        }
+        Some(p) => {
+            assert!(
+                p > cur,
+                "a step's state slot must differ from the previous one's"
+            );
+            let (to_prev, from_prev) = slots.split_at_mut(p * step);
+            let from_prev: &'a [f32] = from_prev;
+            (
+                &from_prev[..step],
+                &mut to_prev[cur * step..(cur + 1) * step],
+            )
         }
     }
 }
@@ -236,6 +265,7 @@ fn backward_portable(
     let mut dh = vec![0.0f32; step];
     let mut dz = vec![0.0f32; r * g4];
     let mut dh_rec = vec![0.0f32; step];
+    let zeros = vec![0.0f32; g];
     for s in (0..k).rev() {
         for row in 0..r {
             let m = mask[row * k + s];
@@ -250,14 +280,18 @@ fn backward_portable(
             let (dzf, rest) = rest.split_at_mut(g);
             let (dzo, dzg) = rest.split_at_mut(g);
             let at = row * g..(row + 1) * g;
+            // Row slices of one width (the zero state before the first step), so that the
+            // loop vectorises.
+            let c_prev = if s > 0 {
+                &cs[(s - 1) * step + at.start..(s - 1) * step + at.end]
+            } else {
+                &zeros[..g]
+            };
+            let (dc_row, dh_row) = (&mut dc[at.clone()], &mut dh[at]);
             for j in 0..g {
-                let c_prev = if s > 0 {
-                    cs[(s - 1) * step + at.start + j]
-                } else {
-                    0.0
-                };
-                let dcj = dc[at.start + j];
-                let dhj = dh[at.start + j];
+                let c_prev = c_prev[j];
+                let dcj = dc_row[j];
+                let dhj = dh_row[j];
                 let dh_new = dout[j] + m * dhj;
                 let dc_new = m * dcj + dh_new * og[j] * (1.0 - tc[j] * tc[j]);
                 let cand = 2.0 * sg[j] - 1.0;
@@ -266,8 +300,8 @@ fn backward_portable(
                 dzo[j] = dh_new * tc[j] * og[j] * (1.0 - og[j]);
                 dzg[j] = dc_new * ig[j] * 2.0 * sg[j] * (1.0 - sg[j]);
                 // To the carried state before this step: the masked-out share passes through.
-                dc[at.start + j] = (1.0 - m) * dcj + dc_new * fg[j];
-                dh[at.start + j] = (1.0 - m) * dhj;
+                dc_row[j] = (1.0 - m) * dcj + dc_new * fg[j];
+                dh_row[j] = (1.0 - m) * dhj;
             }
             dx[(row * k + s) * g4..(row * k + s + 1) * g4].copy_from_slice(dzr);
         }
