@@ -591,3 +591,69 @@ fn actor_term_gradient_norms_are_logged_without_changing_the_updates() {
     let l = plain.policy_logits(&obs, &comm, None);
     assert_eq!(lp, l, "the probed learner's weights moved differently");
 }
+
+/// Issue 36, item 4: the speed work must not change what HCCL learns. Eight updates from fixed
+/// seeds (the learner of [`env_and_learner`], the batch of [`small_batch`]) give the losses and
+/// gradient norms recorded in `tests/data/hccl_updates.json`, to a relative 1e-3: float
+/// rounding passes (a kernel that sums in another order), a changed computation does not. The
+/// file was recorded on 2026-12-24 by a build whose short training runs match those of the
+/// builds since fbbf20d bit for bit (docs/hccl.md, "Performance"); the speed work before that
+/// (the fused LSTM kernels) was checked against burn's ops to float tolerance, not recorded.
+/// `ROUNDUP_BLESS=1 cargo test --test hccl hccl_updates_give_the_recorded_losses` rewrites it,
+/// for a change that is meant to change the updates.
+#[test]
+fn hccl_updates_give_the_recorded_losses() {
+    const NAMES: [&str; 12] = [
+        "losses/pred",
+        "losses/td",
+        "losses/gcd",
+        "losses/recon_global",
+        "losses/prior_global",
+        "losses/actor",
+        "losses/scd",
+        "losses/tcd",
+        "losses/recon_local",
+        "losses/prior_local",
+        "diag/grad_norm",
+        "diag/actor_grad_norm",
+    ];
+    let path = format!(
+        "{}/tests/data/hccl_updates.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let (mut env, mut learner) = env_and_learner(&hccl_cfg());
+    let batch = small_batch(&mut env, 16);
+    let got: Vec<Vec<f64>> = (0..8)
+        .map(|_| {
+            let m = learner.update(&batch);
+            NAMES
+                .iter()
+                .map(|n| m.get(n).unwrap_or_else(|| panic!("{n} missing")))
+                .collect()
+        })
+        .collect();
+    if std::env::var_os("ROUNDUP_BLESS").is_some() {
+        let json = serde_json::json!({ "names": NAMES, "updates": got });
+        std::fs::write(&path, serde_json::to_string_pretty(&json).unwrap() + "\n").unwrap();
+        return;
+    }
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let want: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        want["names"],
+        serde_json::json!(NAMES),
+        "{path}: other metrics"
+    );
+    let want: Vec<Vec<f64>> = serde_json::from_value(want["updates"].clone()).unwrap();
+    assert_eq!(want.len(), got.len(), "{path}: another number of updates");
+    for (u, (w, g)) in want.iter().zip(&got).enumerate() {
+        for ((name, &w), &g) in NAMES.iter().zip(w).zip(g) {
+            assert!(
+                (g - w).abs() <= 1e-3 * w.abs().max(g.abs()) + 1e-6,
+                "update {u}, {name}: {g} against the recorded {w}"
+            );
+        }
+    }
+    // Not a constant: the updates move the networks, so the losses move too.
+    assert!(got[0][1] != got[7][1] && got[0][5] != got[7][5]);
+}
