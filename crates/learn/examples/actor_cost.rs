@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use roundup_learn::bench::{median, median_us};
 use roundup_learn::hccl::{pair_bilstm, ActorNoise, CommFlags, HcclActor, HcclCritic};
-use roundup_learn::{Algo, TrainConfig};
+use roundup_learn::TrainConfig;
 use std::time::Instant;
 
 /// µs of `f` per call, the median of `reps` timed calls after 5 untimed ones.
@@ -31,13 +31,7 @@ fn time(reps: usize, mut f: impl FnMut()) -> f64 {
 fn main() {
     let d = roundup_learn::cpu_device();
     let di = d.clone().inner();
-    let cfg = TrainConfig {
-        algo: Algo::Hccl,
-        ..Default::default()
-    };
-    let scenario = roundup_env::registry::roundup_scenario(roundup_env::registry::DEFAULT_SCENARIO)
-        .expect("registered");
-    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let (cfg, env) = roundup_learn::bench::hccl_default_sizes();
     let (b, n, od, k) = (cfg.batch_size, env.n_uavs(), env.obs_dim(), env.n_targets());
     let (h, l) = (cfg.hidden, cfg.hccl.lstm_hidden);
     let reps = 200;

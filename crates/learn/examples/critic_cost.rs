@@ -14,18 +14,11 @@
 use burn::prelude::*;
 use roundup_learn::bench::median_us;
 use roundup_learn::hccl::{pred_inputs, HcclCritic, Predictor};
-use roundup_learn::{Algo, TrainConfig};
 
 fn main() {
     let d = roundup_learn::cpu_device();
     let di = d.clone().inner();
-    let cfg = TrainConfig {
-        algo: Algo::Hccl,
-        ..Default::default()
-    };
-    let scenario = roundup_env::registry::roundup_scenario(roundup_env::registry::DEFAULT_SCENARIO)
-        .expect("registered");
-    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let (cfg, env) = roundup_learn::bench::hccl_default_sizes();
     let (b, n, od, sd) = (cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
     println!("| critic pass (S2, batch {b}, {n} UAVs) | µs |\n|---|---|");
     let passes = [

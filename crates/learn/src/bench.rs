@@ -250,6 +250,19 @@ pub fn bilstm_step_us(per_agent: bool, iters: usize, device: &Device) -> f64 {
     median_us(iters, step)
 }
 
+/// HCCL's default configuration and the built-in default scenario: the sizes the cost
+/// examples (`examples/actor_cost.rs`, `examples/critic_cost.rs`) time the pieces at.
+pub fn hccl_default_sizes() -> (TrainConfig, roundup_env::RoundupEnv) {
+    let cfg = TrainConfig {
+        algo: Algo::Hccl,
+        ..Default::default()
+    };
+    let scenario = roundup_env::registry::roundup_scenario(roundup_env::registry::DEFAULT_SCENARIO)
+        .expect("the default scenario is registered");
+    let env = roundup_env::RoundupEnv::new(scenario).expect("the default scenario is valid");
+    (cfg, env)
+}
+
 /// HCCL's update at the default S2 sizes: median µs per update and the mean µs of each
 /// phase ([`crate::hccl::PHASES`]).
 pub fn hccl_breakdown(iters: usize, device: &Device) -> (f64, [f64; 5]) {
