@@ -15,41 +15,55 @@ use burn::prelude::*;
 use roundup_learn::bench::median_us;
 use roundup_learn::hccl::{pred_inputs, HcclCritic, Predictor};
 
+/// The three critic passes of an update.
+#[derive(Clone, Copy, PartialEq)]
+enum Pass {
+    /// Forward with noise, backward into the weights and the joint action.
+    Td,
+    /// A frozen copy, forward, backward into the joint action only.
+    Pg,
+    /// Forward without autodiff (the bootstrap side).
+    Target,
+}
+
 fn main() {
     let d = roundup_learn::cpu_device();
     let di = d.clone().inner();
     let (cfg, env) = roundup_learn::bench::hccl_default_sizes();
     let (b, n, od, sd) = (cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
     println!("| critic pass (S2, batch {b}, {n} UAVs) | µs |\n|---|---|");
-    let passes = [
+    for (name, pass) in [
         (
             "TD pass: forward with noise, backward into weights and joint action",
-            &d,
-            0,
+            Pass::Td,
         ),
         (
             "PG pass: frozen copy, forward, backward into the joint action",
-            &d,
-            1,
+            Pass::Pg,
         ),
-        ("target pass: forward without autodiff", &di, 2),
-    ];
-    for (name, dev, mode) in passes {
+        ("target pass: forward without autodiff", Pass::Target),
+    ] {
+        let dev = if pass == Pass::Target { &di } else { &d };
         let r2 =
             |dims: [usize; 2]| Tensor::<2>::random(dims, burn::tensor::Distribution::Default, dev);
         let state = r2([b, sd]);
-        let joint = if mode == 2 {
-            r2([b * n, 5 * n])
+        let joint = r2([b * n, 5 * n]);
+        let joint = if pass == Pass::Target {
+            joint
         } else {
-            r2([b * n, 5 * n]).require_grad()
+            joint.require_grad()
         };
         let obs = Tensor::<3>::random([b, n, od], burn::tensor::Distribution::Default, dev);
         let groups = Tensor::<3>::ones([b, n, n], dev);
         let critic = HcclCritic::new(&cfg, n, od, sd, 5, dev);
-        let critic = if mode == 1 { critic.no_grad() } else { critic };
+        let critic = if pass == Pass::Pg {
+            critic.no_grad()
+        } else {
+            critic
+        };
         let eps = r2([b * n, cfg.hccl.cognition_dim]);
         let us = median_us(300, |_| {
-            let noise = (mode == 0).then(|| eps.clone());
+            let noise = (pass == Pass::Td).then(|| eps.clone());
             let out = critic.forward(
                 state.clone(),
                 joint.clone(),
@@ -57,17 +71,17 @@ fn main() {
                 groups.clone(),
                 noise,
             );
-            match mode {
-                0 => {
+            match pass {
+                Pass::Td => {
                     let rec = critic.reconstruct(out.cog).sum();
                     std::hint::black_box(
                         (out.q.sum() + out.mu.sum() + out.logstd.sum() + rec).backward(),
                     );
                 }
-                1 => {
+                Pass::Pg => {
                     std::hint::black_box(out.q.sum().backward());
                 }
-                _ => {
+                Pass::Target => {
                     std::hint::black_box(out.q.into_data());
                 }
             }

@@ -375,7 +375,7 @@ mod tests {
             let wt = Tensor::<3>::from_data(TensorData::new(w.clone(), wshape), &device);
             let it = Tensor::<1, Int>::from_data(TensorData::new(idx.clone(), [m]), &device);
             let grads = (xt.clone().select(dim, it) * wt).sum().backward();
-            let got = crate::nn::to_vec(xt.grad(&grads).expect("gradient"));
+            let got = to_vec(xt.grad(&grads).expect("gradient"));
             // The reference: value element k of [outer, m, inner] adds into
             // [outer, idx, inner], in k's order, from zero.
             let (outer, rows, inner) = (shape[..dim].iter().product::<usize>(), shape[dim], {
@@ -400,13 +400,8 @@ mod tests {
             &inner,
         );
         let it = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64, 1], [2]), &inner);
-        let out = crate::nn::to_vec(base.select_assign(
-            1,
-            it,
-            vals,
-            burn::tensor::IndexingUpdateOp::Assign,
-        ));
+        let out = to_vec(base.select_assign(1, it, vals, burn::tensor::IndexingUpdateOp::Assign));
         assert_eq!(out, vec![0., 0., 3., 4., 0., 0., 0., 0., 7., 8., 0., 0.]);
-        assert!(crate::nn::to_vec(keep) == vec![0.0; 12]);
+        assert!(to_vec(keep) == vec![0.0; 12]);
     }
 }
