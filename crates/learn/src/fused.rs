@@ -87,7 +87,7 @@ pub fn pair_bilstm_scan(p: Tensor<3>, links: Tensor<3>, w: Tensor<2>) -> Tensor<
 /// degree-6 Taylor polynomial on |r| ≤ ln2/2 (relative error < 2e-7); the input is clamped
 /// to the finite range of f32.
 #[inline(always)]
-fn exp(x: f32) -> f32 {
+pub(crate) fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
     // Round to nearest by the 1.5·2²³ trick (`round()` is a libm call on baseline x86-64);
     // the low bits of y then hold n, which gives 2ⁿ by integer ops alone (a float → int

@@ -67,10 +67,10 @@ pub fn masked_lstm_scan(xproj: Tensor<3>, mask: Tensor<2>, wh: Tensor<2>) -> Ten
 
 /// Sizes: agent rows, steps (targets), hidden size.
 #[derive(Clone, Copy, Debug)]
-struct Dims {
-    r: usize,
-    k: usize,
-    g: usize,
+pub(crate) struct Dims {
+    pub(crate) r: usize,
+    pub(crate) k: usize,
+    pub(crate) g: usize,
 }
 
 impl Dims {
@@ -85,7 +85,7 @@ impl Dims {
 /// `tanh` of the new cell `[K, R, G]`, and the carried cell and hidden states after each step
 /// `[K, R, G]`. Without `keep` (no backward follows) only the output and two step slots of the
 /// carried states.
-fn trace_len(d: Dims, keep: bool) -> usize {
+pub(crate) fn trace_len(d: Dims, keep: bool) -> usize {
     let (n_out, step) = (d.k * d.step(), d.step());
     if keep {
         n_out + 4 * n_out + 3 * n_out
@@ -95,7 +95,7 @@ fn trace_len(d: Dims, keep: bool) -> usize {
 }
 
 /// The recurrence; `buf` is laid out as [`trace_len`] says and fully overwritten.
-fn forward(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
+pub(crate) fn forward(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
     #[cfg(target_arch = "x86_64")]
     if crate::fused::wide_simd() {
         // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
@@ -216,7 +216,7 @@ fn prev_and_current<'a>(
 }
 
 /// BPTT through [`forward`] with `trace` its `keep` buffer: `(dxproj, dwh)`.
-fn backward(
+pub(crate) fn backward(
     trace: &[f32],
     mask: &[f32],
     wh: &[f32],

@@ -31,6 +31,7 @@ pub mod eval;
 mod experiments;
 pub mod fused;
 pub mod fused_lstm;
+pub mod fused_predictor;
 pub mod hccl;
 pub mod imitate;
 pub mod learner;

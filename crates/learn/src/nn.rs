@@ -28,6 +28,11 @@ impl Mlp {
         Self { layers }
     }
 
+    /// The layers, input side first.
+    pub(crate) fn layers(&self) -> &[Linear] {
+        &self.layers
+    }
+
     /// Forward pass over rows `[R, in] → [R, out]`.
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;

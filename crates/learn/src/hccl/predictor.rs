@@ -85,7 +85,69 @@ impl Predictor {
     }
 
     /// Predicted next `[Δp/R_det, v/vmax_t]` of every target `[R, K, 4]` (0 where not visible).
+    /// On burn-flex the whole pass is the fused kernel of [`crate::fused_predictor`] (tested
+    /// against [`Self::forward_composed`]); elsewhere the composed pass.
     pub fn forward(&self, p: &PredInputs, n: usize, k: usize, device: &Device) -> Tensor<3> {
+        if !crate::fused::supported(device) {
+            return self.forward_composed(p, n, k, device);
+        }
+        let rows = p.uav_mask.len() / n;
+        let nodes = |v: &[f32], mask: &[f32], a: usize| {
+            let mut out = Vec::with_capacity(rows * a * 5);
+            for (x, &m) in v.chunks_exact(4).zip(mask) {
+                out.extend_from_slice(x);
+                out.push(m);
+            }
+            Tensor::<3>::from_data(TensorData::new(out, [rows, a, 5]), device)
+        };
+        crate::fused_predictor::predictor_pass(
+            self.flat_params(),
+            nodes(&p.uav_nodes, &p.uav_mask, n),
+            nodes(&p.target_nodes, &p.target_mask, k),
+        )
+    }
+
+    /// The parameters flattened in [`crate::fused_predictor`]'s layout (a differentiable
+    /// `cat`: each parameter's gradient is its slice of the kernel's).
+    fn flat_params(&self) -> Tensor<1> {
+        let flat = |t: Tensor<2>| {
+            let len = t.dims().iter().product::<usize>();
+            t.reshape([len])
+        };
+        let bias = |l: &Linear| l.bias.as_ref().expect("a layer with a bias").val();
+        let lstm = MergedLstm::of(&self.lstm);
+        let [h1, h2] = self.head.layers() else {
+            panic!("the predictor's head has two layers")
+        };
+        Tensor::cat(
+            vec![
+                flat(self.uav_embed.weight.val()),
+                bias(&self.uav_embed),
+                flat(self.target_embed.weight.val()),
+                bias(&self.target_embed),
+                flat(self.w.weight.val()),
+                flat(self.att_dst.weight.val()),
+                flat(self.att_src.weight.val()),
+                flat(lstm.wx),
+                flat(lstm.wh),
+                flat(lstm.bias),
+                flat(h1.weight.val()),
+                bias(h1),
+                flat(h2.weight.val()),
+                bias(h2),
+            ],
+            0,
+        )
+    }
+
+    /// [`Self::forward`] composed of burn ops (any backend; the fused kernel's reference).
+    pub fn forward_composed(
+        &self,
+        p: &PredInputs,
+        n: usize,
+        k: usize,
+        device: &Device,
+    ) -> Tensor<3> {
         let rows = p.uav_mask.len() / n;
         let t3 = |v: &[f32], a: usize, c: usize| {
             Tensor::<3>::from_data(TensorData::new(v.to_vec(), [rows, a, c]), device)
@@ -306,6 +368,95 @@ mod tests {
             outs.push(out.reshape([rows, g]));
         }
         Tensor::stack(outs, 1)
+    }
+
+    /// Every parameter's gradient of `predictor` (weights, then biases where there are).
+    fn predictor_grads(grads: &GradientsParams, predictor: &Predictor) -> Vec<f32> {
+        let lstm = &predictor.lstm;
+        let mut layers = vec![
+            &predictor.uav_embed,
+            &predictor.target_embed,
+            &predictor.w,
+            &predictor.att_dst,
+            &predictor.att_src,
+        ];
+        for gate in [
+            &lstm.input_gate,
+            lstm.forget_gate.as_ref().unwrap(),
+            &lstm.output_gate,
+            &lstm.cell_gate,
+        ] {
+            layers.extend([&gate.input_transform, &gate.hidden_transform]);
+        }
+        layers.extend(predictor.head.layers());
+        let mut out = vec![];
+        for l in layers {
+            out.extend(to_vec(
+                grads.get::<2>(l.weight.id).expect("weight gradient"),
+            ));
+            if let Some(b) = &l.bias {
+                out.extend(to_vec(grads.get::<1>(b.id).expect("bias gradient")));
+            }
+        }
+        out
+    }
+
+    /// The fused predictor kernel against the composed pass: the same outputs and the same
+    /// gradient of every parameter, at two and three targets, with hidden UAVs and targets;
+    /// the pass without autodiff gives the same outputs.
+    #[test]
+    fn fused_predictor_matches_the_composed_pass_in_values_and_gradients() {
+        let device = Device::flex().autodiff();
+        let (n, g) = (4usize, 8usize);
+        for k in [2usize, 3] {
+            let od = 4 + 5 * (n - 1) + 5 * k;
+            let rows = 9;
+            let predictor = crate::nn::xavier_init(
+                Predictor::new(g, &device),
+                ChaCha8Rng::seed_from_u64(5 + k as u64),
+            );
+            let mut noise =
+                roundup_env::rng::NormalStream::new(ChaCha8Rng::seed_from_u64(k as u64));
+            let mut obs: Vec<f32> = (0..rows * od).map(|_| noise.sample() as f32).collect();
+            // Visibility flags on and off by turns (the rest are normal features).
+            for r in 0..rows {
+                for slot in 0..(n - 1 + k) {
+                    obs[r * od + 4 + 5 * slot] = ((r + slot) % 3 != 0) as u8 as f32;
+                }
+            }
+            let p = pred_inputs(&obs, od, n, k);
+            assert!(
+                p.target_mask.iter().any(|&m| m == 0.0) && p.target_mask.iter().any(|&m| m == 1.0)
+            );
+            let weights: Vec<f32> = (0..rows * k * 4).map(|_| noise.sample() as f32).collect();
+            let weights = Tensor::<3>::from_data(TensorData::new(weights, [rows, k, 4]), &device);
+            let run = |fused: bool| {
+                let out = if fused {
+                    predictor.forward(&p, n, k, &device)
+                } else {
+                    predictor.forward_composed(&p, n, k, &device)
+                };
+                let grads = (out.clone() * weights.clone()).sum().backward();
+                let gp = GradientsParams::from_grads(grads, &predictor);
+                (to_vec(out), predictor_grads(&gp, &predictor))
+            };
+            let (o1, g1) = run(false);
+            let (o2, g2) = run(true);
+            assert!(
+                g1.iter().filter(|&&v| v != 0.0).count() > g1.len() / 2,
+                "the test sees gradients"
+            );
+            assert_close(&o1, &o2, 1e-5, &format!("k = {k}: output"));
+            assert_close(&g1, &g2, 1e-4, &format!("k = {k}: gradients"));
+            let inner = device.clone().inner();
+            let plain = predictor.valid().forward(&p, n, k, &inner);
+            assert_close(
+                &o1,
+                &to_vec(plain),
+                1e-5,
+                &format!("k = {k}: untraced output"),
+            );
+        }
     }
 
     #[test]
