@@ -599,6 +599,9 @@ fn actor_term_gradient_norms_are_logged_without_changing_the_updates() {
 /// file was recorded on 2026-12-24 by a build whose short training runs match those of the
 /// builds since fbbf20d bit for bit (docs/hccl.md, "Performance"); the speed work before that
 /// (the fused LSTM kernels) was checked against burn's ops to float tolerance, not recorded.
+/// The fused predictor kernel passed it as recorded; it was recorded again for the change
+/// that draws the cognition noise ε two samples per Box–Muller pair (other random draws,
+/// so other updates; `hccl::normal_noise`).
 /// `ROUNDUP_BLESS=1 cargo test --test hccl hccl_updates_give_the_recorded_losses` rewrites it,
 /// for a change that is meant to change the updates.
 #[test]
