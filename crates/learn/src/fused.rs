@@ -30,6 +30,28 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, DispatchDevi
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
+/// Calls `portable(args)`, the body of a kernel (`#[inline(always)]`), compiled for AVX2 + FMA
+/// where the CPU has them: the build targets baseline x86-64 (SSE2), so the kernels'
+/// element-wise loops ran 4 lanes wide there; in the AVX2 copy they run 8 wide. Rust never
+/// contracts a multiply and an add into one FMA, and the kernels' float reductions keep
+/// their order in the source, so both copies give the same numbers bit for bit (each
+/// kernel's test). Written `wide_simd_dispatch!(body(a, b): (TypeA, TypeB) -> Ret)`.
+macro_rules! wide_simd_dispatch {
+    ($portable:ident($($arg:ident),* $(,)?): ($($ty:ty),* $(,)?) $(-> $ret:ty)?) => {{
+        #[cfg(target_arch = "x86_64")]
+        if $crate::fused::wide_simd() {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide($($arg: $ty),*) $(-> $ret)? {
+                $portable($($arg),*)
+            }
+            // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
+            return unsafe { wide($($arg),*) };
+        }
+        $portable($($arg),*)
+    }};
+}
+pub(crate) use wide_simd_dispatch;
+
 /// The fused pair Bi-LSTM recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
 pub trait PairBiLstmBackend: Backend {
@@ -240,6 +262,12 @@ pub(crate) fn buffer_for_overwrite(len: usize) -> Vec<f32> {
     buf
 }
 
+/// `buf` as a flat `[len]` tensor (a kernel's trace or its packed gradients).
+pub(crate) fn flat_flex(buf: Vec<f32>) -> FlexTensor {
+    let len = buf.len();
+    FlexTensor::from_data(TensorData::new(buf, [len]))
+}
+
 /// Sizes: batch rows, steps, agents, and the hidden size L of one direction.
 #[derive(Clone, Copy)]
 struct Dims {
@@ -267,28 +295,13 @@ impl Dims {
 /// (a pass no gradient flows through: the target and acting actors) only the output does,
 /// and c and h alternate between two step slots (an eighth of the memory traffic).
 fn forward(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    #[cfg(target_arch = "x86_64")]
-    if wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { forward_avx2(p, links, w, d, buf, keep) };
-    }
-    forward_portable(p, links, w, d, buf, keep)
+    wide_simd_dispatch!(forward_portable(p, links, w, d, buf, keep): (&[f32], &[f32], &[f32], Dims, &mut [f32], bool))
 }
 
 /// Whether this CPU has AVX2 and FMA (checked once; std caches the answer).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn wide_simd() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-}
-
-/// [`forward_portable`] compiled for AVX2 + FMA: the build targets baseline x86-64 (SSE2), so
-/// its element-wise loops ran 4 lanes wide; here they run 8 wide. Rust never contracts a
-/// multiply and an add into one FMA, and none of the loops is a float reduction, so the
-/// results are the portable kernel's bit for bit (tested).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn forward_avx2(p: &[f32], links: &[f32], w: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    forward_portable(p, links, w, d, buf, keep)
 }
 
 /// The body of [`forward`], inlined into each of its instruction-set variants.
@@ -411,26 +424,8 @@ fn backward(
     d: Dims,
     grad: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { backward_avx2(tr, p, links, w, d, grad) };
-    }
-    backward_portable(tr, p, links, w, d, grad)
-}
-
-/// [`backward_portable`] for AVX2 + FMA, bit for bit the same (as [`forward_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn backward_avx2(
-    tr: TraceView,
-    p: &[f32],
-    links: &[f32],
-    w: &[f32],
-    d: Dims,
-    grad: &[f32],
-) -> (Vec<f32>, Vec<f32>) {
-    backward_portable(tr, p, links, w, d, grad)
+    wide_simd_dispatch!(backward_portable(tr, p, links, w, d, grad):
+        (TraceView, &[f32], &[f32], &[f32], Dims, &[f32]) -> (Vec<f32>, Vec<f32>))
 }
 
 /// The body of [`backward`], inlined into each of its instruction-set variants.
@@ -610,8 +605,7 @@ impl PairBiLstmBackend for Flex {
         w: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
         let (_, buf) = traced_forward(&p, &links, &w, true);
-        let len = buf.len();
-        FlexTensor::from_data(TensorData::new(buf, [len]))
+        flat_flex(buf)
     }
 
     fn pair_bilstm_scan_backward(
@@ -629,8 +623,7 @@ impl PairBiLstmBackend for Flex {
         let d = dims_of(&pd, &ld, &wd);
         let (mut dx, dw) = backward(TraceView::unpack(&tv, d), &pv, &lv, &wv, d, &gv);
         dx.extend(dw);
-        let len = dx.len();
-        FlexTensor::from_data(TensorData::new(dx, [len]))
+        flat_flex(dx)
     }
 }
 

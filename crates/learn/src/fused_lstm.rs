@@ -27,7 +27,9 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
-use crate::fused::{flex_f32, matmul, register_packed, sigmoid, tanh, traced_output};
+use crate::fused::{
+    flat_flex, flex_f32, matmul, register_packed, sigmoid, tanh, traced_output, wide_simd_dispatch,
+};
 
 /// The fused masked LSTM recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -96,19 +98,7 @@ pub(crate) fn trace_len(d: Dims, keep: bool) -> usize {
 
 /// The recurrence; `buf` is laid out as [`trace_len`] says and fully overwritten.
 pub(crate) fn forward(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::fused::wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { forward_avx2(x, mask, wh, d, buf, keep) };
-    }
-    forward_portable(x, mask, wh, d, buf, keep)
-}
-
-/// [`forward_portable`] for AVX2 + FMA, bit for bit the same (see `crate::fused`).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn forward_avx2(x: &[f32], mask: &[f32], wh: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    forward_portable(x, mask, wh, d, buf, keep)
+    wide_simd_dispatch!(forward_portable(x, mask, wh, d, buf, keep): (&[f32], &[f32], &[f32], Dims, &mut [f32], bool))
 }
 
 #[inline(always)]
@@ -223,25 +213,8 @@ pub(crate) fn backward(
     d: Dims,
     grad: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::fused::wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { backward_avx2(trace, mask, wh, d, grad) };
-    }
-    backward_portable(trace, mask, wh, d, grad)
-}
-
-/// [`backward_portable`] for AVX2 + FMA, bit for bit the same.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn backward_avx2(
-    trace: &[f32],
-    mask: &[f32],
-    wh: &[f32],
-    d: Dims,
-    grad: &[f32],
-) -> (Vec<f32>, Vec<f32>) {
-    backward_portable(trace, mask, wh, d, grad)
+    wide_simd_dispatch!(backward_portable(trace, mask, wh, d, grad):
+        (&[f32], &[f32], &[f32], Dims, &[f32]) -> (Vec<f32>, Vec<f32>))
 }
 
 #[inline(always)]
@@ -362,8 +335,7 @@ impl MaskedLstmBackend for Flex {
         wh: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
         let (_, buf) = traced_forward(&xproj, &mask, &wh, true);
-        let len = buf.len();
-        FlexTensor::from_data(TensorData::new(buf, [len]))
+        flat_flex(buf)
     }
 
     fn masked_lstm_scan_backward(
@@ -379,8 +351,7 @@ impl MaskedLstmBackend for Flex {
         let d = dims_of(&[gd[0], gd[1], 4 * gd[2]], &md, &wd);
         let (mut dx, dwh) = backward(&tv, &mv, &wv, d, &gv);
         dx.extend(dwh);
-        let len = dx.len();
-        FlexTensor::from_data(TensorData::new(dx, [len]))
+        flat_flex(dx)
     }
 }
 

@@ -33,7 +33,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
-use crate::fused::{exp, flex_f32, matmul, traced_output};
+use crate::fused::{exp, flat_flex, flex_f32, matmul, traced_output, wide_simd_dispatch};
 use crate::fused_lstm;
 
 /// The fused predictor pass as a backend operation.
@@ -236,19 +236,7 @@ fn add_bias_relu(dst: &mut [f32], bias: &[f32]) {
 
 /// The forward pass; `buf` is laid out as [`Dims::blocks`] says and fully overwritten.
 fn forward(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::fused::wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { forward_avx2(p, uav, tar, d, buf, keep) };
-    }
-    forward_portable(p, uav, tar, d, buf, keep)
-}
-
-/// [`forward_portable`] for AVX2 + FMA, bit for bit the same (see `crate::fused`).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn forward_avx2(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32], keep: bool) {
-    forward_portable(p, uav, tar, d, buf, keep)
+    wide_simd_dispatch!(forward_portable(p, uav, tar, d, buf, keep): (&[f32], &[f32], &[f32], Dims, &mut [f32], bool))
 }
 
 #[inline(always)]
@@ -364,26 +352,8 @@ fn forward_portable(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32
 /// The backward pass through [`forward`] with `trace` its `keep` buffer: the parameters'
 /// gradient in their layout.
 fn backward(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, trace: &[f32], grad: &[f32]) -> Vec<f32> {
-    #[cfg(target_arch = "x86_64")]
-    if crate::fused::wide_simd() {
-        // SAFETY: `wide_simd` has just found AVX2 and FMA on this CPU.
-        return unsafe { backward_avx2(p, uav, tar, d, trace, grad) };
-    }
-    backward_portable(p, uav, tar, d, trace, grad)
-}
-
-/// [`backward_portable`] for AVX2 + FMA, bit for bit the same.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn backward_avx2(
-    p: &[f32],
-    uav: &[f32],
-    tar: &[f32],
-    d: Dims,
-    trace: &[f32],
-    grad: &[f32],
-) -> Vec<f32> {
-    backward_portable(p, uav, tar, d, trace, grad)
+    wide_simd_dispatch!(backward_portable(p, uav, tar, d, trace, grad):
+        (&[f32], &[f32], &[f32], Dims, &[f32], &[f32]) -> Vec<f32>)
 }
 
 /// `acc[c] += Σ_rows v[row, c]` over rows of `acc.len()`.
@@ -628,8 +598,7 @@ impl PredictorBackend for Flex {
         tar: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
         let (_, buf) = traced_forward(&params, &uav, &tar, true);
-        let len = buf.len();
-        FlexTensor::from_data(TensorData::new(buf, [len]))
+        flat_flex(buf)
     }
 
     fn predictor_pass_backward(
@@ -646,8 +615,7 @@ impl PredictorBackend for Flex {
         let (gv, _) = flex_f32(&grad);
         let d = dims_of(&pd, &ud, &td);
         let dp = backward(&pv, &uv, &tv, d, &trv, &gv);
-        let len = dp.len();
-        FlexTensor::from_data(TensorData::new(dp, [len]))
+        flat_flex(dp)
     }
 }
 
