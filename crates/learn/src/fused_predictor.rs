@@ -356,6 +356,25 @@ fn backward(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, trace: &[f32], grad: &
         (&[f32], &[f32], &[f32], Dims, &[f32], &[f32]) -> Vec<f32>)
 }
 
+/// Graph node `j` of agent row `ri` (the UAVs `u` `[R·N, G]`, then the targets `t` `[R·K, G]`)
+/// and its gradient row in `du` / `dt`.
+fn node_and_grad<'a>(
+    u: &'a [f32],
+    du: &'a mut [f32],
+    t: &'a [f32],
+    dt: &'a mut [f32],
+    ri: usize,
+    j: usize,
+    d: Dims,
+) -> (&'a [f32], &'a mut [f32]) {
+    let (at, v, dv) = if j < d.n {
+        (ri * d.n + j, u, du)
+    } else {
+        (ri * d.k + j - d.n, t, dt)
+    };
+    (row(v, at, d.g), &mut dv[at * d.g..(at + 1) * d.g])
+}
+
 /// `acc[c] += Σ_rows v[row, c]` over rows of `acc.len()`.
 fn sum_rows(acc: &mut [f32], v: &[f32]) {
     for r in v.chunks_exact(acc.len()) {
@@ -479,15 +498,7 @@ fn backward_portable(
             let dh = row(&dhk, rt, g);
             let (al, pr) = (&alpha[rt * m..(rt + 1) * m], &pre[rt * m..(rt + 1) * m]);
             for j in 0..m {
-                let (wv, dwv) = if j < n {
-                    (
-                        row(whu, ri * n + j, g),
-                        &mut dwhu[(ri * n + j) * g..(ri * n + j + 1) * g],
-                    )
-                } else {
-                    let i = ri * k + j - n;
-                    (row(wht, i, g), &mut dwht[i * g..(i + 1) * g])
-                };
+                let (wv, dwv) = node_and_grad(whu, &mut dwhu, wht, &mut dwht, ri, j, d);
                 dalpha[j] = dot(dh, wv);
                 for (a, &x) in dwv.iter_mut().zip(dh) {
                     *a += al[j] * x;
@@ -510,15 +521,7 @@ fn backward_portable(
             }
         }
         for (j, &ds) in dsrc.iter().enumerate() {
-            let (wv, dwv) = if j < n {
-                (
-                    row(whu, ri * n + j, g),
-                    &mut dwhu[(ri * n + j) * g..(ri * n + j + 1) * g],
-                )
-            } else {
-                let i = ri * k + j - n;
-                (row(wht, i, g), &mut dwht[i * g..(i + 1) * g])
-            };
+            let (wv, dwv) = node_and_grad(whu, &mut dwhu, wht, &mut dwht, ri, j, d);
             for (a, &x) in da_src.iter_mut().zip(wv) {
                 *a += ds * x;
             }
