@@ -160,8 +160,8 @@ impl PhaseTimes {
 /// `len` standard normal samples, both values of each Box–Muller pair used (as
 /// [`roundup_env::rng::NormalStream`] does): half the `ln`, `sqrt` and uniform draws of one
 /// [`roundup_env::rng::normal`] per sample. The two noise draws of an HCCL update (the actor's
-/// and the critic's cognition ε, 2 × B·N·d_c) had cost ~1 ms of it (perf of `roundup bench
-/// update --algo hccl`).
+/// and the critic's cognition ε, 2 × B·N·d_c) had cost ~2.4 % of it, ~0.5 ms (perf of
+/// `roundup bench update --algo hccl`).
 fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
     use rand::RngExt;
     let mut out = Vec::with_capacity(len + 1);
