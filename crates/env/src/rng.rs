@@ -66,13 +66,20 @@ impl NormalStream {
         if let Some(z) = self.spare.take() {
             return z;
         }
-        let u1: f64 = 1.0 - self.rng.random::<f64>();
-        let u2: f64 = self.rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        let (c, s) = normal_pair(&mut self.rng);
+        self.spare = Some(s);
+        c
     }
+}
+
+/// Two independent standard normal samples from one Box–Muller pair `(r·cos θ, r·sin θ)`
+/// (what [`NormalStream`] hands out in that order).
+pub fn normal_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    let r = (-2.0 * u1.ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+    (r * c, r * s)
 }
 
 /// A uniform sample in [lo, hi).

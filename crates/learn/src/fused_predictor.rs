@@ -200,6 +200,37 @@ impl Dims {
     }
 }
 
+/// Graph node `j` of agent row `ri`: the UAVs first, then the targets, each by its row in
+/// its own matrix (`[R·N, ·]` or `[R·K, ·]`).
+enum Node {
+    Uav(usize),
+    Target(usize),
+}
+
+impl Node {
+    fn of(ri: usize, j: usize, d: Dims) -> Self {
+        if j < d.n {
+            Node::Uav(ri * d.n + j)
+        } else {
+            Node::Target(ri * d.k + j - d.n)
+        }
+    }
+}
+
+/// The targets' visibility mask `[R·K]` (the last entry of each `tar` row).
+fn target_mask(tar: &[f32]) -> Vec<f32> {
+    tar.chunks_exact(5).map(|x| x[4]).collect()
+}
+
+/// Zeroes the gradient `dx` where the ReLU output `y` is not positive.
+fn relu_backward(dx: &mut [f32], y: &[f32]) {
+    for (v, &a) in dx.iter_mut().zip(y) {
+        if a <= 0.0 {
+            *v = 0.0;
+        }
+    }
+}
+
 /// Row `i` (length `g`) of a row-major matrix.
 #[inline(always)]
 fn row(v: &[f32], i: usize, g: usize) -> &[f32] {
@@ -254,17 +285,15 @@ fn forward_portable(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32
     matmul(wht, g, false, ht, (g, 1), w.w, (g, 1), (rk, g, g));
     // Graph attention (eqs. 29–31): each target attends over the row's visible nodes.
     let node = |ri: usize, j: usize| -> &[f32] {
-        if j < n {
-            row(whu, ri * n + j, g)
-        } else {
-            row(wht, ri * k + j - n, g)
+        match Node::of(ri, j, d) {
+            Node::Uav(i) => row(whu, i, g),
+            Node::Target(i) => row(wht, i, g),
         }
     };
     let visible = |ri: usize, j: usize| -> bool {
-        if j < n {
-            uav[(ri * n + j) * 5 + 4] > 0.5
-        } else {
-            tar[(ri * k + j - n) * 5 + 4] > 0.5
+        match Node::of(ri, j, d) {
+            Node::Uav(i) => uav[i * 5 + 4] > 0.5,
+            Node::Target(i) => tar[i * 5 + 4] > 0.5,
         }
     };
     let mut src = vec![0.0f32; m];
@@ -333,7 +362,7 @@ fn forward_portable(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32
             *v += b;
         }
     }
-    let tmask: Vec<f32> = (0..rk).map(|i| tar[i * 5 + 4]).collect();
+    let tmask = target_mask(tar);
     fused_lstm::forward(&xproj, &tmask, w.wh, d.lstm(), lstm, keep);
     let gj = &lstm[..rk * g];
     // The head (eq. 33) on [g_j, x^tar]: the two parts of H_1 as two products.
@@ -367,10 +396,9 @@ fn node_and_grad<'a>(
     j: usize,
     d: Dims,
 ) -> (&'a [f32], &'a mut [f32]) {
-    let (at, v, dv) = if j < d.n {
-        (ri * d.n + j, u, du)
-    } else {
-        (ri * d.k + j - d.n, t, dt)
+    let (at, v, dv) = match Node::of(ri, j, d) {
+        Node::Uav(i) => (i, u, du),
+        Node::Target(i) => (i, t, dt),
     };
     (row(v, at, d.g), &mut dv[at * d.g..(at + 1) * d.g])
 }
@@ -408,10 +436,11 @@ fn backward_portable(
     let [dwu, dbu, dwt, dbt, dw, da_dst, da_src, dwx, dwh, db, dh1, dc1, dh2, dc2] =
         blocks(&mut dp, sizes(g));
     // The head: out = (x + a1·H_2 + c_2)·mask.
+    let tmask = target_mask(tar);
     let ddelta: Vec<f32> = grad
         .iter()
         .enumerate()
-        .map(|(i, &v)| v * tar[(i / 4) * 5 + 4])
+        .map(|(i, &v)| v * tmask[i / 4])
         .collect();
     matmul(dh2, 4, false, a1, (1, g), &ddelta, (4, 1), (g, rk, 4));
     sum_rows(dc2, &ddelta);
@@ -426,11 +455,7 @@ fn backward_portable(
         (1, 4),
         (rk, 4, g),
     );
-    for (v, &a) in dz1.iter_mut().zip(a1) {
-        if a <= 0.0 {
-            *v = 0.0;
-        }
-    }
+    relu_backward(&mut dz1, a1);
     matmul(dh1, g, false, gj, (1, g), &dz1, (g, 1), (g, rk, g));
     matmul(
         &mut dh1[g * g..],
@@ -455,7 +480,6 @@ fn backward_portable(
         (rk, g, g),
     );
     // The LSTM, then its input projection.
-    let tmask: Vec<f32> = (0..rk).map(|i| tar[i * 5 + 4]).collect();
     let (dxproj, dwh_l) = fused_lstm::backward(lstm, &tmask, w.wh, d.lstm(), &dgj);
     dwh.copy_from_slice(&dwh_l);
     matmul(
@@ -539,11 +563,7 @@ fn backward_portable(
     ] {
         let mut dpre = crate::fused::buffer_for_overwrite(rows * g);
         matmul(&mut dpre, g, false, dx, (g, 1), w.w, (1, g), (rows, g, g));
-        for (v, &a) in dpre.iter_mut().zip(h) {
-            if a <= 0.0 {
-                *v = 0.0;
-            }
-        }
+        relu_backward(&mut dpre, h);
         matmul(dwe, g, false, x, (1, 5), &dpre, (g, 1), (4, rows, g));
         sum_rows(dbe, &dpre);
     }

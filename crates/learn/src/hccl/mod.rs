@@ -157,20 +157,16 @@ impl PhaseTimes {
     }
 }
 
-/// `len` standard normal samples, both values of each Box–Muller pair used (as
-/// [`roundup_env::rng::NormalStream`] does): half the `ln`, `sqrt` and uniform draws of one
+/// `len` standard normal samples, both values of each Box–Muller pair used
+/// ([`roundup_env::rng::normal_pair`]): half the `ln`, `sqrt` and uniform draws of one
 /// [`roundup_env::rng::normal`] per sample. The two noise draws of an HCCL update (the actor's
 /// and the critic's cognition ε, 2 × B·N·d_c) had cost ~2.4 % of it, ~0.5 ms (perf of
 /// `roundup bench update --algo hccl`).
 fn normal_noise(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
-    use rand::RngExt;
     let mut out = Vec::with_capacity(len + 1);
     while out.len() < len {
-        let u1: f64 = 1.0 - rng.random::<f64>();
-        let u2: f64 = rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        out.extend([(r * c) as f32, (r * s) as f32]);
+        let (c, s) = roundup_env::rng::normal_pair(rng);
+        out.extend([c as f32, s as f32]);
     }
     out.truncate(len);
     out
