@@ -18,7 +18,8 @@ use stats::{mean_ci, paired_differences, steps_by_group, steps_key};
 /// Arguments of `roundup plot`.
 #[derive(Args, Debug)]
 pub struct PlotArgs {
-    /// Run directories, or directories that contain run directories.
+    /// Run directories, or directories that contain run directories (`NAME=DIR` names a set,
+    /// as in `roundup report`).
     #[arg(long, num_args = 1.., required = true)]
     pub runs: Vec<PathBuf>,
     /// Output PNG.
@@ -32,7 +33,9 @@ pub struct PlotArgs {
 /// Arguments of `roundup report`.
 #[derive(Args, Debug)]
 pub struct ReportArgs {
-    /// Run directories, or directories that contain run directories.
+    /// Run directories, or directories that contain run directories. `NAME=DIR` names a set:
+    /// its runs form groups of their own, `@NAME` in their variant (e.g. the same learner's
+    /// runs before and after a change of the code: `--runs old=DIR1 new=DIR2`).
     #[arg(long, num_args = 1.., required = true)]
     pub runs: Vec<PathBuf>,
     /// Output prefix: writes PREFIX.md, PREFIX.json, PREFIX.png (curves, Fig. 15),
@@ -70,7 +73,7 @@ fn create_parent(out: &std::path::Path) -> Result<()> {
 pub fn run_plot(a: &PlotArgs) -> Result<()> {
     let runs: Vec<Run> = find_runs(&a.runs)?
         .iter()
-        .map(|d| load(d, &a.metric))
+        .map(|(d, set)| load(d, set.as_deref(), &a.metric))
         .collect::<Result<_>>()?;
     check_pooling(&runs)?;
     if runs.iter().all(|r| r.curve.is_empty()) {
@@ -91,7 +94,7 @@ pub fn run_plot(a: &PlotArgs) -> Result<()> {
 pub fn run_report(a: &ReportArgs) -> Result<()> {
     let runs: Vec<Run> = find_runs(&a.runs)?
         .iter()
-        .map(|d| load(d, "charts/success_rate"))
+        .map(|(d, set)| load(d, set.as_deref(), "charts/success_rate"))
         .collect::<Result<_>>()?;
     check_pooling(&runs)?;
     let done: Vec<&Run> = runs.iter().filter(|r| r.summary.is_some()).collect();

@@ -20,31 +20,57 @@ pub(super) struct Run {
     pub summary: Option<serde_json::Value>,
 }
 
-pub(super) fn find_runs(roots: &[PathBuf]) -> Result<Vec<PathBuf>> {
+/// `NAME=DIR` names a set of runs: its runs are grouped apart from the same config's runs
+/// elsewhere (the same learner before and after a change of the code, say), as `@NAME` in
+/// their variant. A plain `DIR` (also one that holds a `=`, where it exists) names none.
+pub(super) fn split_set_name(arg: &Path) -> Result<(PathBuf, Option<String>)> {
+    let text = arg.to_string_lossy();
+    match text.split_once('=') {
+        Some((name, dir)) if !arg.exists() => {
+            let ok = !name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c));
+            if !ok || dir.is_empty() {
+                bail!(
+                    "--runs {text}: a set of runs is NAME=DIR with NAME of letters, digits, `_`, `.` or `-` and DIR not empty (or a directory that exists)"
+                );
+            }
+            Ok((PathBuf::from(dir), Some(name.to_string())))
+        }
+        _ => Ok((arg.to_path_buf(), None)),
+    }
+}
+
+/// The run directories under each `--runs` argument, with the name of the set it gave them
+/// ([`split_set_name`]).
+pub(super) fn find_runs(args: &[PathBuf]) -> Result<Vec<(PathBuf, Option<String>)>> {
     let mut out = vec![];
-    for r in roots {
+    for arg in args {
+        let (r, set) = split_set_name(arg)?;
         if r.join("config.resolved.toml").exists() {
-            out.push(r.clone());
+            out.push((r, set));
             continue;
         }
-        let entries = std::fs::read_dir(r).with_context(|| format!("reading {}", r.display()))?;
+        let entries = std::fs::read_dir(&r).with_context(|| format!("reading {}", r.display()))?;
         let mut dirs: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.join("config.resolved.toml").exists())
             .collect();
         dirs.sort();
-        out.extend(dirs);
+        out.extend(dirs.into_iter().map(|d| (d, set.clone())));
     }
     if out.is_empty() {
         bail!(
             "no run directories (with config.resolved.toml) under {:?}",
-            roots
+            args
         );
     }
     Ok(out)
 }
 
-pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
+/// Reads one run; `set` is the name of the set of runs it was given in ([`split_set_name`]).
+pub(super) fn load(dir: &Path, set: Option<&str>, metric: &str) -> Result<Run> {
     let (cfg, scenario) = roundup_learn::run::read_run(dir)?;
     let path = dir.join("metrics.csv");
     let csv = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
@@ -100,7 +126,7 @@ pub(super) fn load(dir: &Path, metric: &str) -> Result<Run> {
     Ok(Run {
         dir: dir.to_path_buf(),
         algo: cfg.algo.name().into(),
-        variant: variant(&cfg),
+        variant: with_set(variant(&cfg), set),
         scenario: scenario.id.clone(),
         scenario_cfg: scenario,
         seed: cfg.seed,
@@ -238,6 +264,15 @@ pub(super) fn variant(cfg: &roundup_learn::TrainConfig) -> String {
     diff.join(", ")
 }
 
+/// A run's variant with the name of its set, `@NAME`, last.
+fn with_set(variant: String, set: Option<&str>) -> String {
+    match set {
+        None => variant,
+        Some(n) if variant.is_empty() => format!("@{n}"),
+        Some(n) => format!("{variant}, @{n}"),
+    }
+}
+
 /// The name a run is grouped under: algorithm, its [`variant`] and, where given, the scenario.
 pub(super) fn label(algo: &str, variant: &str, scenario: Option<&str>) -> String {
     let mut l = algo.to_string();
@@ -254,6 +289,32 @@ pub(super) fn label(algo: &str, variant: &str, scenario: Option<&str>) -> String
 mod tests {
     use super::*;
     use roundup_learn::{Algo, Assignment, TrainConfig};
+
+    #[test]
+    fn a_named_set_of_runs_is_grouped_apart_and_a_bad_name_is_refused() {
+        let (dir, set) = split_set_name(Path::new("head=runs/check")).unwrap();
+        assert_eq!(
+            (dir, set.as_deref()),
+            (PathBuf::from("runs/check"), Some("head"))
+        );
+        let (dir, set) = split_set_name(Path::new("runs/check")).unwrap();
+        assert_eq!((dir, set), (PathBuf::from("runs/check"), None));
+        for bad in ["=runs/check", "a b=runs/check", "head="] {
+            let e = split_set_name(Path::new(bad)).unwrap_err().to_string();
+            assert!(e.contains("NAME=DIR") && e.contains(bad), "{bad}: {e}");
+        }
+        // A directory that exists is a directory, `=` in its name or not.
+        let tmp = std::env::temp_dir().join(format!("roundup-set=name-{}", std::process::id()));
+        std::fs::create_dir_all(&tmp).unwrap();
+        assert_eq!(split_set_name(&tmp).unwrap(), (tmp.clone(), None));
+        std::fs::remove_dir_all(&tmp).unwrap();
+        assert_eq!(
+            with_set("train_every=4".into(), Some("head")),
+            "train_every=4, @head"
+        );
+        assert_eq!(with_set(String::new(), Some("head")), "@head");
+        assert_eq!(with_set("n_step=5".into(), None), "n_step=5");
+    }
 
     #[test]
     fn variant_names_the_switches_that_differ_from_the_defaults() {
