@@ -183,6 +183,16 @@ fn report(summary: &RunSummary, json: bool) -> Result<()> {
         summary.env_steps,
         summary.updates
     );
+    let t = &summary.time;
+    let share = |s: f64| 100.0 * s / summary.wall_s.max(f64::MIN_POSITIVE);
+    outln!(
+        "time          update {:.1} %, act {:.1} %, env {:.1} %, eval {:.1} %, checkpoint {:.1} %",
+        share(t.update_s),
+        share(t.act_s),
+        share(t.env_s),
+        share(t.eval_s),
+        share(t.checkpoint_s)
+    );
     if json {
         outln!("{}", serde_json::to_string(&summary)?);
     }

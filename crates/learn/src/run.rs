@@ -101,8 +101,29 @@ pub struct RunSummary {
     pub updates: u64,
     /// Wall-clock seconds of the whole run (training and evaluations).
     pub wall_s: f64,
+    /// Where those seconds went (zeros in runs made before it was recorded).
+    #[serde(default)]
+    pub time: TimeSplit,
     /// The run directory.
     pub run_dir: PathBuf,
+}
+
+/// Where a run's wall-clock went: seconds in each part of the training loop, summed over
+/// the processes that ran it (a resumed run adds its own). What they leave of `wall_s` is
+/// the bookkeeping: resets, logs, progress.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimeSplit {
+    /// Choosing the actions: the learner's `act` (and an experiment's scripted actions).
+    pub act_s: f64,
+    /// The rest of the rollout: environment steps (learned targets' actions included) and
+    /// storing the transitions.
+    pub env_s: f64,
+    /// Sampling the batches and the learners' updates (learned targets' included).
+    pub update_s: f64,
+    /// The periodic and the final greedy evaluations.
+    pub eval_s: f64,
+    /// Checkpoints and the portable weights.
+    pub checkpoint_s: f64,
 }
 
 /// How long each log file was when a checkpoint was taken: a resumed run cuts them back to

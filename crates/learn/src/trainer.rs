@@ -37,7 +37,7 @@ use crate::run::{
     checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
     CHECKPOINT_COMPLETE, MODEL_MANIFEST,
 };
-pub use crate::run::{EvalResult, RunSummary};
+pub use crate::run::{EvalResult, RunSummary, TimeSplit};
 
 /// Progress reported after every training episode (for a progress bar; the library prints
 /// nothing itself).
@@ -72,6 +72,10 @@ struct LoopState {
     logs: LogLengths,
     /// Wall-clock seconds spent before this process took over.
     wall_s: f64,
+    /// Where the seconds went, up to the checkpoint (zeros in checkpoints made before it
+    /// was recorded).
+    #[serde(default)]
+    time: TimeSplit,
     /// Learned targets: their exploration and sampling streams.
     #[serde(default)]
     target_streams: Option<(RngState, RngState)>,
@@ -262,6 +266,7 @@ pub fn train(
         last_update: Metrics::default(),
         logs: run.lengths()?,
         wall_s: 0.0,
+        time: TimeSplit::default(),
         target_streams: None,
     };
     let targets = (cfg.targets == TargetMode::Learned).then(|| TargetSide::new(cfg, &env, device));
@@ -563,12 +568,25 @@ impl Loop<'_> {
 
     /// Plays one training episode from the reset environment: act, step, store, update.
     fn play(&mut self, plan: &EpisodePlan, eps: f64) -> Result<Episode> {
+        // The rollout's time less the actions' and the updates' is the environment's.
+        let (t_play, before) = (Instant::now(), self.state.time);
+        let played = self.play_steps(plan, eps);
+        let t = &mut self.state.time;
+        t.env_s += t_play.elapsed().as_secs_f64()
+            - (t.act_s - before.act_s)
+            - (t.update_s - before.update_s);
+        played
+    }
+
+    /// The steps of [`Loop::play`].
+    fn play_steps(&mut self, plan: &EpisodePlan, eps: f64) -> Result<Episode> {
         let mut ep = Episode {
             success: false,
             ret: 0.0,
             comps: [0.0; roundup_env::reward::N_COMPONENTS],
         };
         loop {
+            let t_act = Instant::now();
             let s = &mut self.s;
             s.obs.copy_from_slice(self.env.obs());
             s.st.copy_from_slice(self.env.state());
@@ -579,6 +597,7 @@ impl Loop<'_> {
             }
             self.experiments
                 .override_actions(plan, &self.env, &mut s.actions);
+            self.state.time.act_s += t_act.elapsed().as_secs_f64();
             let out = if self.targets.is_some() {
                 self.step_with_targets(eps)?
             } else if self.cfg.action_repeat > 1 {
@@ -624,6 +643,7 @@ impl Loop<'_> {
         {
             return;
         }
+        let t_update = Instant::now();
         self.buffer
             .sample_into(&mut self.s.sampler, cfg.batch_size, &mut self.s.batch);
         self.state.last_update = self.learner.update(&self.s.batch);
@@ -638,6 +658,7 @@ impl Loop<'_> {
                 self.state.last_update.set("targets/losses_actor", v);
             }
         }
+        self.state.time.update_s += t_update.elapsed().as_secs_f64();
     }
 
     /// One step with learned targets: they act from their own observations and store their
@@ -748,13 +769,15 @@ impl Loop<'_> {
         }
         self.run.log(self.state.env_steps, episode + 1, &m)?;
         if (episode + 1) % cfg.eval_every == 0 {
+            let t_eval = Instant::now();
             let ev = self.evaluate(cfg.eval_episodes)?;
+            self.state.time.eval_s += t_eval.elapsed().as_secs_f64();
             self.run
                 .log_eval(self.state.env_steps, episode + 1, &ev, false)?;
         }
         let last = episode + 1 == cfg.episodes;
         if last || (cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0) {
-            let wall = self.state.wall_s;
+            let (wall, t_checkpoint) = (self.state.wall_s, Instant::now());
             self.state.wall_s = wall + self.t0.elapsed().as_secs_f64();
             checkpoint(
                 &mut self.run,
@@ -766,6 +789,8 @@ impl Loop<'_> {
                 &self.s.sampler,
             )?;
             self.state.wall_s = wall;
+            // Counted from the next checkpoint on (a checkpoint cannot hold its own time).
+            self.state.time.checkpoint_s += t_checkpoint.elapsed().as_secs_f64();
         }
         Ok(rate)
     }
@@ -785,7 +810,9 @@ impl Loop<'_> {
     /// The final greedy evaluation, logged apart, and the run's summary.
     fn finish(mut self) -> Result<RunSummary> {
         let cfg = self.cfg;
+        let t_eval = Instant::now();
         let final_eval = self.evaluate(cfg.final_eval_episodes)?;
+        self.state.time.eval_s += t_eval.elapsed().as_secs_f64();
         self.run
             .log_eval(self.state.env_steps, cfg.episodes, &final_eval, true)?;
         let summary = RunSummary {
@@ -798,6 +825,7 @@ impl Loop<'_> {
             env_steps: self.state.env_steps,
             updates: self.learner.updates(),
             wall_s: self.state.wall_s + self.t0.elapsed().as_secs_f64(),
+            time: self.state.time,
             run_dir: self.run.path().to_path_buf(),
         };
         self.run.finish(&summary)?;

@@ -37,6 +37,20 @@ fn tiny_runs_write_a_complete_run_directory_and_reload() {
             "{algo:?}: nothing is captured in 30 steps"
         );
         assert!(s.updates > 50, "{algo:?}: {} updates", s.updates);
+        // Where the wall-clock went: every part of the loop ran, and the parts fit in it.
+        let t = s.time;
+        let parts = [t.act_s, t.env_s, t.update_s, t.eval_s, t.checkpoint_s];
+        assert!(parts.iter().all(|&p| p > 0.0), "{algo:?}: {t:?}");
+        assert!(
+            parts.iter().sum::<f64>() <= s.wall_s,
+            "{algo:?}: {t:?} of {}",
+            s.wall_s
+        );
+        let written: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(s.run_dir.join("summary.json")).unwrap())
+                .unwrap();
+        let update_s = written["time"]["update_s"].as_f64().unwrap();
+        assert!((update_s - t.update_s).abs() < 1e-6, "{algo:?}: {written}");
         for f in [
             "config.resolved.toml",
             "scenario.resolved.toml",
