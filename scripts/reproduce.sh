@@ -6,13 +6,16 @@
 # (results/fig16.steps.png: mean steps by learner and scenario, Fig. 16).
 #
 #   scripts/reproduce.sh                 # everything below, in this order
-#   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios learned regime long
+#   PARTS="table3" scripts/reproduce.sh  # only some parts: table3 v0 scenarios learned regime long issue36
 #                                        # (long: one VDN run of EPISODES_LONG = 10000 episodes;
 #                                        # ablations: HCCL's ablations, 3 seeds, not in the default;
 #                                        # table3_every2: Table 3 at one update per 2 steps for
 #                                        # every learner, issue 37, not in the default;
 #                                        # paper: every experiment of the paper at that rate,
-#                                        # issue 37, results/paper.{md,json}, not in the default)
+#                                        # issue 37, results/paper.{md,json}, not in the default;
+#                                        # issue36: HCCL per 4 steps on the current build beside
+#                                        # Table 3's, results/issue36_hccl_every4.md, and one run
+#                                        # at one update per step, not in the default)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
@@ -170,7 +173,14 @@ for part in $parts; do
       if [ -z "$(regime commnet)" ]; then  # where the campaign runs CommNet at 1
         for seed in 0 1 2; do add "$root/regime/commnet_every4" commnet "$seed" --scenario "$scenario" --set train_every=4; done
       fi ;;
-    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations table3_every2 paper)"; exit 2 ;;
+    issue36)  # issue 36's checks of a faster HCCL update on the build that has it: HCCL at one
+      # update per 4 steps, 5 seeds, beside Table 3's per-4 runs (item 4: what is learnt does
+      # not change), and one run at one update per step (item 3: its wall-clock)
+      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
+        add "$root/issue36/hccl_every4" hccl "$seed" --scenario "$scenario" --set train_every=4
+      done
+      add "$root/issue36/hccl_every1" hccl 0 --scenario "$scenario" --set train_every=1 ;;
+    *) echo "unknown part $part (table3 v0 scenarios learned regime long ablations table3_every2 paper issue36)"; exit 2 ;;
   esac
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
@@ -234,6 +244,11 @@ for check in vdn_every1 idqn_every1 qmix_every1 hccl_every8 hccl_every2 vdn_ever
   regime_check "$check" "${check%_every*}" "$(label "${check%_every*}")"
 done
 report "$records/long" "results/long_run$sfx"
+# Issue 36's check: HCCL per 4 steps on the faster build beside Table 3's runs, paired by seed.
+if [ -d "$records/issue36/hccl_every4" ] && [ -d "$records/table3/hccl" ]; then
+  "$bin" report --runs "table3=$records/table3/hccl" "issue36=$records/issue36/hccl_every4" \
+    --out "results/issue36_hccl_every4$sfx" --paired-with "hccl [train_every=4, @table3]" || true
+fi
 # HCCL's ablations beside the full method's Table 3 runs.
 if [ -d "$records/ablations" ]; then
   full=() paired=(); has_hccl "$records/table3" && full=("$records/table3/hccl") paired=(--paired-with "$hccl")
