@@ -171,7 +171,7 @@ fn campaign_scripts_know_the_built_in_update_rate() {
         .env("DRY", "1")
         .env(
             "PARTS",
-            "table3 v0 scenarios learned regime long ablations paper",
+            "table3 v0 scenarios learned regime long ablations paper issue36",
         )
         .output()
         .unwrap();
