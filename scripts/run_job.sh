@@ -4,7 +4,7 @@
 # checkpoint; one killed before its first checkpoint is started again. One thread per job.
 #
 # With ARCHIVE=DIR a finished run's record is also copied to DIR/<run name>/ (config and
-# scenario, summary.json, eval.jsonl, and the metrics.csv rows of charts/success_rate,
+# scenario, meta.json, summary.json, eval.jsonl, and the metrics.csv rows of charts/success_rate,
 # charts/targets_captured, eval/* and final_eval/*: what `roundup report` reads, without weights,
 # checkpoints or the per-episode losses), and a job whose record is already
 # in DIR is skipped. Commit DIR, and a campaign goes on across machines that keep nothing
@@ -71,6 +71,7 @@ record() {  # copy the run's record into the archive, summary.json last (it mark
   tmp="$archive/.tmp.$(basename "$1").$$"
   rm -rf "$tmp" && mkdir -p "$tmp" || return 1
   cp "$d/config.resolved.toml" "$d/scenario.resolved.toml" "$d/eval.jsonl" "$tmp/" || return 1
+  [ ! -f "$d/meta.json" ] || cp "$d/meta.json" "$tmp/" || return 1  # the build's commit, the command line
   { head -1 "$d/metrics.csv"; grep -E '^[0-9]+,[0-9]+,(charts/(success_rate|targets_captured)|eval/|final_eval/)' "$d/metrics.csv"; } > "$tmp/metrics.csv" || return 1
   cp "$d/summary.json" "$tmp/" && rm -rf "$dst" && mv "$tmp" "$dst" && echo "record $dst"
 }

@@ -61,6 +61,7 @@ enum Command {
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
+    roundup_learn::run::set_build_revision(env!("ROUNDUP_BUILD_REVISION"));
     if let Err(message) = check_process_inputs() {
         output::errln(&format!("error: {message}"));
         std::process::exit(2);

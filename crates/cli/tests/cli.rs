@@ -385,6 +385,16 @@ fn train_then_resume_extends_the_run() {
     let text = String::from_utf8_lossy(&first.stdout);
     let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     let dir = summary["run_dir"].as_str().unwrap().to_string();
+    // Regression: meta.json named the commit of the directory a run started in, so a frozen
+    // campaign binary run from a newer checkout recorded the checkout's commit.
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/meta.json")).unwrap())
+            .unwrap();
+    let built = env!("ROUNDUP_BUILD_REVISION");
+    if !built.is_empty() {
+        assert_eq!(meta["git_revision"], built, "{meta}");
+        assert_eq!(meta["revision_of"], "build", "{meta}");
+    }
     let again = roundup(&["train", "--resume", &dir, "--json"]);
     assert!(
         !again.status.success(),

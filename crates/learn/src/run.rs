@@ -447,8 +447,10 @@ impl RunDir {
             &path.join("scenario.resolved.toml"),
             scenario.to_toml_string().as_bytes(),
         )?;
+        let (rev, revision_of) = revision();
         let meta = serde_json::json!({
-            "git_revision": git_revision(),
+            "git_revision": rev,
+            "revision_of": revision_of,
             "roundup_version": env!("CARGO_PKG_VERSION"),
             "burn_version": "0.22.1",
             "command_line": command_line,
@@ -754,6 +756,27 @@ pub fn read_run(path: &Path) -> Result<(TrainConfig, ScenarioConfig)> {
     let cfg = TrainConfig::from_toml_str(&read("config.resolved.toml")?)?;
     let scenario = ScenarioConfig::from_toml_str(&read("scenario.resolved.toml")?)?;
     Ok((cfg, scenario))
+}
+
+/// The commit the running binary was built from (the `roundup` binary sets it at start);
+/// without it, meta.json names the commit of the directory the run started in.
+static BUILD_REVISION: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Names the commit the running binary was built from, for every run's `meta.json`
+/// (`git_revision`, with `revision_of: "build"`). Empty: unknown. Set once; later calls
+/// are ignored.
+pub fn set_build_revision(rev: &str) {
+    if !rev.is_empty() {
+        let _ = BUILD_REVISION.set(rev.to_string());
+    }
+}
+
+/// meta.json's `git_revision` and what it is the revision of.
+fn revision() -> (Option<String>, &'static str) {
+    match BUILD_REVISION.get() {
+        Some(r) => (Some(r.clone()), "build"),
+        None => (git_revision(), "working directory"),
+    }
 }
 
 fn git_revision() -> Option<String> {
