@@ -57,8 +57,75 @@ impl HcclCritic {
 
     /// `Q_i(s, A_i; G)` for every row i: `state` `[B, sd]`, `joint` `[B·N, 5N]` (the joint
     /// action agent i is judged on), `obs` `[B, N, od]`, `groups` `[B, N, N]` (1 = same
-    /// group, diagonal 1); `noise: None` uses C^G = μ.
+    /// group, diagonal 1); `noise: None` uses C^G = μ. On burn-flex the whole pass is one
+    /// fused operation ([`crate::fused_critic`]); elsewhere [`Self::forward_composed`].
     pub fn forward(
+        &self,
+        state: Tensor<2>,
+        joint: Tensor<2>,
+        obs: Tensor<3>,
+        groups: Tensor<3>,
+        noise: Option<Tensor<2>>,
+    ) -> CriticOut {
+        let device = state.device();
+        if !crate::fused::supported(&device) {
+            return self.forward_composed(state, joint, obs, groups, noise);
+        }
+        let [b, n, _] = obs.dims();
+        let widths = [
+            self.l1.weight.dims()[1],
+            self.cog_in.weight.dims()[1],
+            self.cog_mu.weight.dims()[1],
+        ];
+        let c = widths[2];
+        // ε = 0 is the deterministic pass: C^G = μ + σ·0 = μ.
+        let eps = noise.unwrap_or_else(|| Tensor::zeros([b * n, c], &device));
+        let out = crate::fused_critic::critic_pass(
+            self.flat_params(),
+            joint,
+            state,
+            obs,
+            groups,
+            eps,
+            widths,
+        );
+        CriticOut {
+            q: out.clone().slice(s![.., 0..1]),
+            mu: out.clone().slice(s![.., 1..1 + c]),
+            logstd: out.clone().slice(s![.., 1 + c..1 + 2 * c]),
+            cog: out.slice(s![.., 1 + 2 * c..1 + 3 * c]),
+        }
+    }
+
+    /// The parameters flattened in [`crate::fused_critic`]'s layout (a differentiable
+    /// `cat`: each parameter's gradient is its slice of the kernel's).
+    fn flat_params(&self) -> Tensor<1> {
+        let flat = |t: Tensor<2>| {
+            let len = t.dims().iter().product::<usize>();
+            t.reshape([len])
+        };
+        let bias = |l: &Linear| l.bias.as_ref().expect("a layer with a bias").val();
+        let [q1, q2] = self.q_head.layers() else {
+            panic!("the critic's Q head has two layers")
+        };
+        let mut parts = vec![];
+        for l in [
+            &self.l1,
+            &self.l2,
+            &self.cog_in,
+            &self.cog_mu,
+            &self.cog_logstd,
+            q1,
+            q2,
+        ] {
+            parts.push(flat(l.weight.val()));
+            parts.push(bias(l));
+        }
+        Tensor::cat(parts, 0)
+    }
+
+    /// [`Self::forward`] composed of burn ops (any backend; the fused kernel's reference).
+    pub fn forward_composed(
         &self,
         state: Tensor<2>,
         joint: Tensor<2>,
@@ -225,5 +292,106 @@ mod tests {
         assert_close(&gj1, &gj2, 1e-4, "joint-action gradient");
         assert_close(&gw1, &gw2, 1e-4, "weight gradient");
         assert!(gj1.iter().any(|&v| v != 0.0) && o1.iter().any(|&v| v > 0.0));
+    }
+
+    /// The fused pass ([`crate::fused_critic`]) against the composed one: the four outputs,
+    /// every parameter's gradient and the joint action's, with and without noise, and for a
+    /// frozen copy (the PG pass: the joint action's gradient only).
+    #[test]
+    fn fused_critic_matches_the_composed_pass_in_values_and_gradients() {
+        let device = Device::flex().autodiff();
+        let (b, n, od, sd, a) = (3usize, 4usize, 7usize, 9usize, 5usize);
+        let cfg = TrainConfig::default();
+        let mut trained = crate::nn::xavier_init(
+            HcclCritic::new(&cfg, n, od, sd, a, &device),
+            ChaCha8Rng::seed_from_u64(3),
+        );
+        // Large log σ weights, so that some log σ fall outside [−5, 2] (the clamp's mask).
+        let [hi, ci] = trained.cog_logstd.weight.dims();
+        let large: Vec<f32> = to_vec(trained.cog_logstd.weight.val())
+            .iter()
+            .map(|w| 20.0 * w)
+            .collect();
+        trained.cog_logstd.weight = Param::from_tensor(tensor2(&large, hi, ci, &device));
+        let mut noise = roundup_env::rng::NormalStream::new(ChaCha8Rng::seed_from_u64(4));
+        let mut randn =
+            |len: usize| -> Vec<f32> { (0..len).map(|_| noise.sample() as f32).collect() };
+        let c = cfg.hccl.cognition_dim;
+        let state = tensor2(&randn(b * sd), b, sd, &device);
+        let joint_v = randn(b * n * a * n);
+        let obs = Tensor::<3>::from_data(TensorData::new(randn(b * n * od), [b, n, od]), &device);
+        let labels = [0u8, 1, 0, 1, 0, 0, 1, 1, 0, 1, 1, 1];
+        let g: Vec<f32> = (0..b * n * n)
+            .map(|k| {
+                let (bi, i, j) = (k / (n * n), (k / n) % n, k % n);
+                (labels[bi * n + i] == labels[bi * n + j]) as u8 as f32
+            })
+            .collect();
+        let groups = Tensor::<3>::from_data(TensorData::new(g, [b, n, n]), &device);
+        let eps = tensor2(&randn(b * n * c), b * n, c, &device);
+        let weights = tensor2(&randn(b * n * (1 + 3 * c)), b * n, 1 + 3 * c, &device);
+        for (frozen, with_noise) in [(false, true), (false, false), (true, false)] {
+            let critic = if frozen {
+                trained.clone().no_grad()
+            } else {
+                trained.clone()
+            };
+            let run = |fused: bool| {
+                let joint = tensor2(&joint_v, b * n, a * n, &device).require_grad();
+                let noise = with_noise.then(|| eps.clone());
+                let args = (
+                    state.clone(),
+                    joint.clone(),
+                    obs.clone(),
+                    groups.clone(),
+                    noise,
+                );
+                let out = if fused {
+                    critic.forward(args.0, args.1, args.2, args.3, args.4)
+                } else {
+                    critic.forward_composed(args.0, args.1, args.2, args.3, args.4)
+                };
+                let packed = Tensor::cat(vec![out.q, out.mu, out.logstd, out.cog], 1);
+                let loss = (packed.clone() * weights.clone()).sum();
+                let grads = loss.backward();
+                let gj = to_vec(joint.grad(&grads).expect("joint gradient"));
+                let gw = if frozen {
+                    vec![]
+                } else {
+                    let gp = GradientsParams::from_grads(grads, &critic);
+                    let [q1, q2] = critic.q_head.layers() else {
+                        unreachable!()
+                    };
+                    linear_grads(
+                        &gp,
+                        &[
+                            &critic.l1,
+                            &critic.l2,
+                            &critic.cog_in,
+                            &critic.cog_mu,
+                            &critic.cog_logstd,
+                            q1,
+                            q2,
+                        ],
+                    )
+                };
+                (to_vec(packed), gj, gw)
+            };
+            let what = format!("frozen {frozen}, noise {with_noise}");
+            let (o1, gj1, gw1) = run(false);
+            let (o2, gj2, gw2) = run(true);
+            assert_close(&o1, &o2, 1e-5, &format!("{what}: outputs"));
+            assert_close(&gj1, &gj2, 1e-4, &format!("{what}: joint-action gradient"));
+            assert_close(&gw1, &gw2, 1e-4, &format!("{what}: weight gradients"));
+            assert!(gj1.iter().any(|&v| v != 0.0), "{what}: a joint gradient");
+            let logstd = |o: &[f32], want: f32| {
+                (0..b * n).any(|row| o[row * (1 + 3 * c) + 1 + c..][..c].contains(&want))
+            };
+            assert!(
+                logstd(&o1, -5.0) && logstd(&o1, 2.0),
+                "{what}: clipped log σ"
+            );
+            assert_eq!(gw1.is_empty(), frozen, "{what}");
+        }
     }
 }
