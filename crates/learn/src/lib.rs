@@ -30,7 +30,6 @@ pub mod error;
 pub mod eval;
 mod experiments;
 pub mod fused;
-pub mod fused_critic;
 pub mod fused_lstm;
 pub mod fused_predictor;
 pub mod hccl;
