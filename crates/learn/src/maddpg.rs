@@ -24,8 +24,8 @@ use crate::error::Result;
 use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
-    gumbel_noise, gumbel_softmax_st, one_hot, soft_update, tensor2, to_vec, with_ids, xavier_init,
-    Mlp,
+    gumbel_noise, gumbel_softmax_st, one_hot, soft_update, state_joint_id_layer, tensor2, to_vec,
+    with_ids, xavier_init, Mlp,
 };
 use crate::optim::Adam;
 use crate::persist::{load_learner_checkpoint, load_module, save_learner_checkpoint, save_module};
@@ -97,30 +97,13 @@ impl Maddpg {
         }
     }
 
-    /// Critic input rows `[B·N, sd + 5N + N]`: state, joint one-hot action, agent id.
-    /// Critic input rows `[B·N, sd + 5N + N]` for the joint action seen by each agent row:
-    /// `joint_rows` is `[B·N, 5N]` (row `b·N + i` is the joint action agent i is judged on).
-    fn critic_rows(&self, state: Tensor<2>, joint_rows: Tensor<2>) -> Tensor<2> {
-        let (b, n) = (state.dims()[0], self.n);
-        let device = state.device();
-        let s = state
-            .reshape([b, 1, self.sd])
-            .repeat_dim(1, n)
-            .reshape([b * n, self.sd]);
-        let ids: Vec<f32> = (0..b * n)
-            .flat_map(|r| (0..n).map(move |k| if k == r % n { 1.0 } else { 0.0 }))
-            .collect();
-        Tensor::cat(vec![s, joint_rows, tensor2(&ids, b * n, n, &device)], 1)
-    }
-
-    /// Critic input when every agent is judged on the same joint action `[B, 5N]`.
-    fn critic_input(&self, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
-        let (b, n, na) = (state.dims()[0], self.n, self.a);
-        let rows = joint
-            .reshape([b, 1, na * n])
-            .repeat_dim(1, n)
-            .reshape([b * n, na * n]);
-        self.critic_rows(state, rows)
+    /// `Q_i(s, A, id_i)` `[B·N, 1]` of `critic` for every agent row: `joint` is `[B·N, 5N]`
+    /// (row `b·N + i`: the joint action agent i is judged on) or `[B, 5N]` (every agent judged
+    /// on the same one). The first layer is formed block by block ([`state_joint_id_layer`]:
+    /// the state's product once per sample, not once per agent row), the same function as the
+    /// MLP on the concatenated rows `[s; A; id_i]`.
+    fn critic_q(&self, critic: &Mlp, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
+        critic.forward_with_first(|first| state_joint_id_layer(first, state, joint, self.n))
     }
 }
 
@@ -171,16 +154,12 @@ impl Learner for Maddpg {
         let a_next =
             gumbel_softmax_st(self.target.actor.forward(x_next), g_next, 1.0).reshape([b, na * n]);
         let q_next: Tensor<2> = self
-            .target
-            .critic
-            .forward(self.critic_input(s_next, a_next))
+            .critic_q(&self.target.critic, s_next, a_next)
             .reshape([b, n]);
         let discount = tensor2(&batch.discount, b, 1, &di);
         let y = Tensor::from_inner(tensor2(&batch.rewards, b, n, &di) + q_next.mul(discount));
         let q: Tensor<2> = self
-            .nets
-            .critic
-            .forward(self.critic_input(s.clone(), a_buf.clone()))
+            .critic_q(&self.nets.critic, s.clone(), a_buf.clone())
             .reshape([b, n]);
         let critic_loss = (q.clone() - y).powf_scalar(2.0).mean();
         let td: f32 = critic_loss.clone().into_scalar();
@@ -200,10 +179,9 @@ impl Learner for Maddpg {
         let mine: Tensor<4> = a_pi.reshape([b, n, 1, na]);
         let joint: Tensor<2> =
             (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * na]);
-        let critic_in = self.critic_rows(s, joint);
         // Frozen copy: the actor loss moves θ only, so the critic's weight gradients (which
         // the backward would otherwise form and the step discard) are not computed.
-        let q_pi = self.nets.critic.clone().no_grad().forward(critic_in);
+        let q_pi = self.critic_q(&self.nets.critic.clone().no_grad(), s, joint);
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();

@@ -8,7 +8,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::{relu, sigmoid, softmax};
-use burn::tensor::TensorData;
+use burn::tensor::{s, TensorData};
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::NormalStream;
 
@@ -31,6 +31,22 @@ impl Mlp {
     /// The layers, input side first.
     pub(crate) fn layers(&self) -> &[Linear] {
         &self.layers
+    }
+
+    /// [`Self::forward`] with the first layer's output (before its ReLU) made by `first`
+    /// (a first layer formed block by block, e.g. [`state_joint_id_layer`]).
+    pub fn forward_with_first(&self, first: impl FnOnce(&Linear) -> Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        let mut x = first(&self.layers[0]);
+        for (i, l) in self.layers.iter().enumerate() {
+            if i > 0 {
+                x = l.forward(x);
+            }
+            if i < last {
+                x = relu(x);
+            }
+        }
+        x
     }
 
     /// Forward pass over rows `[R, in] → [R, out]`.
@@ -192,6 +208,40 @@ pub fn bias_row(layer: &Linear) -> Tensor<2> {
     b.reshape([1, d])
 }
 
+/// A critic's first layer on the rows `[s; A_i; id_i]` (agent i of each sample, `n` agents),
+/// before its ReLU, formed block by block from the weight's row blocks instead of on the
+/// concatenated rows: `s·W_s` once per sample + `A_i·W_A` + `(W_id[i] + b)`. The same function
+/// with the state's product once per sample instead of once per agent row. `state` `[B, sd]`;
+/// `joint` either `[B·N, aN]` (row `b·N + i`: the joint action agent i is judged on) or `[B,
+/// aN]` (every agent judged on the same one: its product too once per sample). → `[B·N, out]`.
+pub fn state_joint_id_layer(
+    layer: &Linear,
+    state: Tensor<2>,
+    joint: Tensor<2>,
+    n: usize,
+) -> Tensor<2> {
+    let [b, sd] = state.dims();
+    let an = joint.dims()[1];
+    let out = layer.weight.dims()[1];
+    let w = layer.weight.val();
+    let w_state = w.clone().slice(s![0..sd, ..]);
+    let w_joint = w.clone().slice(s![sd..sd + an, ..]);
+    let w_id = w.slice(s![sd + an..sd + an + n, ..]);
+    let per_agent: Tensor<3> = (w_id + bias_row(layer)).reshape([1, n, out]);
+    let from_state: Tensor<3> = state.matmul(w_state).reshape([b, 1, out]);
+    let joint_rows = joint.dims()[0];
+    let from_joint: Tensor<3> = if joint_rows == b * n {
+        joint.matmul(w_joint).reshape([b, n, out])
+    } else {
+        assert_eq!(
+            joint_rows, b,
+            "state_joint_id_layer: joint must be [B·N, aN] or [B, aN]"
+        );
+        joint.matmul(w_joint).reshape([b, 1, out])
+    };
+    (from_state + from_joint + per_agent).reshape([b * n, out])
+}
+
 /// `tanh(x) = 2·sigmoid(2x) − 1`, the same function through burn's sigmoid. burn flex's tanh
 /// calls libm's `tanhf` (an `expm1f` inside) once forward and again in the backward pass;
 /// CommNet spent ~45 % of its update there (perf), the sigmoid's `expf` is several times
@@ -306,6 +356,70 @@ pub(crate) mod parity {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// [`state_joint_id_layer`] is the layer on the concatenated rows `[s; A_i; id_i]` (what
+    /// MADDPG's critic computed before): values, the weight and bias gradients and the joint
+    /// action's, for per-row joint actions (the PG pass) and one per sample (TD, target).
+    #[test]
+    fn blockwise_first_layer_equals_the_layer_on_the_concatenated_rows() {
+        use rand::SeedableRng;
+        let device = Device::flex().autodiff();
+        let (b, n, sd, an, out) = (3usize, 4usize, 7usize, 8usize, 5usize);
+        let layer = xavier_init(
+            LinearConfig::new(sd + an + n, out).init(&device),
+            ChaCha8Rng::seed_from_u64(5),
+        );
+        let mut normal = NormalStream::new(ChaCha8Rng::seed_from_u64(6));
+        let mut randn =
+            |len: usize| -> Vec<f32> { (0..len).map(|_| normal.sample() as f32).collect() };
+        let state = tensor2(&randn(b * sd), b, sd, &device);
+        let ids: Vec<f32> = (0..b * n)
+            .flat_map(|r| (0..n).map(move |k| (k == r % n) as u8 as f32))
+            .collect();
+        let ids = tensor2(&ids, b * n, n, &device);
+        let weights = tensor2(&randn(b * n * out), b * n, out, &device);
+        for per_row in [true, false] {
+            let jrows = if per_row { b * n } else { b };
+            let jv = randn(jrows * an);
+            let run = |blockwise: bool| {
+                let joint = tensor2(&jv, jrows, an, &device).require_grad();
+                let y = if blockwise {
+                    state_joint_id_layer(&layer, state.clone(), joint.clone(), n)
+                } else {
+                    let s_rows = state
+                        .clone()
+                        .reshape([b, 1, sd])
+                        .repeat_dim(1, n)
+                        .reshape([b * n, sd]);
+                    let j_rows = if per_row {
+                        joint.clone()
+                    } else {
+                        joint
+                            .clone()
+                            .reshape([b, 1, an])
+                            .repeat_dim(1, n)
+                            .reshape([b * n, an])
+                    };
+                    layer.forward(Tensor::cat(vec![s_rows, j_rows, ids.clone()], 1))
+                };
+                let grads = (y.clone() * weights.clone()).sum().backward();
+                let gj = to_vec(joint.grad(&grads).expect("joint gradient"));
+                let gp = GradientsParams::from_grads(grads, &layer);
+                (to_vec(y), gj, parity::linear_grads(&gp, &[&layer]))
+            };
+            let (y1, gj1, gw1) = run(false);
+            let (y2, gj2, gw2) = run(true);
+            let what = if per_row {
+                "per-row joint"
+            } else {
+                "per-sample joint"
+            };
+            parity::assert_close(&y1, &y2, 1e-5, &format!("{what}: values"));
+            parity::assert_close(&gj1, &gj2, 1e-5, &format!("{what}: joint gradient"));
+            parity::assert_close(&gw1, &gw2, 1e-5, &format!("{what}: weight gradients"));
+            assert!(gj1.iter().any(|&v| v != 0.0));
+        }
+    }
 
     /// Regression test for burn-flex 0.22.1's `FlexTensor::empty` (vendor/README.md): it
     /// allocated a `Vec<u8>`, so every matmul output was allocated a second time, 16-aligned,

@@ -87,22 +87,13 @@ impl HcclCritic {
         groups: Tensor<3>,
     ) -> (Tensor<2>, Tensor<2>) {
         let [b, n, od] = obs.dims();
-        let sd = state.dims()[1];
         let rows = b * n;
         let a = joint.dims()[1] / n;
         // Both input layers are linear in inputs that repeat across a sample's N rows, so
         // they are formed block by block from their weights' row blocks instead of on the
         // concatenated rows (the same function, about a third of a critic pass's FLOPs fewer):
         // l1 on [s; A_i; id_i] = s·W_s (once per sample) + A_i·W_A + W_id[i] + b.
-        let hc = self.l1.weight.dims()[1];
-        let w1 = self.l1.weight.val();
-        let w1_state = w1.clone().slice(s![0..sd, ..]);
-        let w1_joint = w1.clone().slice(s![sd..sd + a * n, ..]);
-        let w1_id = w1.slice(s![sd + a * n..sd + a * n + n, ..]);
-        let per_agent: Tensor<3> = (w1_id + bias_row(&self.l1)).reshape([1, n, hc]);
-        let from_state: Tensor<3> = state.matmul(w1_state).reshape([b, 1, hc]);
-        let from_joint: Tensor<3> = joint.clone().matmul(w1_joint).reshape([b, n, hc]);
-        let e = relu((from_state + from_joint + per_agent).reshape([rows, hc]));
+        let e = relu(state_joint_id_layer(&self.l1, state, joint.clone(), n));
         let e = relu(self.l2.forward(e));
         // G_i = [g_ij o_j …, g_ij a_j …, g_i·, id_i] (eq. 19, 23): the observation block is
         // Σ_j g_ij (o_j·W_o[j]), i.e. each o_j projected once and mixed by the groups.

@@ -50,7 +50,7 @@ use crate::learner::Learner;
 use crate::metrics::Metrics;
 use crate::nn::{
     bias_row, clip_grad_norm, gumbel_noise, gumbel_softmax_st, one_hot, soft_update,
-    tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
+    state_joint_id_layer, tanh_via_sigmoid, tensor2, to_vec, with_ids, xavier_init, Mlp,
 };
 use crate::optim::Adam;
 use crate::partition::{nearest_groups, Partitioner};
