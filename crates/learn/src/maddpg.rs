@@ -15,6 +15,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::prelude::*;
+use burn::tensor::s;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use roundup_env::rng::RngState;
@@ -105,6 +106,33 @@ impl Maddpg {
     fn critic_q(&self, critic: &Mlp, state: Tensor<2>, joint: Tensor<2>) -> Tensor<2> {
         critic.forward_with_first(|first| state_joint_id_layer(first, state, joint, self.n))
     }
+
+    /// `Q_i(s, A_i, id_i)` `[B·N, 1]` where `A_i` is the buffer's joint action `a_buf` `[B, 5N]`
+    /// with agent i's block replaced by `a_pi` `[B, N, 5]` (the actor loss). [`Self::critic_q`]
+    /// on those rows, formed as the buffer's first layer (once per sample) plus
+    /// `(â_i − a_i)·W_A[i]`, agent i's block of the joint-action weights: no `[B·N, 5N]` rows.
+    fn own_action_q(
+        &self,
+        critic: &Mlp,
+        state: Tensor<2>,
+        a_buf: Tensor<2>,
+        a_pi: Tensor<3>,
+    ) -> Tensor<2> {
+        let (n, na, sd) = (self.n, self.a, self.sd);
+        let [b, _] = a_buf.dims();
+        let delta: Tensor<3> = a_pi - a_buf.clone().reshape([b, n, na]);
+        critic.forward_with_first(|first| {
+            let hc = first.weight.dims()[1];
+            let w_blocks: Tensor<3> = first
+                .weight
+                .val()
+                .slice(s![sd..sd + na * n, ..])
+                .reshape([n, na, hc]);
+            // [N, B, 5] · [N, 5, hc] → [N, B, hc] → [B, N, hc].
+            let own: Tensor<3> = delta.swap_dims(0, 1).matmul(w_blocks).swap_dims(0, 1);
+            state_joint_id_layer(first, state, a_buf, n) + own.reshape([b * n, hc])
+        })
+    }
 }
 
 impl Learner for Maddpg {
@@ -173,15 +201,9 @@ impl Learner for Maddpg {
         let logits = self.nets.actor.forward(x); // [B·N, 5]
         let g = tensor2(&gumbel_noise(&mut self.noise, rows * na), rows, na, &d);
         let a_pi: Tensor<3> = gumbel_softmax_st(logits.clone(), g, 1.0).reshape([b, n, na]);
-        // joint_i = buffer joint with block i replaced: [B, N(i), N(j), 5].
-        let eye: Tensor<4> = Tensor::<2>::eye(n, &d).reshape([1, n, n, 1]);
-        let buf: Tensor<4> = a_buf.reshape([b, 1, n, na]);
-        let mine: Tensor<4> = a_pi.reshape([b, n, 1, na]);
-        let joint: Tensor<2> =
-            (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * na]);
         // Frozen copy: the actor loss moves θ only, so the critic's weight gradients (which
         // the backward would otherwise form and the step discard) are not computed.
-        let q_pi = self.critic_q(&self.nets.critic.clone().no_grad(), s, joint);
+        let q_pi = self.own_action_q(&self.nets.critic.clone().no_grad(), s, a_buf, a_pi);
         let reg = logits.powf_scalar(2.0).mean().mul_scalar(1e-3);
         let actor_loss = q_pi.mean().neg() + reg;
         let pg: f32 = actor_loss.clone().into_scalar();
@@ -258,4 +280,50 @@ impl Learner for Maddpg {
 struct MaddpgState {
     updates: u64,
     noise: RngState,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// [`Maddpg::own_action_q`] is [`Maddpg::critic_q`] on the rows whose block i is agent i's
+    /// own action (what the actor loss computed before): values and the own actions' gradient.
+    #[test]
+    fn own_action_rows_equal_the_critic_on_the_replaced_joint_actions() {
+        let device = Device::flex().autodiff();
+        let (n, a, od, sd, b) = (4usize, 5usize, 6usize, 9usize, 3usize);
+        let cfg = TrainConfig::default();
+        let m = Maddpg::new(&cfg, n, a, od, sd, &device, ChaCha8Rng::seed_from_u64(7));
+        let mut normal = roundup_env::rng::NormalStream::new(ChaCha8Rng::seed_from_u64(8));
+        let mut randn =
+            |len: usize| -> Vec<f32> { (0..len).map(|_| normal.sample() as f32).collect() };
+        let state = tensor2(&randn(b * sd), b, sd, &device);
+        let a_buf = tensor2(&randn(b * n * a), b, n * a, &device);
+        let pi = randn(b * n * a);
+        let critic = m.nets.critic.clone().no_grad();
+        let run = |rows: bool| {
+            let a_pi = Tensor::<3>::from_data(TensorData::new(pi.clone(), [b, n, a]), &device)
+                .require_grad();
+            let q = if rows {
+                let eye: Tensor<4> = Tensor::<2>::eye(n, &device).reshape([1, n, n, 1]);
+                let buf: Tensor<4> = a_buf.clone().reshape([b, 1, n, a]);
+                let mine: Tensor<4> = a_pi.clone().reshape([b, n, 1, a]);
+                let joint = (buf.clone() - buf * eye.clone() + mine * eye).reshape([b * n, n * a]);
+                m.critic_q(&critic, state.clone(), joint)
+            } else {
+                m.own_action_q(&critic, state.clone(), a_buf.clone(), a_pi.clone())
+            };
+            let grads = (q.clone() * q.clone()).sum().backward();
+            (
+                to_vec(q),
+                to_vec(a_pi.grad(&grads).expect("own-action gradient")),
+            )
+        };
+        let (q1, g1) = run(true);
+        let (q2, g2) = run(false);
+        crate::nn::parity::assert_close(&q1, &q2, 1e-5, "Q");
+        crate::nn::parity::assert_close(&g1, &g2, 1e-5, "own-action gradient");
+        assert!(g1.iter().any(|&v| v != 0.0));
+    }
 }
