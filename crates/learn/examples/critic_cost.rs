@@ -216,30 +216,16 @@ impl Products {
                 // Row-major operands; a transposed one is read through swapped strides.
                 let (a_rs, a_cs) = if ta { (1, m) } else { (k, 1) };
                 let (b_rs, b_cs) = if tb { (1, k) } else { (n, 1) };
-                // SAFETY: every buffer holds `big` ≥ batch · the largest operand entries.
-                unsafe {
-                    gemm::gemm(
-                        m,
-                        n,
-                        k,
-                        c.as_mut_ptr().add(co),
-                        1,
-                        n as isize,
-                        false,
-                        self.a.as_ptr().add(ao),
-                        a_cs as isize,
-                        a_rs as isize,
-                        self.b.as_ptr().add(bo),
-                        b_cs as isize,
-                        b_rs as isize,
-                        1.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    )
-                }
+                roundup_learn::fused::matmul(
+                    &mut c[co..],
+                    n,
+                    false,
+                    &self.a[ao..],
+                    (a_rs, a_cs),
+                    &self.b[bo..],
+                    (b_rs, b_cs),
+                    (m, k, n),
+                );
             }
         }
         std::hint::black_box(&*c);

@@ -136,9 +136,10 @@ pub(crate) fn tanh(x: f32) -> f32 {
 }
 
 /// `dst[m×n] (+)= a[m×k] · b[k×n]`; every operand is read through (row, column) strides
-/// (`dst` with column stride 1).
+/// (`dst` with column stride 1). One thread (the kernels' products, and the examples' timings
+/// of products alone).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn matmul(
+pub fn matmul(
     dst: &mut [f32],
     dst_row_stride: usize,
     accumulate: bool,
