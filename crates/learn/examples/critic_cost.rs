@@ -90,7 +90,7 @@ fn main() {
             }
         });
         println!("| {name} | {us:.0} |");
-        let products = Products::of(pass, b, n, od, sd, &cfg);
+        let mut products = Products::of(pass, b, n, od, sd, &cfg);
         let us = median_us(300, |_| products.run());
         let mflop = products.flops() / 1e6;
         println!("| … its products alone ({mflop:.1} MFLOP, `gemm` on fixed buffers) | {us:.0} |");
@@ -123,7 +123,7 @@ struct Products {
     shapes: Vec<(usize, usize, usize, usize, bool, bool)>,
     a: Vec<f32>,
     b: Vec<f32>,
-    c: std::cell::RefCell<Vec<f32>>,
+    c: Vec<f32>,
 }
 
 impl Products {
@@ -197,7 +197,7 @@ impl Products {
             shapes,
             a: fill(big),
             b: fill(big),
-            c: std::cell::RefCell::new(vec![0.0; big]),
+            c: vec![0.0; big],
         }
     }
 
@@ -208,8 +208,7 @@ impl Products {
             .sum()
     }
 
-    fn run(&self) {
-        let mut c = self.c.borrow_mut();
+    fn run(&mut self) {
         for &(bt, m, k, n, ta, tb) in &self.shapes {
             for i in 0..bt {
                 let (ao, bo, co) = (i * m * k, i * k * n, i * m * n);
@@ -217,7 +216,7 @@ impl Products {
                 let (a_rs, a_cs) = if ta { (1, m) } else { (k, 1) };
                 let (b_rs, b_cs) = if tb { (1, k) } else { (n, 1) };
                 roundup_learn::fused::matmul(
-                    &mut c[co..],
+                    &mut self.c[co..],
                     n,
                     false,
                     &self.a[ao..],
@@ -228,6 +227,6 @@ impl Products {
                 );
             }
         }
-        std::hint::black_box(&*c);
+        std::hint::black_box(&self.c);
     }
 }

@@ -229,16 +229,18 @@ pub fn state_joint_id_layer(
     let w_id = w.slice(s![sd + an..sd + an + n, ..]);
     let per_agent: Tensor<3> = (w_id + bias_row(layer)).reshape([1, n, out]);
     let from_state: Tensor<3> = state.matmul(w_state).reshape([b, 1, out]);
-    let joint_rows = joint.dims()[0];
-    let from_joint: Tensor<3> = if joint_rows == b * n {
-        joint.matmul(w_joint).reshape([b, n, out])
+    // One product row per agent row, or one per sample shared by its agents.
+    let rows_per_sample = if joint.dims()[0] == b * n {
+        n
     } else {
         assert_eq!(
-            joint_rows, b,
+            joint.dims()[0],
+            b,
             "state_joint_id_layer: joint must be [B·N, aN] or [B, aN]"
         );
-        joint.matmul(w_joint).reshape([b, 1, out])
+        1
     };
+    let from_joint: Tensor<3> = joint.matmul(w_joint).reshape([b, rows_per_sample, out]);
     (from_state + from_joint + per_agent).reshape([b * n, out])
 }
 
