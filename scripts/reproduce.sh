@@ -102,11 +102,17 @@ for part in $parts; do
       # the component ablations, S2-complex and S3. Records under $records/paper/ (Table 3's under
       # table3_every2/); the defaults' rows of Table 4 (alpha/beta = 0.2/0.8), Fig. 18 (cognition)
       # and Fig. 19 (with opponent reasoning) are Table 3's HCCL runs. results/paper.{md,json}.
+      # The queue runs seeds 0-2 of everything first (every reading of the paper at 3 seeds),
+      # then seeds 3-4 of the 5-seed experiments: a half-done campaign has readings, not one
+      # experiment at 5 seeds and another at none.
       pe="--set train_every=${PAPER_EVERY:-2}"
-      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
+      for seed in 0 1 2 3 4; do
         for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
           add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $pe
         done
+      done
+      five_seed_experiments() {  # SEED: Table 4, Figs. 18, 19 and 16 (HCCL and VDN)
+        local seed=$1
         for w in 0.8:0.2 0.5:0.5; do  # alpha = reward.w_round, beta = reward.w_succ
           tag=w$(echo "${w%%:*}_${w#*:}" | tr -d .)
           add "$root/paper/table4/$tag" hccl "$seed" --scenario "$scenario" $pe --scenario-set "id=$scenario-$tag" \
@@ -114,11 +120,16 @@ for part in $parts; do
         done
         add "$root/paper/fig18/nearest" hccl "$seed" --scenario "$scenario" $pe --set hccl.assignment=nearest
         add "$root/paper/fig19/no_opponent" hccl "$seed" --scenario "$scenario" $pe --set hccl.opponent_reasoning=false
-        for algo in vdn hccl; do  # Fig. 16: scripted targets on each scenario, learned ones on S2-simple
+        for algo in vdn hccl; do  # Fig. 16: learned targets on S2-simple (scripted ones: S2-complex, S3 below)
           add "$root/paper/fig16/learned/$algo" "$algo" "$seed" --scenario "$scenario" $pe --targets learned
-          case $seed in 0|1|2) ;; *)
-            for s in "s2-complex-$ver" "s3-simple-$ver"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done ;;
-          esac
+        done
+      }
+      for seed in 0 1 2; do five_seed_experiments "$seed"; done
+      for seed in 0 1 2; do  # S2-complex and S3: every learner, 3 seeds (Fig. 16's scripted rows too)
+        for s in "s2-complex-$ver" "s3-simple-$ver"; do
+          for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
+            add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe
+          done
         done
       done
       for seed in 0 1 2; do
@@ -126,10 +137,11 @@ for part in $parts; do
                   no_scd:hccl.lambda_scd=0 no_tcd:hccl.lambda_tcd=0 no_gcd:hccl.lambda_gcd=0; do
           add "$root/paper/ablations/${ab%%:*}" hccl "$seed" --scenario "$scenario" $pe --set "${ab#*:}"
         done
-        for s in "s2-complex-$ver" "s3-simple-$ver"; do
-          for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
-            add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe
-          done
+      done
+      for seed in 3 4; do
+        five_seed_experiments "$seed"
+        for algo in vdn hccl; do  # Fig. 16's scripted rows at 5 seeds
+          for s in "s2-complex-$ver" "s3-simple-$ver"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done
         done
       done ;;
     v0)
