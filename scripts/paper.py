@@ -73,11 +73,16 @@ add("fig19", os.path.join(pp, "fig19", "no_opponent"), "without opponent reasoni
 add("ablation", os.path.join(t3, "hccl"), "full")
 for ab in ["no_hard", "no_soft", "no_scd", "no_tcd", "no_gcd"]:
     add("ablation", os.path.join(pp, "ablations", ab), ab.replace("_", " "))
+# Fig. 16 (the paper: IDQN, VDN, CommNet, NCC-VDN and HCCL): every learner with scripted targets
+# on the three scenarios (Table 3's, S2-complex's and S3's runs), VDN and HCCL with learned ones.
+FIG16_VARIANTS = [f"{scenario}, scripted targets", f"{complex_id}, scripted targets",
+                  f"{s3_id}, scripted targets", f"{scenario}, learned targets"]
+for algo in ["idqn", "vdn", "qmix", "commnet", "ncc_vdn", "maddpg", "hccl"]:
+    add("fig16", os.path.join(t3, algo), FIG16_VARIANTS[0])
+    add("fig16", os.path.join(pp, complex_id, algo), FIG16_VARIANTS[1])
+    add("fig16", os.path.join(pp, s3_id, algo), FIG16_VARIANTS[2])
 for algo in ["vdn", "hccl"]:
-    add("fig16", os.path.join(t3, algo), f"{scenario}, scripted targets")
-    add("fig16", os.path.join(pp, complex_id, algo), f"{complex_id}, scripted targets")
-    add("fig16", os.path.join(pp, s3_id, algo), f"{s3_id}, scripted targets")
-    add("fig16", os.path.join(pp, "fig16", "learned", algo), f"{scenario}, learned targets")
+    add("fig16", os.path.join(pp, "fig16", "learned", algo), FIG16_VARIANTS[3])
 for algo in ["idqn", "vdn", "qmix", "commnet", "ncc_vdn", "maddpg", "hccl"]:
     add("s2_complex", os.path.join(pp, complex_id, algo))
     add("s3", os.path.join(pp, s3_id, algo))
@@ -141,22 +146,27 @@ for exp, title in TITLES.items():
         if k[0] == exp and (k[1], k[2]) not in keys:
             keys.append((k[1], k[2]))
     if exp == "fig16":
-        md += ["| learner | scenario and targets | seeds | ours: mean steps | ours: success | "
-               "HCCL minus VDN, steps, paired | reading |", "|---|---|---|---|---|---|---|"]
+        md += ["| scenario and targets | learner | seeds | ours: mean steps | ours: success | "
+               "HCCL minus this learner, steps, paired | reading |", "|---|---|---|---|---|---|---|"]
+        keys += [("hccl", v) for v in FIG16_VARIANTS if ("hccl", v) not in keys]  # '–' until its runs exist
+        keys.sort(key=lambda k: FIG16_VARIANTS.index(k[1]))  # grouped by scenario, learners in order
         for algo, var in keys:
             rs = [r for r in er if (r["algo"], r["variant"]) == (algo, var)]
             st = [r["mean_steps"] for r in rs if r["mean_steps"] is not None]
             m, h = interval(st) if st else (None, None)
             sm, sh = interval([r["success_rate"] for r in rs]) if rs else (None, None)
-            diff, reading = "–", "–"
-            if algo == "hccl":  # the paper: HCCL needs fewer steps than VDN (sign -1)
-                vdn = {r["seed"]: r["mean_steps"] for r in er if (r["algo"], r["variant"]) == ("vdn", var)}
-                d = [r["mean_steps"] - vdn[r["seed"]] for r in rs
-                     if r["mean_steps"] is not None and vdn.get(r["seed"]) is not None]
+            if algo == "hccl":
+                diff, reading = "–", "the reference"
+            else:  # the paper: HCCL needs fewer steps than every other learner (sign -1)
+                hccl = {r["seed"]: r["mean_steps"] for r in er if (r["algo"], r["variant"]) == ("hccl", var)}
+                d = [hccl[r["seed"]] - r["mean_steps"] for r in rs
+                     if r["mean_steps"] is not None and hccl.get(r["seed"]) is not None]
                 diff, reading = paired_reading(d, -1, scale=1.0)
-            md.append(f"| {algo} | {var} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
-        md += ["", "The paper: HCCL needs the fewest steps in every scenario, with either target strategy "
-               "(its Fig. 16 gives no numbers); the reading pairs HCCL with VDN by seed on each row's scenario.", ""]
+            md.append(f"| {var} | {algo} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
+        md += ["", "The paper: HCCL needs the fewest steps in every scenario, with either target strategy, and "
+               "IDQN the most (its Fig. 16 gives no numbers); each reading pairs HCCL with the row's learner by "
+               "seed on the row's scenario. Mean steps count only successful episodes, so a learner that "
+               "succeeds only on the easy episodes can show few steps: read them beside the success column.", ""]
         continue
     ref = REFERENCE[exp]
     ref_by_seed = {r["seed"]: r["success_rate"] for r in er if (r["algo"], r["variant"]) == ref}

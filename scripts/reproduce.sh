@@ -242,8 +242,11 @@ paper_fig "results/paper_fig17$sfx" "hccl on $scenario" "$t3/hccl" "$pp/table4/w
 paper_fig "results/paper_fig18$sfx" hccl "$t3/hccl" "$pp/fig18/nearest"
 paper_fig "results/paper_fig19$sfx" hccl "$t3/hccl" "$pp/fig19/no_opponent"
 paper_fig "results/paper_ablations$sfx" hccl "$t3/hccl" "$pp"/ablations/*
-paper_fig "results/paper_fig16$sfx" "" "$t3/vdn" "$t3/hccl" "$pp/s2-complex-$ver/vdn" "$pp/s2-complex-$ver/hccl" \
-  "$pp/s3-simple-$ver/vdn" "$pp/s3-simple-$ver/hccl"
+fig16_dirs=()  # Fig. 16's scripted rows: every learner on the three scenarios
+for s in "$t3" "$pp/s2-complex-$ver" "$pp/s3-simple-$ver"; do
+  for algo in idqn vdn qmix commnet ncc_vdn maddpg hccl; do fig16_dirs+=("$s/$algo"); done
+done
+paper_fig "results/paper_fig16$sfx" "" "${fig16_dirs[@]}"
 paper_fig "results/paper_fig16_learned$sfx" "" "$pp/fig16/learned/vdn" "$pp/fig16/learned/hccl"
 report_paired "$records/s2-complex-$ver" "results/table3_s2_complex$sfx" scenarios
 report_paired "$records/s3-simple-$ver" "results/table3_s3$sfx" scenarios
