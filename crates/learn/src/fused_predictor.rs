@@ -321,13 +321,9 @@ fn forward_portable(p: &[f32], uav: &[f32], tar: &[f32], d: Dims, buf: &mut [f32
             // Self is always a candidate, so the sum is at least 1; hidden nodes weigh 0
             // exactly (as e^(−10⁹) does in the composed pass).
             let mut sum = 0.0;
-            for j in 0..m {
-                al[j] = if visible(ri, j) {
-                    exp(al[j] - max)
-                } else {
-                    0.0
-                };
-                sum += al[j];
+            for (j, a) in al.iter_mut().enumerate() {
+                *a = if visible(ri, j) { exp(*a - max) } else { 0.0 };
+                sum += *a;
             }
             for a in al.iter_mut() {
                 *a /= sum;

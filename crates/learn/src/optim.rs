@@ -25,6 +25,9 @@ use burn_pack::{Reader, Scalar, Writer};
 
 use crate::error::{bad_run, Result};
 
+/// A tensor as it is stored: its values and its shape.
+type StoredTensor = (Vec<f32>, Vec<usize>);
+
 /// burn's `AdamConfig::new()` defaults.
 const BETA_1: f32 = 0.9;
 const BETA_2: f32 = 0.999;
@@ -156,7 +159,7 @@ impl Adam {
         let tensors = reader
             .into_tensors()
             .map_err(|e| bad(format!("cannot load optimiser state: {e}")))?;
-        let mut moments: HashMap<u64, [Option<(Vec<f32>, Vec<usize>)>; 2]> = HashMap::new();
+        let mut moments: HashMap<u64, [Option<StoredTensor>; 2]> = HashMap::new();
         for t in tensors {
             let (name, dtype, shape, id, bytes) = t
                 .into_parts()

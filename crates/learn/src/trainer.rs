@@ -768,7 +768,7 @@ impl Loop<'_> {
             m.set(component_metric(name), v);
         }
         self.run.log(self.state.env_steps, episode + 1, &m)?;
-        if (episode + 1) % cfg.eval_every == 0 {
+        if (episode + 1).is_multiple_of(cfg.eval_every) {
             let t_eval = Instant::now();
             let ev = self.evaluate(cfg.eval_episodes)?;
             self.state.time.eval_s += t_eval.elapsed().as_secs_f64();
@@ -776,7 +776,8 @@ impl Loop<'_> {
                 .log_eval(self.state.env_steps, episode + 1, &ev, false)?;
         }
         let last = episode + 1 == cfg.episodes;
-        if last || (cfg.checkpoint_every > 0 && (episode + 1) % cfg.checkpoint_every == 0) {
+        if last || (cfg.checkpoint_every > 0 && (episode + 1).is_multiple_of(cfg.checkpoint_every))
+        {
             let (wall, t_checkpoint) = (self.state.wall_s, Instant::now());
             self.state.wall_s = wall + self.t0.elapsed().as_secs_f64();
             checkpoint(

@@ -319,17 +319,19 @@ pub fn render_episode(rec: &EpisodeRecord, dir: &Path, title: &str) -> Result<Ve
     // Each file is drawn to a temporary sibling and renamed into place when whole.
     let png = dir.join("trajectory.png");
     let tmp = temp_figure_path(&png);
-    let drawn = (|| {
+    let drawn = {
+        // The block drops the backend (which writes the file) before the rename.
         let root = BitMapBackend::new(&tmp, (800, 800)).into_drawing_area();
         draw(&root, rec, last, &title)
-    })();
+    };
     commit_figure(drawn, &tmp, &png)?;
     let svg = dir.join("trajectory.svg");
     let tmp = temp_figure_path(&svg);
-    let drawn = (|| {
+    let drawn = {
+        // The block drops the backend (which writes the file) before the rename.
         let root = SVGBackend::new(&tmp, (800, 800)).into_drawing_area();
         draw(&root, rec, last, &title)
-    })();
+    };
     commit_figure(drawn, &tmp, &svg)?;
     let gif = dir.join("episode.gif");
     let tmp = temp_figure_path(&gif);

@@ -425,9 +425,7 @@ mod tests {
                 }
             }
             let p = pred_inputs(&obs, od, n, k);
-            assert!(
-                p.target_mask.iter().any(|&m| m == 0.0) && p.target_mask.iter().any(|&m| m == 1.0)
-            );
+            assert!(p.target_mask.contains(&0.0) && p.target_mask.contains(&1.0));
             let weights: Vec<f32> = (0..rows * k * 4).map(|_| noise.sample() as f32).collect();
             let weights = Tensor::<3>::from_data(TensorData::new(weights, [rows, k, 4]), &device);
             let run = |fused: bool| {
