@@ -21,6 +21,7 @@
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
 #   SEED_ORDER="2 3 4 0 1" scripts/reproduce.sh  # table3's seeds in this order (0 1 2 3 4)
 #   REPORT_ONLY=1 scripts/reproduce.sh   # no build, no runs: only the tables from the records
+#   PIN_LANES=0 scripts/reproduce.sh     # lanes not pinned (by default lane L runs on the L-th usable core)
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
 # to replace it), so a rebuild while it goes does not mix builds.
@@ -197,9 +198,16 @@ for part in $parts; do
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
-printf '%s\n' "${jobs[@]}" | xargs -r -P "${LANES:-2}" -L 1 bash -c '
+# Each lane's jobs run on a core of their own (PIN_LANES=0: wherever the scheduler puts them):
+# lane L (xargs' slot) takes the L-th core this script may use. Two one-thread jobs left to
+# the scheduler can be put on one core side by side, and were, in earlier sessions' campaigns.
+lane_cores=$(python3 -c 'import os; print(" ".join(map(str, sorted(os.sched_getaffinity(0)))))')
+[ "${PIN_LANES:-1}" = 1 ] && [ "$(wc -w <<< "$lane_cores")" -ge "${LANES:-2}" ] || lane_cores=""
+export LANE_CORES=$lane_cores
+printf '%s\n' "${jobs[@]}" | xargs -r -P "${LANES:-2}" --process-slot-var=LANE -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
-  ARCHIVE='"$records"'/${out#'"$root"'/} scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
+  pin=(); [ -z "$LANE_CORES" ] || pin=(taskset -c "$(cut -d" " -f$((LANE + 1)) <<< "$LANE_CORES")")
+  ARCHIVE='"$records"'/${out#'"$root"'/} "${pin[@]}" scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
 # The tables come from the records with the current build (its report has the newest
 # tables and figures); the frozen campaign binary only where there is none.
