@@ -200,7 +200,7 @@ echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
 # Each lane's jobs run on a core of their own (PIN_LANES=0: wherever the scheduler puts them):
 # lane L (xargs' slot) takes the L-th core this script may use. Two one-thread jobs left to
-# the scheduler can be put on one core side by side, and were, in earlier sessions' campaigns.
+# the scheduler can be put on one core side by side.
 lane_cores=$(python3 -c 'import os; print(" ".join(map(str, sorted(os.sched_getaffinity(0)))))')
 [ "${PIN_LANES:-1}" = 1 ] && [ "$(wc -w <<< "$lane_cores")" -ge "${LANES:-2}" ] || lane_cores=""
 export LANE_CORES=$lane_cores
