@@ -163,6 +163,17 @@ for exp, title in TITLES.items():
                      if r["mean_steps"] is not None and hccl.get(r["seed"]) is not None]
                 diff, reading = paired_reading(d, -1, scale=1.0)
             md.append(f"| {var} | {algo} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
+        ranks = []  # the paper's order at each end: HCCL the fewest steps, IDQN the most
+        for var in FIG16_VARIANTS:
+            ms = {}
+            for algo in dict.fromkeys(r["algo"] for r in er if r["variant"] == var):
+                st = [r["mean_steps"] for r in er if (r["algo"], r["variant"]) == (algo, var) and r["mean_steps"] is not None]
+                if st:
+                    ms[algo] = statistics.mean(st)
+            if len(ms) > 1:
+                lo, hi = min(ms, key=ms.get), max(ms, key=ms.get)
+                ranks.append(f"{var}: fewest {lo} ({ms[lo]:.1f}), most {hi} ({ms[hi]:.1f}) of {len(ms)} learners")
+        md += ["", "By the means alone (not a test): " + "; ".join(ranks) + "."] if ranks else []
         md += ["", "The paper: HCCL needs the fewest steps in every scenario, with either target strategy, and "
                "IDQN the most (its Fig. 16 gives no numbers); each reading pairs HCCL with the row's learner by "
                "seed on the row's scenario. Mean steps count only successful episodes, so a learner that "
