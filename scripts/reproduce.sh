@@ -107,7 +107,7 @@ for part in $parts; do
       # then seeds 3-4 of the 5-seed experiments: a half-done campaign has readings, not one
       # experiment at 5 seeds and another at none.
       pe="--set train_every=${PAPER_EVERY:-2}"
-      for seed in 0 1 2 3 4; do
+      for seed in ${SEED_ORDER:-0 1 2 3 4}; do
         for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
           add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $pe
         done
