@@ -150,10 +150,13 @@ for exp, title in TITLES.items():
                "HCCL minus this learner, steps, paired | reading |", "|---|---|---|---|---|---|---|"]
         keys += [("hccl", v) for v in FIG16_VARIANTS if ("hccl", v) not in keys]  # '–' until its runs exist
         keys.sort(key=lambda k: FIG16_VARIANTS.index(k[1]))  # grouped by scenario, learners in order
+        mean_steps = {var: {} for var in FIG16_VARIANTS}  # variant -> learner -> mean steps
         for algo, var in keys:
             rs = [r for r in er if (r["algo"], r["variant"]) == (algo, var)]
             st = [r["mean_steps"] for r in rs if r["mean_steps"] is not None]
             m, h = interval(st) if st else (None, None)
+            if st:
+                mean_steps[var][algo] = m
             sm, sh = interval([r["success_rate"] for r in rs]) if rs else (None, None)
             if algo == "hccl":
                 diff, reading = "–", "the reference"
@@ -164,12 +167,7 @@ for exp, title in TITLES.items():
                 diff, reading = paired_reading(d, -1, scale=1.0)
             md.append(f"| {var} | {algo} | {len(rs)} | {fmt(m, h, 1.0, '')} | {fmt(sm, sh)} | {diff} | {reading} |")
         ranks = []  # the paper's order at each end: HCCL the fewest steps, IDQN the most
-        for var in FIG16_VARIANTS:
-            ms = {}
-            for algo in dict.fromkeys(r["algo"] for r in er if r["variant"] == var):
-                st = [r["mean_steps"] for r in er if (r["algo"], r["variant"]) == (algo, var) and r["mean_steps"] is not None]
-                if st:
-                    ms[algo] = statistics.mean(st)
+        for var, ms in mean_steps.items():
             if len(ms) > 1:
                 lo, hi = min(ms, key=ms.get), max(ms, key=ms.get)
                 ranks.append(f"{var}: fewest {lo} ({ms[lo]:.1f}), most {hi} ({ms[hi]:.1f}) of {len(ms)} learners")

@@ -82,6 +82,7 @@ add() {  # OUT_DIR ALGO SEED ARGS...
   if [ -n "${SEEDS:-}" ] && ! [[ " $SEEDS " == *" $3 "* ]]; then return; fi
   jobs+=("$* --episodes $episodes")
 }
+learners="vdn idqn qmix commnet ncc_vdn maddpg hccl"  # Table 3's, in the campaign's order
 for part in $parts; do
   case $part in
     long)
@@ -108,12 +109,18 @@ for part in $parts; do
       # experiment at 5 seeds and another at none.
       pe="--set train_every=${PAPER_EVERY:-2}"
       for seed in ${SEED_ORDER:-0 1 2 3 4}; do
-        for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
+        for algo in $learners; do
           add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $pe
         done
       done
+      other_scenarios() {  # SEED ALGO...: S2-complex and S3 (also Fig. 16's scripted rows)
+        local seed=$1 s algo; shift
+        for s in "s2-complex-$ver" "s3-simple-$ver"; do
+          for algo in "$@"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done
+        done
+      }
       five_seed_experiments() {  # SEED: Table 4, Figs. 18, 19 and 16 (HCCL and VDN)
-        local seed=$1
+        local seed=$1 w tag algo
         for w in 0.8:0.2 0.5:0.5; do  # alpha = reward.w_round, beta = reward.w_succ
           tag=w$(echo "${w%%:*}_${w#*:}" | tr -d .)
           add "$root/paper/table4/$tag" hccl "$seed" --scenario "$scenario" $pe --scenario-set "id=$scenario-$tag" \
@@ -126,13 +133,7 @@ for part in $parts; do
         done
       }
       for seed in 0 1 2; do five_seed_experiments "$seed"; done
-      for seed in 0 1 2; do  # S2-complex and S3: every learner, 3 seeds (Fig. 16's scripted rows too)
-        for s in "s2-complex-$ver" "s3-simple-$ver"; do
-          for algo in vdn idqn qmix commnet ncc_vdn maddpg hccl; do
-            add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe
-          done
-        done
-      done
+      for seed in 0 1 2; do other_scenarios "$seed" $learners; done  # every learner, 3 seeds
       for seed in 0 1 2; do
         for ab in no_hard:hccl.hard_attention=false no_soft:hccl.soft_attention=false \
                   no_scd:hccl.lambda_scd=0 no_tcd:hccl.lambda_tcd=0 no_gcd:hccl.lambda_gcd=0; do
@@ -141,9 +142,7 @@ for part in $parts; do
       done
       for seed in 3 4; do
         five_seed_experiments "$seed"
-        for algo in vdn hccl; do  # Fig. 16's scripted rows at 5 seeds
-          for s in "s2-complex-$ver" "s3-simple-$ver"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done
-        done
+        other_scenarios "$seed" vdn hccl  # Fig. 16's scripted rows at 5 seeds
       done ;;
     v0)
       for seed in 0 1 2; do
@@ -252,7 +251,7 @@ paper_fig "results/paper_fig19$sfx" hccl "$t3/hccl" "$pp/fig19/no_opponent"
 paper_fig "results/paper_ablations$sfx" hccl "$t3/hccl" "$pp"/ablations/*
 fig16_dirs=()  # Fig. 16's scripted rows: every learner on the three scenarios
 for s in "$t3" "$pp/s2-complex-$ver" "$pp/s3-simple-$ver"; do
-  for algo in idqn vdn qmix commnet ncc_vdn maddpg hccl; do fig16_dirs+=("$s/$algo"); done
+  for algo in $learners; do fig16_dirs+=("$s/$algo"); done
 done
 paper_fig "results/paper_fig16$sfx" "" "${fig16_dirs[@]}"
 paper_fig "results/paper_fig16_learned$sfx" "" "$pp/fig16/learned/vdn" "$pp/fig16/learned/hccl"
