@@ -113,11 +113,9 @@ for part in $parts; do
           add "$root/table3_every2/$algo" "$algo" "$seed" --scenario "$scenario" $pe
         done
       done
-      other_scenarios() {  # SEED ALGO...: S2-complex and S3 (also Fig. 16's scripted rows)
-        local seed=$1 s algo; shift
-        for s in "s2-complex-$ver" "s3-simple-$ver"; do
-          for algo in "$@"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done
-        done
+      other_scenario() {  # SCENARIO SEED ALGO...: S2-complex or S3 (also Fig. 16's scripted rows)
+        local s=$1 seed=$2 algo; shift 2
+        for algo in "$@"; do add "$root/paper/$s/$algo" "$algo" "$seed" --scenario "$s" $pe; done
       }
       five_seed_experiments() {  # SEED: Table 4, Figs. 18, 19 and 16 (HCCL and VDN)
         local seed=$1 w tag algo
@@ -133,7 +131,7 @@ for part in $parts; do
         done
       }
       for seed in 0 1 2; do five_seed_experiments "$seed"; done
-      for seed in 0 1 2; do other_scenarios "$seed" $learners; done  # every learner, 3 seeds
+      for seed in 0 1 2; do other_scenario "s2-complex-$ver" "$seed" $learners; done  # every learner, 3 seeds
       for seed in 0 1 2; do
         for ab in no_hard:hccl.hard_attention=false no_soft:hccl.soft_attention=false \
                   no_scd:hccl.lambda_scd=0 no_tcd:hccl.lambda_tcd=0 no_gcd:hccl.lambda_gcd=0; do
@@ -142,8 +140,12 @@ for part in $parts; do
       done
       for seed in 3 4; do
         five_seed_experiments "$seed"
-        other_scenarios "$seed" vdn hccl  # Fig. 16's scripted rows at 5 seeds
-      done ;;
+        other_scenario "s2-complex-$ver" "$seed" vdn hccl  # Fig. 16's scripted rows at 5 seeds
+      done
+      # S3 last: an HCCL run there (9 UAVs) takes ~5 h on this 2-core machine, longer than a
+      # session, whose runs/ is not kept; the jobs that fit come first.
+      for seed in 0 1 2; do other_scenario "s3-simple-$ver" "$seed" $learners; done
+      for seed in 3 4; do other_scenario "s3-simple-$ver" "$seed" vdn hccl; done ;;
     v0)
       for seed in 0 1 2; do
         for algo in vdn hccl; do
