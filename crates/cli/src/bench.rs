@@ -3,7 +3,7 @@
 //! Actions come from a pre-drawn pool (64 random joint actions per environment slot,
 //! cycled), so the figure measures the simulator, not the random-number generator.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use rand::RngExt;
 use rayon::prelude::*;
@@ -38,6 +38,10 @@ pub struct UpdateBench {
     /// per-algorithm joint act of one rollout step); for profiling one part.
     #[arg(long, default_value = "all", value_parser = ["all", "mlp", "bilstm", "algos", "act"])]
     pub only: String,
+    /// Scenario (registered id or TOML path) whose sizes (UAVs, targets, obstacles) the
+    /// per-algorithm updates and acts are timed at; the MLP and Bi-LSTM cases keep theirs.
+    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
+    pub scenario: String,
     /// Finish with one JSON line.
     #[arg(long)]
     pub json: bool,
@@ -244,6 +248,17 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
             .ok_or_else(|| anyhow::anyhow!("unknown algorithm `{}`", a.algo))?]
     };
     let d = roundup_learn::cpu_device();
+    let scenario = registry::roundup_scenario(&a.scenario)
+        .with_context(|| format!("--scenario {}", a.scenario))?;
+    let env = roundup_env::RoundupEnv::new(scenario)
+        .with_context(|| format!("--scenario {}", a.scenario))?;
+    let sizes = format!(
+        "{}: {} UAVs, {} targets, {} obstacles",
+        a.scenario,
+        env.n_uavs(),
+        env.n_targets(),
+        env.n_obstacles()
+    );
     let part = |p: &str| a.only == "all" || a.only == p;
     let mut gflops = f64::NAN;
     let mut cases = serde_json::Map::new();
@@ -277,12 +292,12 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
         cases.insert(name.into(), us.into());
     }
     if part("algos") {
-        outln!("\n| algo | µs per update (S2, batch 64) |\n|---|---|");
+        outln!("\n| algo | µs per update ({sizes}; batch 64) |\n|---|---|");
     }
     let mut algos_us = serde_json::Map::new();
     for algo in algos.iter().copied().filter(|_| part("algos")) {
         if algo == Algo::Hccl {
-            let (us, phases) = hccl_breakdown(a.iters.clamp(1, 100), &d);
+            let (us, phases) = hccl_breakdown(&env, a.iters.clamp(1, 100), &d);
             let parts: Vec<String> = roundup_learn::hccl::PHASES
                 .iter()
                 .zip(phases)
@@ -298,15 +313,15 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
             algos_us.insert("hccl_phases".into(), ph.into());
             continue;
         }
-        let us = update_us(algo, a.iters, &d);
+        let us = update_us(algo, &env, a.iters, &d);
         outln!("| {} | {us:.0} |", algo.name());
         algos_us.insert(algo.name().into(), us.into());
     }
     let mut act = serde_json::Map::new();
     if part("act") {
-        outln!("\n| algo | µs per joint act, training (stochastic) | greedy (evaluation) |\n|---|---|---|");
+        outln!("\n| algo | µs per joint act ({sizes}), training (stochastic) | greedy (evaluation) |\n|---|---|---|");
         for &algo in &algos {
-            let [train, greedy] = act_us(algo, a.iters, &d);
+            let [train, greedy] = act_us(algo, &env, a.iters, &d);
             outln!("| {} | {train:.0} | {greedy:.0} |", algo.name());
             act.insert(
                 algo.name().into(),
@@ -317,7 +332,7 @@ fn bench_update(a: &UpdateBench) -> Result<()> {
     if a.json {
         outln!(
             "{}",
-            serde_json::json!({"bench": "update", "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us, "act_us": act})
+            serde_json::json!({"bench": "update", "scenario": a.scenario, "matmul_gflops": gflops, "cases_us": cases, "update_us": algos_us, "act_us": act})
         );
     }
     Ok(())

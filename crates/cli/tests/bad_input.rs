@@ -159,6 +159,19 @@ fn an_arena_narrower_than_a_body_is_refused() {
 }
 
 #[test]
+fn bench_update_refuses_an_unknown_scenario_naming_the_flag() {
+    let o = roundup(&[
+        "bench",
+        "update",
+        "--only",
+        "algos",
+        "--scenario",
+        "s9-nowhere",
+    ]);
+    assert_refused(&o, &["--scenario", "s9-nowhere", "registered"]);
+}
+
+#[test]
 fn sizes_beyond_memory_are_refused_before_anything_is_allocated() {
     let cases: [&[&str]; 4] = [
         &["bench", "env", "--envs", "1000000000", "--seconds", "0.1"],

@@ -788,3 +788,31 @@ fn eval_with_epsilon_is_seeded_differs_from_greedy_and_refuses_out_of_range() {
     );
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn bench_update_times_the_named_scenarios_sizes() {
+    // S3's 9 UAVs, not the default S2's 6: the row says which sizes it timed.
+    let out = roundup(&[
+        "bench",
+        "update",
+        "--algo",
+        "vdn",
+        "--only",
+        "algos",
+        "--iters",
+        "1",
+        "--scenario",
+        "s3-simple-v4",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("s3-simple-v4: 9 UAVs, 3 targets"), "{text}");
+    let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(v["scenario"], "s3-simple-v4");
+    assert!(v["update_us"]["vdn"].as_f64().unwrap() > 0.0);
+}

@@ -1,5 +1,5 @@
-//! Update-cost benchmarks: µs per gradient update of every algorithm at the default S2
-//! sizes, the MLP cases of `shared/bench/jax_update_anchor.py` (40→128→128→5 Adam step at
+//! Update-cost benchmarks: µs per gradient update of every algorithm at a scenario's sizes
+//! (the default S2 ones unless `roundup bench update --scenario` names another), the MLP cases of `shared/bench/jax_update_anchor.py` (40→128→128→5 Adam step at
 //! batch 256/32/1024, forward at batch 12) for a back-to-back comparison with JAX, and this
 //! machine's matrix-multiply rate on the same backend.
 
@@ -45,14 +45,13 @@ pub(crate) fn batches(size: usize, n: usize, od: usize, sd: usize) -> Vec<Batch>
         .collect()
 }
 
-/// Median µs per update of `algo` at the default config on the `s2-simple-v0` sizes.
-pub fn update_us(algo: Algo, iters: usize, device: &Device) -> f64 {
+/// Median µs per update of `algo` at the default config on the sizes of `env`'s scenario
+/// (`roundup bench update --scenario`; the S2 sizes by default).
+pub fn update_us(algo: Algo, env: &roundup_env::RoundupEnv, iters: usize, device: &Device) -> f64 {
     let cfg = TrainConfig {
         algo,
         ..Default::default()
     };
-    let scenario = roundup_env::registry::roundup_scenario("s2-simple-v0").expect("registered");
-    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
     let mut l = build(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
     let pool = batches(cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
     for b in pool.iter().take(5) {
@@ -64,15 +63,19 @@ pub fn update_us(algo: Algo, iters: usize, device: &Device) -> f64 {
 }
 
 /// Median µs of one joint act (all UAVs of one env, the rollout's call per step) of `algo` at
-/// the default config on the `s2-simple-v3` sizes: `[stochastic (training), greedy (evaluation)]`,
-/// over observations of a random-policy episode.
-pub fn act_us(algo: Algo, iters: usize, device: &Device) -> [f64; 2] {
+/// the default config on `env`'s scenario: `[stochastic (training), greedy (evaluation)]`,
+/// over observations of a fixed-action episode.
+pub fn act_us(
+    algo: Algo,
+    env: &roundup_env::RoundupEnv,
+    iters: usize,
+    device: &Device,
+) -> [f64; 2] {
     let cfg = TrainConfig {
         algo,
         ..Default::default()
     };
-    let scenario = roundup_env::registry::roundup_scenario("s2-simple-v3").expect("registered");
-    let mut env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let mut env = env.clone();
     let l = build(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
     let n = env.n_uavs();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -263,15 +266,18 @@ pub fn hccl_default_sizes() -> (TrainConfig, roundup_env::RoundupEnv) {
     (cfg, env)
 }
 
-/// HCCL's update at the default S2 sizes: median µs per update and the mean µs of each
-/// phase ([`crate::hccl::PHASES`]).
-pub fn hccl_breakdown(iters: usize, device: &Device) -> (f64, [f64; 5]) {
+/// HCCL's update at the sizes of `env`'s scenario: median µs per update and the mean µs of
+/// each phase ([`crate::hccl::PHASES`]).
+pub fn hccl_breakdown(
+    env: &roundup_env::RoundupEnv,
+    iters: usize,
+    device: &Device,
+) -> (f64, [f64; 5]) {
     let cfg = TrainConfig {
         algo: Algo::Hccl,
         ..Default::default()
     };
-    let scenario = roundup_env::registry::roundup_scenario("s2-simple-v0").expect("registered");
-    let env = roundup_env::RoundupEnv::new(scenario).expect("valid");
+    let env = env.clone();
     let mut l = crate::hccl::Hccl::new(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
     // Random batches (as for the other algorithms); visibility flags are then random too.
     let pool = batches(cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
