@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Is a committed run record reproducible on this machine and build? Retrains the record's
+# run from its own resolved config and scenario for the first EPISODES episodes and compares,
+# value for value, what the record keeps of them: the per-episode rows of
+# charts/success_rate and charts/targets_captured, the eval/* rows and eval.jsonl (the
+# evaluations every eval_every episodes). The schedules do not depend on the run's length
+# (a finished run extended with --resume equals the longer fresh run: scripts/run_job.sh), so
+# the first EPISODES episodes of the 2000-episode record are the short run's, bit for bit.
+#
+#   scripts/repro_check.sh RECORD_DIR [EPISODES=100]
+#   e.g. scripts/repro_check.sh results/campaign/v4/paper/fig19/no_opponent/s2-simple-v4__hccl__2__1798138602 100
+#
+# Prints `identical: N rows, M evaluations` and exits 0, or the first differing rows and exits 1.
+# BIN (default target/release/roundup, built first) is the binary that retrains; one thread.
+{
+set -euo pipefail
+cd "$(dirname "$0")/.."
+rec=${1:?usage: scripts/repro_check.sh RECORD_DIR [EPISODES]}
+episodes=${2:-100}
+[ -f "$rec/config.resolved.toml" ] && [ -f "$rec/scenario.resolved.toml" ] || {
+  echo "$rec: not a run record (config.resolved.toml and scenario.resolved.toml expected)" >&2; exit 2; }
+case $episodes in ''|*[!0-9]*|0) echo "EPISODES must be a whole number >= 1, got '$episodes'" >&2; exit 2 ;; esac
+if [ -z "${BIN:-}" ]; then cargo build --release -q -p roundup; fi
+bin=${BIN:-target/release/roundup}
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+# --config alone would not do: the config's own `scenario` key names the registered id, and a
+# --scenario file keeps the record's resolved scenario (its id included).
+RAYON_NUM_THREADS=1 "$bin" train --config "$rec/config.resolved.toml" --scenario "$rec/scenario.resolved.toml" \
+  --episodes "$episodes" --out "$tmp" --json > "$tmp/train.log" 2>&1 || { tail -5 "$tmp/train.log" >&2; exit 2; }
+run=$(ls -d "$tmp"/*/ | head -1)
+python3 - "$rec" "$run" "$episodes" <<'PY'
+import csv, json, sys
+rec, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+every = next(int(l.split("=")[1]) for l in open(f"{rec}/config.resolved.toml") if l.startswith("eval_every ="))
+# A run also evaluates after its last episode; the record has that only where it is due anyway.
+due = lambda ep: ep <= n and every > 0 and ep % every == 0
+keep = lambda name, ep: (name in ("charts/success_rate", "charts/targets_captured") and ep <= n) or (name.startswith("eval/") and due(ep))
+def rows(d):
+    with open(f"{d}/metrics.csv") as f:
+        return [(int(r["env_step"]), int(r["episode"]), r["name"], r["value"]) for r in csv.DictReader(f)
+                if keep(r["name"], int(r["episode"]))]
+def evals(d):
+    with open(f"{d}/eval.jsonl") as f:
+        out = {}  # the periodic evaluation; the short run's final one follows it at episode n
+        for e in map(json.loads, filter(str.strip, f)):
+            if due(e["episode"]):
+                out.setdefault(e["episode"], e)
+        return list(out.values())
+a, b = rows(rec), rows(run)
+ea, eb = evals(rec), evals(run)
+# Values compare as the text each file holds: the same f64 prints the same digits.
+if a == b and ea == eb and a:
+    print(f"identical: {len(a)} rows, {len(ea)} evaluations (episodes 1-{n} of {rec})")
+    sys.exit(0)
+print(f"DIFFERENT ({len(a)} recorded rows, {len(b)} retrained; {len(ea)} / {len(eb)} evaluations)")
+for x, y in zip(a, b):
+    if x != y:
+        print(f"  first differing row: recorded {x}, retrained {y}"); break
+for x, y in zip(ea, eb):
+    if x != y:
+        print(f"  first differing evaluation: recorded {x}, retrained {y}"); break
+sys.exit(1)
+PY
+}
