@@ -142,8 +142,9 @@ for part in $parts; do
         five_seed_experiments "$seed"
         other_scenario "s2-complex-$ver" "$seed" vdn hccl  # Fig. 16's scripted rows at 5 seeds
       done
-      # S3 last: an HCCL run there (9 UAVs) takes ~5 h on this 2-core machine, longer than a
-      # session, whose runs/ is not kept; the jobs that fit come first.
+      # S3 last: HCCL's update at S3's 9 UAVs costs 2.1x S2's (`roundup bench update --algo hccl
+      # --scenario s3-simple-v4`), so a run there can outlast a session, whose runs/ may not be
+      # kept; the jobs that fit come first.
       for seed in 0 1 2; do other_scenario "s3-simple-$ver" "$seed" $learners; done
       for seed in 3 4; do other_scenario "s3-simple-$ver" "$seed" vdn hccl; done ;;
     v0)
