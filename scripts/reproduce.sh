@@ -31,7 +31,9 @@
 # s2-simple-v4 by default; the v1, v2, v3 and v5 campaigns' records are in results/campaign/v1/ ...); commit
 # it, and a later session
 # on a fresh machine skips what is recorded there and runs only the rest. The tables are
-# made from the records.
+# made from the records. A run still going when the machine goes is packed by
+# scripts/carry.sh into results/campaign/carry/<version>/ (a few MB; commit it): the next
+# session's campaign continues it from there, bit for bit.
 # The whole script is one block, read before it runs: bash reads a script as it goes, so an
 # edit during a campaign (hours) used to break the jobs already started (a syntax error at the
 # old offset, the finished run left unrecorded).
@@ -46,6 +48,8 @@ root=${OUT:-runs/campaign/$ver}
 episodes=${EPISODES:-2000}
 parts=${PARTS:-"table3 v0 scenarios learned regime long"}
 records=${RECORDS:-results/campaign/$ver}
+# Unfinished runs packed to go on on the next machine (scripts/carry.sh; run_job.sh's CARRY).
+carry=${CARRY_ROOT:-results/campaign/carry/$ver}
 [ -z "${REPORT_ONLY:-}" ] || parts=""
 if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
   cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
@@ -209,7 +213,7 @@ export LANE_CORES=$lane_cores
 printf '%s\n' "${jobs[@]}" | xargs -r -P "${LANES:-2}" --process-slot-var=LANE -L 1 bash -c '
   out=$0 algo=$1 seed=$2; shift 2
   pin=(); [ -z "$LANE_CORES" ] || pin=(taskset -c "$(cut -d" " -f$((LANE + 1)) <<< "$LANE_CORES")")
-  ARCHIVE='"$records"'/${out#'"$root"'/} "${pin[@]}" scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
+  ARCHIVE='"$records"'/${out#'"$root"'/} CARRY='"$carry"'/${out#'"$root"'/} "${pin[@]}" scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
 # The tables come from the records with the current build (its report has the newest
 # tables and figures); the frozen campaign binary only where there is none.

@@ -15,6 +15,9 @@
 # (results/learnability.md, "Is VDN capped, or slow?"). With EXTEND_FROM="DIR ..." a job
 # with no run of its own starts from a copy of a finished run of the same algo and seed
 # found there (e.g. the campaign's 2000-episode runs), which is left as it was.
+# With CARRY=DIR a job with no run of its own continues a run packed there (`roundup pack`,
+# scripts/carry.sh: a run that outlasted the machine it began on, committed), and removes
+# that packed copy once its record is written.
 # The whole script is one block, read before it runs: bash reads a script as it goes, so an
 # edit during a campaign (hours) used to break the jobs already started (a syntax error at the
 # old offset, the finished run left unrecorded).
@@ -54,6 +57,18 @@ if [ -z "$dir" ] && [ -n "${EXTEND_FROM:-}" ]; then
     dir="$out/$(basename "$src")"; break
   done
 fi
+carry=${CARRY:-}
+if [ -z "$dir" ] && [ -n "$carry" ]; then
+  src=$(ls -d "$carry"/*__"$algo"__"$seed"__*/checkpoint 2>/dev/null | head -1)
+  if [ -n "$src" ]; then
+    src=$(dirname "$src"); check_regime "$src"
+    tmp="$out/.carry.$(basename "$src").$$"
+    rm -rf "$tmp" && cp -r "$src" "$tmp" && mv "$tmp" "$out/$(basename "$src")" || {
+      echo "FAILED $out $algo seed $seed (copying $src failed)"; exit 1; }
+    echo "carry  $src -> $out"
+    dir="$out/$(basename "$src")"
+  fi
+fi
 [ -z "$dir" ] || check_regime "$dir"
 # A run that a live process is training (its `lock` held: roundup takes it with flock) is not
 # this job's to resume or remove: a second lane once removed a run still without checkpoint
@@ -73,7 +88,9 @@ record() {  # copy the run's record into the archive, summary.json last (it mark
   cp "$d/config.resolved.toml" "$d/scenario.resolved.toml" "$d/eval.jsonl" "$tmp/" || return 1
   [ ! -f "$d/meta.json" ] || cp "$d/meta.json" "$tmp/" || return 1  # the build's commit, the command line
   { head -1 "$d/metrics.csv"; grep -E '^[0-9]+,[0-9]+,(charts/(success_rate|targets_captured)|eval/|final_eval/)' "$d/metrics.csv"; } > "$tmp/metrics.csv" || return 1
-  cp "$d/summary.json" "$tmp/" && rm -rf "$dst" && mv "$tmp" "$dst" && echo "record $dst"
+  cp "$d/summary.json" "$tmp/" && rm -rf "$dst" && mv "$tmp" "$dst" && echo "record $dst" || return 1
+  # Recorded: a packed copy of this run has served its purpose.
+  if [ -n "${CARRY:-}" ] && [ -d "$CARRY/$(basename "$d")" ]; then rm -rf "${CARRY:?}/$(basename "$d")" && echo "uncarry $CARRY/$(basename "$d")"; fi
 }
 extend=""
 if [ -n "$dir" ] && [ -n "$want_episodes" ] && [ "$(run_episodes "$dir")" -lt "$want_episodes" ] 2>/dev/null; then

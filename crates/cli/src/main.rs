@@ -37,6 +37,9 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Train a learner (idqn, vdn, qmix, commnet, ncc_vdn, maddpg, hccl) and write a run directory.
     Train(train::TrainArgs),
+    /// Copy a run with its checkpoint's replay packed (a few MB), to commit it and continue
+    /// it with `train --resume` on another machine, bit for bit.
+    Pack(train::PackArgs),
     /// Evaluation of a trained run on the fixed evaluation episodes (greedy unless `--epsilon`).
     Eval(eval::EvalArgs),
     /// Behaviour cloning / DAgger of the heuristic team from the UAVs' own observations.
@@ -72,6 +75,7 @@ fn main() {
         Command::Simulate(args) => simulate::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Train(args) => train::run_train(&args),
+        Command::Pack(args) => train::run_pack(&args),
         Command::Plot(args) => report::run_plot(&args),
         Command::Report(args) => report::run_report(&args),
         Command::Eval(args) => eval::run_eval(&args),

@@ -1,4 +1,5 @@
-//! `roundup train`: a run from the algorithm's config, resumable.
+//! `roundup train`: a run from the algorithm's config, resumable; `roundup pack`: a run
+//! packed to carry it to another machine.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -195,6 +196,45 @@ fn report(summary: &RunSummary, json: bool) -> Result<()> {
     );
     if json {
         outln!("{}", serde_json::to_string(&summary)?);
+    }
+    Ok(())
+}
+
+/// Arguments of `roundup pack`.
+#[derive(Args, Debug)]
+pub struct PackArgs {
+    /// Run directory (of `roundup train`, finished or still training) whose last checkpoint
+    /// is packed.
+    pub run: PathBuf,
+    /// Parent directory of the packed copy (`OUT/<run name>/`, replaced when it exists).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Finish with one JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `roundup pack`: the run with its checkpoint's replay packed (rebuilt from the episodes'
+/// actions on resume), for committing a run that has to go on on another machine.
+pub fn run_pack(a: &PackArgs) -> Result<()> {
+    let p = roundup_learn::replay_pack::pack_run(&a.run, &a.out)
+        .with_context(|| format!("packing {}", a.run.display()))?;
+    let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+    outln!(
+        "packed {} at episode {}: replay {:.1} MiB -> {:.2} MiB, {:.2} MiB in all; continue it with `roundup train --resume {}`",
+        p.dir.display(),
+        p.episodes_done,
+        mib(p.replay_bytes),
+        mib(p.pack_bytes),
+        mib(p.total_bytes),
+        p.dir.display()
+    );
+    if a.json {
+        outln!(
+            "{}",
+            serde_json::json!({"dir": p.dir, "episodes_done": p.episodes_done, "replay_bytes": p.replay_bytes,
+                               "pack_bytes": p.pack_bytes, "total_bytes": p.total_bytes})
+        );
     }
     Ok(())
 }

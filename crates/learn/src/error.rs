@@ -37,6 +37,9 @@ pub enum LearnError {
         /// What is wrong.
         detail: String,
     },
+    /// A packed replay (`checkpoint/replay.pack`) is damaged or does not rebuild exactly.
+    #[error("replay pack: {0}")]
+    BadPack(String),
     /// Training was stopped before its last episode.
     #[error("training stopped after episode {episode}; continue it with `roundup train --resume {run_dir}`")]
     Interrupted {

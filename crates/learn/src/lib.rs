@@ -45,6 +45,7 @@ pub mod persist;
 pub mod q_learning;
 pub mod registry;
 pub mod replay;
+pub mod replay_pack;
 pub mod run;
 pub mod tensorboard;
 pub mod trainer;

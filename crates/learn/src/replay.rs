@@ -142,6 +142,54 @@ impl ReplayBuffer {
         self.len = (self.len + 1).min(self.capacity);
     }
 
+    /// The `i`-th stored transition, oldest first (`i < len`).
+    pub fn row(&self, i: usize) -> TransitionRef<'_> {
+        assert!(i < self.len, "row {i} of {} stored", self.len);
+        let oldest = if self.len < self.capacity {
+            0
+        } else {
+            self.head
+        };
+        let j = (oldest + i) % self.capacity;
+        let (n, od, sd) = (self.n, self.od, self.sd);
+        TransitionRef {
+            obs: &self.obs[j * n * od..(j + 1) * n * od],
+            state: &self.state[j * sd..(j + 1) * sd],
+            comm: &self.comm[j * n * n..(j + 1) * n * n],
+            actions: &self.actions[j * n..(j + 1) * n],
+            rewards: &self.rewards[j * n..(j + 1) * n],
+            next_obs: &self.next_obs[j * n * od..(j + 1) * n * od],
+            next_state: &self.next_state[j * sd..(j + 1) * sd],
+            next_comm: &self.next_comm[j * n * n..(j + 1) * n * n],
+            discount: self.discount[j],
+        }
+    }
+
+    /// The capacity, agents, observation and state sizes, and the head (the row written next).
+    pub fn shape(&self) -> (usize, usize, usize, usize, usize) {
+        (self.capacity, self.n, self.od, self.sd, self.head)
+    }
+
+    /// A full buffer filled oldest-first from row 0 (head 0), moved so that its oldest row
+    /// sits at `head`: the buffer as it was after the same rows had wrapped around to `head`.
+    pub fn rotated_to(mut self, head: usize) -> Option<Self> {
+        if self.len != self.capacity || self.head != 0 || head >= self.capacity {
+            return None;
+        }
+        let (n, od, sd) = (self.n, self.od, self.sd);
+        self.obs.rotate_right(head * n * od);
+        self.state.rotate_right(head * sd);
+        self.comm.rotate_right(head * n * n);
+        self.actions.rotate_right(head * n);
+        self.rewards.rotate_right(head * n);
+        self.next_obs.rotate_right(head * n * od);
+        self.next_state.rotate_right(head * sd);
+        self.next_comm.rotate_right(head * n * n);
+        self.discount.rotate_right(head);
+        self.head = head;
+        Some(self)
+    }
+
     /// Samples `size` transitions uniformly with replacement into `out`.
     pub fn sample_into(&self, rng: &mut ChaCha8Rng, size: usize, out: &mut Batch) {
         let (n, od, sd) = (self.n, self.od, self.sd);

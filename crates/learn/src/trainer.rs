@@ -313,8 +313,14 @@ pub fn resume(
         ))
     })?;
     let manifest = Manifest::read(run_dir, &ck)?;
+    // A carried run (`roundup pack`) has its replay packed: rebuilt below and checked
+    // against the manifest's checksum of the replay.bin it was packed from.
+    let replay_path = ck.join("replay.bin");
+    let packed = !replay_path.exists() && ck.join(crate::replay_pack::PACK_FILE).exists();
     // The checkpoint's files and the configs; the model files are only the portable copy.
-    manifest.verify(run_dir, &ck, |rel| !rel.starts_with("model"))?;
+    manifest.verify(run_dir, &ck, |rel| {
+        !rel.starts_with("model") && !(packed && rel == "checkpoint/replay.bin")
+    })?;
     let (mut cfg, scenario) = read_run(run_dir)?;
     let state: LoopState = load_json(&ck.join(CHECKPOINT_COMPLETE))?;
     if let Some(e) = episodes {
@@ -335,11 +341,14 @@ pub fn resume(
         stream(mix_seed(cfg.seed, 1), Stream::Policy),
     );
     learner.load_checkpoint(&ck)?;
-    let replay_path = ck.join("replay.bin");
-    let bytes = std::fs::read(&replay_path).map_err(|source| LearnError::Io {
-        path: replay_path.display().to_string(),
-        source,
-    })?;
+    let bytes = if packed {
+        crate::replay_pack::unpack_checked(&ck, &manifest, &cfg, &scenario)?
+    } else {
+        std::fs::read(&replay_path).map_err(|source| LearnError::Io {
+            path: replay_path.display().to_string(),
+            source,
+        })?
+    };
     let buffer = ReplayBuffer::from_bytes(&bytes)
         .ok_or_else(|| bad(format!("{} is not a replay buffer", replay_path.display())))?;
     let targets = if cfg.targets == TargetMode::Learned {
@@ -835,7 +844,7 @@ impl Loop<'_> {
 }
 
 /// The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
-fn bootstrap(cfg: &TrainConfig, terminal: bool, steps: usize) -> f32 {
+pub(crate) fn bootstrap(cfg: &TrainConfig, terminal: bool, steps: usize) -> f32 {
     if terminal {
         0.0
     } else {
@@ -845,7 +854,7 @@ fn bootstrap(cfg: &TrainConfig, terminal: bool, steps: usize) -> f32 {
 
 /// The rewards a replay row holds: each UAV's own, or with a team share `w > 0`
 /// (`TrainConfig::team_reward`) `(1 − w)·r_i + w·mean_j r_j`, written into `shared`.
-fn learner_rewards<'a>(w: f64, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
+pub(crate) fn learner_rewards<'a>(w: f64, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
     if w == 0.0 {
         return own;
     }

@@ -177,3 +177,67 @@ fn action_repeat_runs_resume_exactly_and_decide_every_k_steps() {
     assert_same_run(&a, &b, "action_repeat = 1");
     let _ = std::fs::remove_dir_all(root);
 }
+
+/// Packed (`roundup pack`), the run's replay is a few actions a row; the copy resumes on a
+/// machine without the original, exactly as the run that was never stopped.
+#[test]
+fn a_packed_run_resumes_elsewhere_as_if_never_stopped() {
+    use roundup_learn::replay_pack::{pack_run, PACK_FILE};
+    let root = root("pack");
+    let d = cpu_device();
+    // 60 rows of up-to-25-step episodes: wrapped by the checkpoint after episode 4, so the
+    // oldest episode is kept as rows and the rest replayed; 10 000 rows: never wrapped.
+    for (algo, buffer) in [(Algo::Vdn, 60), (Algo::Vdn, 10_000), (Algo::Hccl, 60)] {
+        let (mut cfg, scenario) = tiny(algo, 8);
+        cfg.buffer_size = buffer;
+        let what = format!("{} with {buffer} rows", algo.name());
+        let straight = train(&cfg, &scenario, &root, "test", &d, &mut go).unwrap();
+        let (run_dir, _) = train_stopped_after(&cfg, &scenario, &root, 5);
+        let packed = pack_run(&run_dir, &root.join("carried")).unwrap();
+        assert_eq!(packed.episodes_done, 4, "{what}");
+        assert!(
+            packed.pack_bytes < packed.replay_bytes,
+            "{what}: {packed:?}"
+        );
+        let ck = packed.dir.join("checkpoint");
+        assert!(ck.join(PACK_FILE).is_file() && !ck.join("replay.bin").exists());
+        std::fs::remove_dir_all(&run_dir).unwrap(); // the machine that trained it is gone
+        let resumed = resume(&packed.dir, None, &d, &mut go).unwrap();
+        assert_same_run(&straight, &resumed, &what);
+    }
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn a_damaged_pack_is_refused_and_the_copy_left_as_it_was() {
+    use roundup_learn::replay_pack::{pack_run, PACK_FILE};
+    let root = root("badpack");
+    let (mut cfg, scenario) = tiny(Algo::Vdn, 8);
+    cfg.buffer_size = 60;
+    let (run_dir, _) = train_stopped_after(&cfg, &scenario, &root, 5);
+    let packed = pack_run(&run_dir, &root.join("carried")).unwrap();
+    let p = packed.dir.join("checkpoint").join(PACK_FILE);
+    let mut bytes = std::fs::read(&p).unwrap();
+    // The last byte is an action of the newest episode: a different action replays otherwise.
+    let last = bytes.len() - 1;
+    bytes[last] = (bytes[last] + 1) % 5;
+    std::fs::write(&p, &bytes).unwrap();
+    let metrics = std::fs::read(packed.dir.join("metrics.csv")).unwrap();
+    let msg = resume(&packed.dir, None, &cpu_device(), &mut go)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("replay pack"), "{msg}");
+    assert_eq!(
+        std::fs::read(packed.dir.join("metrics.csv")).unwrap(),
+        metrics,
+        "nothing was cut"
+    );
+    // Learned targets are not packed (their replay is not rebuilt): refused, naming the key.
+    cfg.targets = roundup_learn::TargetMode::Learned;
+    let (learned, _) = train_stopped_after(&cfg, &scenario, &root, 3);
+    let msg = pack_run(&learned, &root.join("carried"))
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("targets") && msg.contains("scripted"), "{msg}");
+    let _ = std::fs::remove_dir_all(root);
+}
