@@ -9,6 +9,16 @@ fn roundup(args: &[&str]) -> std::process::Output {
         .expect("run roundup")
 }
 
+/// The stdout of a run that must have succeeded (its stderr in the failure message).
+fn success_stdout(out: std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
 #[test]
 fn simulate_json_last_line_has_the_documented_keys() {
     let out = roundup(&[
@@ -23,12 +33,7 @@ fn simulate_json_last_line_has_the_documented_keys() {
         "0",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
+    let text = success_stdout(out);
     let last = text.lines().last().unwrap();
     let v: serde_json::Value = serde_json::from_str(last).unwrap();
     for key in [
@@ -805,12 +810,7 @@ fn bench_update_times_the_named_scenarios_sizes() {
         "s3-simple-v4",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
+    let text = success_stdout(out);
     assert!(text.contains("s3-simple-v4: 9 UAVs, 3 targets"), "{text}");
     let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     assert_eq!(v["scenario"], "s3-simple-v4");
