@@ -333,6 +333,28 @@ impl NStep {
     }
 }
 
+/// The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
+pub(crate) fn bootstrap(cfg: &crate::config::TrainConfig, terminal: bool, steps: usize) -> f32 {
+    if terminal {
+        0.0
+    } else {
+        cfg.gamma.powi(steps as i32) as f32
+    }
+}
+
+/// The rewards a replay row holds: each UAV's own, or with a team share `w > 0`
+/// (`TrainConfig::team_reward`) `(1 − w)·r_i + w·mean_j r_j`, written into `shared`.
+pub(crate) fn learner_rewards<'a>(w: f64, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
+    if w == 0.0 {
+        return own;
+    }
+    let mean = own.iter().map(|&r| r as f64).sum::<f64>() / own.len().max(1) as f64;
+    for (s, &r) in shared.iter_mut().zip(own) {
+        *s = ((1.0 - w) * r as f64 + w * mean) as f32;
+    }
+    shared
+}
+
 // Version 2: the bootstrap factor per row (version 1 stored a terminal flag).
 const MAGIC: &[u8; 8] = b"RUREPLY2";
 

@@ -23,10 +23,9 @@ use roundup_env::{RoundupEnv, ScenarioConfig};
 
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{bad_run, LearnError, Result};
-use crate::replay::{ReplayBuffer, TransitionRef};
+use crate::replay::{bootstrap, learner_rewards, ReplayBuffer, TransitionRef};
 use crate::run::{checkpoint_dir, read_run, Manifest, CHECKPOINT_COMPLETE};
 use crate::tensorboard::crc32c;
-use crate::trainer::{bootstrap, learner_rewards};
 
 const MAGIC: &[u8; 8] = b"RUPACK01";
 

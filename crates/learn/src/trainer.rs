@@ -32,7 +32,7 @@ use crate::memory::check_memory;
 use crate::metrics::Metrics;
 use crate::persist::{load_json, save_json};
 use crate::registry::{build, build_target_learner};
-use crate::replay::{Batch, NStep, ReplayBuffer, TransitionRef};
+use crate::replay::{bootstrap, learner_rewards, Batch, NStep, ReplayBuffer, TransitionRef};
 use crate::run::{
     checkpoint_dir, read_run, write_atomic, LogLengths, Manifest, RunDir, RunLock,
     CHECKPOINT_COMPLETE, MODEL_MANIFEST,
@@ -841,28 +841,6 @@ impl Loop<'_> {
         self.run.finish(&summary)?;
         Ok(summary)
     }
-}
-
-/// The bootstrap factor of a transition spanning `steps` steps (0 at a terminal state).
-pub(crate) fn bootstrap(cfg: &TrainConfig, terminal: bool, steps: usize) -> f32 {
-    if terminal {
-        0.0
-    } else {
-        cfg.gamma.powi(steps as i32) as f32
-    }
-}
-
-/// The rewards a replay row holds: each UAV's own, or with a team share `w > 0`
-/// (`TrainConfig::team_reward`) `(1 − w)·r_i + w·mean_j r_j`, written into `shared`.
-pub(crate) fn learner_rewards<'a>(w: f64, own: &'a [f32], shared: &'a mut [f32]) -> &'a [f32] {
-    if w == 0.0 {
-        return own;
-    }
-    let mean = own.iter().map(|&r| r as f64).sum::<f64>() / own.len().max(1) as f64;
-    for (s, &r) in shared.iter_mut().zip(own) {
-        *s = ((1.0 - w) * r as f64 + w * mean) as f32;
-    }
-    shared
 }
 
 fn success_rate(recent: &VecDeque<bool>) -> f64 {
