@@ -277,8 +277,7 @@ pub fn hccl_breakdown(
         algo: Algo::Hccl,
         ..Default::default()
     };
-    let env = env.clone();
-    let mut l = crate::hccl::Hccl::new(&cfg, &env, device, ChaCha8Rng::seed_from_u64(0));
+    let mut l = crate::hccl::Hccl::new(&cfg, env, device, ChaCha8Rng::seed_from_u64(0));
     // Random batches (as for the other algorithms); visibility flags are then random too.
     let pool = batches(cfg.batch_size, env.n_uavs(), env.obs_dim(), env.state_dim());
     for b in pool.iter().take(3) {

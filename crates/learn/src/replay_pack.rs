@@ -23,6 +23,7 @@ use roundup_env::{RoundupEnv, ScenarioConfig};
 
 use crate::config::{TargetMode, TrainConfig};
 use crate::error::{bad_run, LearnError, Result};
+use crate::persist::io;
 use crate::replay::{bootstrap, learner_rewards, ReplayBuffer, TransitionRef};
 use crate::run::{checkpoint_dir, read_run, Manifest, CHECKPOINT_COMPLETE};
 use crate::tensorboard::crc32c;
@@ -42,27 +43,24 @@ fn unsupported(field: &str, value: String, allowed: &str) -> LearnError {
 
 /// Whether the run's rollout is one [`pack`] can rebuild.
 fn check_packable(cfg: &TrainConfig, scenario: &ScenarioConfig) -> Result<()> {
-    if cfg.targets != TargetMode::Learned && cfg.n_step == 1 && cfg.action_repeat == 1 {
-        if scenario.uav.backoff_call_steps == 0 {
-            return Ok(());
-        }
-        return Err(unsupported(
-            "uav.backoff_call_steps",
-            scenario.uav.backoff_call_steps.to_string(),
-            "0",
-        ));
-    }
     if cfg.targets == TargetMode::Learned {
         return Err(unsupported("targets", "learned".into(), "scripted"));
     }
     if cfg.n_step != 1 {
         return Err(unsupported("n_step", cfg.n_step.to_string(), "1"));
     }
-    Err(unsupported(
-        "action_repeat",
-        cfg.action_repeat.to_string(),
-        "1",
-    ))
+    if cfg.action_repeat != 1 {
+        return Err(unsupported(
+            "action_repeat",
+            cfg.action_repeat.to_string(),
+            "1",
+        ));
+    }
+    if scenario.uav.backoff_call_steps != 0 {
+        let steps = scenario.uav.backoff_call_steps.to_string();
+        return Err(unsupported("uav.backoff_call_steps", steps, "0"));
+    }
+    Ok(())
 }
 
 fn bits_equal(a: &[f32], b: &[f32]) -> bool {
@@ -258,21 +256,22 @@ pub(crate) fn unpack_checked(
     scenario: &ScenarioConfig,
 ) -> Result<Vec<u8>> {
     let p = ck.join(PACK_FILE);
-    let packed = std::fs::read(&p).map_err(|source| LearnError::Io {
-        path: p.display().to_string(),
-        source,
-    })?;
+    let packed = std::fs::read(&p).map_err(io(&p))?;
     let bytes = unpack(&packed, cfg, scenario)?;
-    let want = manifest
-        .files
-        .get("checkpoint/replay.bin")
-        .ok_or_else(|| malformed("the checkpoint's manifest lists no replay.bin"))?;
-    if want.len != bytes.len() as u64 || want.crc32c != crc32c(&bytes) {
+    if !is_recorded_replay(manifest, &bytes) {
         return Err(malformed(
             "the rebuilt replay is not the one the checkpoint's manifest recorded",
         ));
     }
     Ok(bytes)
+}
+
+/// Whether `bytes` are the `replay.bin` that `manifest` recorded (length and CRC-32C).
+fn is_recorded_replay(manifest: &Manifest, bytes: &[u8]) -> bool {
+    manifest
+        .files
+        .get("checkpoint/replay.bin")
+        .is_some_and(|want| want.len == bytes.len() as u64 && want.crc32c == crc32c(bytes))
 }
 
 /// What [`pack_run`] wrote.
@@ -288,13 +287,6 @@ pub struct PackedRun {
     pub total_bytes: u64,
     /// Training episodes the checkpoint holds.
     pub episodes_done: usize,
-}
-
-fn io(path: &Path) -> impl Fn(std::io::Error) -> LearnError + '_ {
-    move |source| LearnError::Io {
-        path: path.display().to_string(),
-        source,
-    }
 }
 
 /// Copies `from` (a directory) to `to`, leaving out `lock` and the checkpoint's
@@ -326,7 +318,10 @@ pub fn pack_run(run_dir: &Path, out_parent: &Path) -> Result<PackedRun> {
     let ck =
         checkpoint_dir(run_dir).ok_or_else(|| bad_run(run_dir, "no checkpoint to pack".into()))?;
     let manifest = Manifest::read(run_dir, &ck)?;
-    manifest.verify(run_dir, &ck, |rel| !rel.starts_with("model"))?;
+    // replay.bin (most of the bytes) is read once, below, and checked there.
+    manifest.verify(run_dir, &ck, |rel| {
+        !rel.starts_with("model") && rel != "checkpoint/replay.bin"
+    })?;
     let (cfg, scenario) = read_run(run_dir)?;
     let state: serde_json::Value = crate::persist::load_json(&ck.join(CHECKPOINT_COMPLETE))?;
     let episodes_done = state["episodes_done"].as_u64().ok_or_else(|| {
@@ -337,6 +332,12 @@ pub fn pack_run(run_dir: &Path, out_parent: &Path) -> Result<PackedRun> {
     })? as usize;
     let replay_path = ck.join("replay.bin");
     let replay = std::fs::read(&replay_path).map_err(io(&replay_path))?;
+    if !is_recorded_replay(&manifest, &replay) {
+        return Err(bad_run(
+            run_dir,
+            "checkpoint/replay.bin is damaged or was changed after the checkpoint".into(),
+        ));
+    }
     let packed = pack(&replay, &cfg, &scenario, episodes_done)?;
     let name = run_dir
         .file_name()
