@@ -10,7 +10,8 @@
 #   scripts/repro_check.sh RECORD_DIR [EPISODES=100]
 #   e.g. scripts/repro_check.sh results/campaign/v4/paper/fig19/no_opponent/s2-simple-v4__hccl__2__1798138602 100
 #
-# Prints `identical: N rows, M evaluations` and exits 0, or the first differing rows and exits 1.
+# Prints `identical: N rows, M evaluations` and exits 0, or the first differing rows and exits 1
+# (2: no record, or the retrained run's config is not the record's).
 # BIN (default target/release/roundup, built first) is the binary that retrains; one thread.
 {
 set -euo pipefail
@@ -46,6 +47,23 @@ def evals(d):
             if due(e["episode"]):
                 out.setdefault(e["episode"], e)
         return list(out.values())
+# The retrained run must be the record's run: the same resolved config but for its length
+# and the scenario key (a path to the record's resolved scenario here). `train --config` once
+# dropped the file's algo, and this check then compared an HCCL record with a VDN run.
+def config(d):
+    with open(f"{d}/config.resolved.toml") as f:
+        return [l for l in f if not l.startswith(("episodes =", "scenario ="))]
+if config(rec) != config(run):
+    diff = [(x, y) for x, y in zip(config(rec), config(run)) if x != y][:3]
+    print(f"NOT THE SAME RUN: the retrained config differs from the record's: {diff}")
+    sys.exit(2)
+def build(d):  # meta.json: the binary's commit (`revision_of: build`), older runs the checkout's
+    try:
+        m = json.load(open(f"{d}/meta.json"))
+        return f"{m.get('git_revision', '')[:10] or 'unknown'} ({m.get('revision_of', 'checkout')})"
+    except (OSError, ValueError):
+        return "unknown (no meta.json)"
+print(f"record made by {build(rec)}; retrained by {build(run)}")
 a, b = rows(rec), rows(run)
 ea, eb = evals(rec), evals(run)
 # Values compare as the text each file holds: the same f64 prints the same digits.

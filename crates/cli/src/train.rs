@@ -14,13 +14,15 @@ use std::path::PathBuf;
 /// Arguments of `roundup train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Algorithm: idqn, vdn, qmix, commnet, ncc_vdn, maddpg or hccl.
-    #[arg(long, default_value = "vdn",
+    /// Algorithm: idqn, vdn, qmix, commnet, ncc_vdn, maddpg or hccl (overrides the config's
+    /// `algo`; default: the `--config` file's `algo`, else vdn).
+    #[arg(long,
           value_parser = clap::builder::PossibleValuesParser::new(Algo::ALL.map(|a| a.name())))]
-    pub algo: String,
-    /// Scenario id or `.toml` path.
-    #[arg(long, default_value = roundup_env::registry::DEFAULT_SCENARIO)]
-    pub scenario: String,
+    pub algo: Option<String>,
+    /// Scenario id or `.toml` path (overrides the config's `scenario`; default: the
+    /// `--config` file's `scenario`, else the built-in default scenario).
+    #[arg(long)]
+    pub scenario: Option<String>,
     /// Training episodes (overrides the config).
     #[arg(long)]
     pub episodes: Option<usize>,
@@ -50,7 +52,7 @@ pub struct TrainArgs {
     pub json: bool,
     /// Continue the interrupted (or, with a larger --episodes, finished) run in this directory
     /// from its last checkpoint; its own config is used, so only --episodes may be given.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["seed", "config", "overrides", "targets", "scenario_overrides"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["algo", "scenario", "seed", "config", "overrides", "targets", "scenario_overrides"])]
     pub resume: Option<PathBuf>,
 }
 
@@ -109,7 +111,11 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         return report(&summary, a.json);
     }
     crate::cmdline::refuse_flag_keys(&a.overrides)?;
-    let algo = algo_of(&a.algo)?;
+    // A flag overrides the file; without either, VDN (the config's own default). The flags
+    // used to carry their defaults, so `--config F` silently trained VDN on the default
+    // scenario whatever F said (regression test `a_config_file_keeps_its_own_algo_and_scenario`).
+    let flag_algo = a.algo.as_deref().map(algo_of).transpose()?;
+    let algo = flag_algo.unwrap_or(Algo::Vdn);
     let default_file = PathBuf::from(format!("configs/algo/{}.toml", algo.name()));
     let mut cfg = match (&a.config, default_file.exists()) {
         (Some(p), _) => TrainConfig::from_toml_str(
@@ -126,8 +132,12 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         // Run outside the repository: the same file, as it was when the binary was built.
         (None, false) => TrainConfig::from_toml_str(builtin_algo_config(algo))?,
     };
-    cfg.algo = algo;
-    cfg.scenario = a.scenario.clone();
+    if let Some(algo) = flag_algo {
+        cfg.algo = algo;
+    }
+    if let Some(s) = &a.scenario {
+        cfg.scenario = s.clone();
+    }
     if let Some(e) = a.episodes {
         cfg.episodes = e;
     }

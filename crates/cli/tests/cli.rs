@@ -151,8 +151,16 @@ fn reproduce_script_defaults_to_the_registry_default_scenario() {
         script.contains(&format!("default_scenario={default} ")),
         "scripts/reproduce.sh must default to {default}"
     );
-    let help = String::from_utf8(roundup(&["train", "--help"]).stdout).unwrap();
-    assert!(help.contains(&format!("[default: {default}]")));
+    // What `train` runs when no flag or config names a scenario.
+    let out = std::env::temp_dir().join(format!("roundup-cli-defscen-{}", std::process::id()));
+    let run = tiny_run(&out);
+    let name = std::path::Path::new(&run)
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .to_string();
+    assert!(name.starts_with(&format!("{default}__")), "{name}");
+    let _ = std::fs::remove_dir_all(out);
 }
 
 /// `run_job.sh` compares a job's update rate with its runs' and records': a job that names no
@@ -637,6 +645,48 @@ fn tiny_run(out: &std::path::Path) -> String {
     let text = String::from_utf8_lossy(&t.stdout);
     let s: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     s["run_dir"].as_str().unwrap().to_string()
+}
+
+/// `--config F` used to train VDN on the default scenario whatever F said: `--algo` and
+/// `--scenario` carried defaults that overwrote the file (found when `scripts/repro_check.sh`
+/// retrained an HCCL record as VDN). A flag still overrides the file.
+#[test]
+fn a_config_file_keeps_its_own_algo_and_scenario() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-cfgalgo-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    let cfg = out.join("idqn_complex.toml");
+    std::fs::write(
+        &cfg,
+        "algo = \"idqn\"\nscenario = \"s2-complex-v4\"\nwarmup = 50\nbatch_size = 8\nfinal_eval_episodes = 1\n",
+    )
+    .unwrap();
+    let (out_s, cfg_s) = (
+        out.to_string_lossy().to_string(),
+        cfg.to_string_lossy().to_string(),
+    );
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--config",
+            &cfg_s,
+            "--episodes",
+            "1",
+            "--out",
+            &out_s,
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let o = roundup(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        last_json(&o)
+    };
+    let from_file = train(&[]);
+    assert_eq!(from_file["algo"], "idqn");
+    assert_eq!(from_file["scenario"], "s2-complex-v4");
+    let flagged = train(&["--algo", "vdn", "--scenario", "s2-simple-v4"]);
+    assert_eq!(flagged["algo"], "vdn");
+    assert_eq!(flagged["scenario"], "s2-simple-v4");
+    let _ = std::fs::remove_dir_all(out);
 }
 
 #[test]

@@ -91,8 +91,8 @@ impl Algo {
 pub struct TrainConfig {
     /// Algorithm: `idqn`, `vdn`, `qmix`, `commnet`, `ncc_vdn`, `maddpg` or `hccl`.
     pub algo: Algo,
-    /// Scenario id or TOML path (default `s2-simple-v1`: the paper's main scenario with R_succ
-    /// paid at each capture; `s2-simple-v0` is the paper-literal reward).
+    /// Scenario id or TOML path (default `roundup_env::registry::DEFAULT_SCENARIO`, the
+    /// paper's main scenario with its reward made learnable: docs/env.md, reward versions).
     pub scenario: String,
     /// Training episodes (paper Table 2: 2000).
     pub episodes: usize,
