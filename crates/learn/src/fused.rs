@@ -753,6 +753,22 @@ mod tests {
         assert!((tanh(50.0) - 1.0).abs() < 1e-7 && (tanh(-50.0) + 1.0).abs() < 1e-7);
     }
 
+    /// gemm sums each output element's products in blocks of kc along the inner dimension;
+    /// upstream took kc from the machine's L1 data cache, so a 48 KiB 12-way L1 (kc up to 1024)
+    /// and a 32 KiB 8-way one (512) gave one build two sets of bits: a short HCCL run under a
+    /// faked 48 KiB L1 left this host's run at the first update (docs/learn.md,
+    /// "Reproducible on other machines"). The vendored gemm-common takes kc from one fixed
+    /// geometry; these are its blocks whatever this host's caches (f32, AVX2 16 × 6 kernel).
+    #[test]
+    fn the_gemm_block_of_the_inner_dimension_is_the_same_on_every_host() {
+        for (k, kc) in [(300, 300), (512, 512), (513, 257), (1000, 500), (1920, 480), (5000, 500)] {
+            for (m, n) in [(65, 65), (256, 64), (384, 256), (4096, 4096)] {
+                let p = gemm_common::cache::kernel_params(m, n, k, 16, 6, 4);
+                assert_eq!(p.kc, kc, "m {m} n {n} k {k}");
+            }
+        }
+    }
+
     /// The AVX2 + FMA build of the kernels must give the portable build's numbers bit for bit
     /// (runs stay reproducible from one CPU to another); on a CPU without AVX2 both calls run
     /// the portable kernel and the test checks nothing beyond determinism.
