@@ -761,7 +761,14 @@ mod tests {
     /// geometry; these are its blocks whatever this host's caches (f32, AVX2 16 × 6 kernel).
     #[test]
     fn the_gemm_block_of_the_inner_dimension_is_the_same_on_every_host() {
-        for (k, kc) in [(300, 300), (512, 512), (513, 257), (1000, 500), (1920, 480), (5000, 500)] {
+        for (k, kc) in [
+            (300, 300),
+            (512, 512),
+            (513, 257),
+            (1000, 500),
+            (1920, 480),
+            (5000, 500),
+        ] {
             for (m, n) in [(65, 65), (256, 64), (384, 256), (4096, 4096)] {
                 let p = gemm_common::cache::kernel_params(m, n, k, 16, 6, 4);
                 assert_eq!(p.kc, kc, "m {m} n {n} k {k}");
