@@ -30,7 +30,7 @@ RAYON_NUM_THREADS=1 "$bin" train --config "$rec/config.resolved.toml" --scenario
   --episodes "$episodes" --out "$tmp" --json > "$tmp/train.log" 2>&1 || { tail -5 "$tmp/train.log" >&2; exit 2; }
 run=$(ls -d "$tmp"/*/ | head -1)
 python3 - "$rec" "$run" "$episodes" <<'PY'
-import csv, json, sys
+import csv, json, sys, tomllib
 rec, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 every = next(int(l.split("=")[1]) for l in open(f"{rec}/config.resolved.toml") if l.startswith("eval_every ="))
 # A run also evaluates after its last episode; the record has that only where it is due anyway.
@@ -50,13 +50,26 @@ def evals(d):
 # The retrained run must be the record's run: the same resolved config but for its length
 # and the scenario key (a path to the record's resolved scenario here). `train --config` once
 # dropped the file's algo, and this check then compared an HCCL record with a VDN run.
-def config(d):
-    with open(f"{d}/config.resolved.toml") as f:
-        return [l for l in f if not l.startswith(("episodes =", "scenario ="))]
-if config(rec) != config(run):
-    diff = [(x, y) for x, y in zip(config(rec), config(run)) if x != y][:3]
-    print(f"NOT THE SAME RUN: the retrained config differs from the record's: {diff}")
+# A key the record lacks came with a later build (its default keeps the older behaviour): named, not refused.
+def config(d):  # the resolved config as {"hccl.hard_attention": False, ...}
+    with open(f"{d}/config.resolved.toml", "rb") as f:
+        flat, todo = {}, [("", tomllib.load(f))]
+    while todo:
+        at, table = todo.pop()
+        for k, v in table.items():
+            if isinstance(v, dict):
+                todo.append((f"{at}{k}.", v))
+            else:
+                flat[f"{at}{k}"] = v
+    return {k: v for k, v in flat.items() if k not in ("episodes", "scenario")}
+cr, cn = config(rec), config(run)
+changed = [f"{k}: {cr[k]!r} -> {cn[k]!r}" for k in sorted(cr.keys() & cn.keys()) if cr[k] != cn[k]]
+changed += [f"{k}: only in the record" for k in sorted(cr.keys() - cn.keys())]
+if changed:
+    print(f"NOT THE SAME RUN: the retrained config is not the record's: {'; '.join(changed[:5])}")
     sys.exit(2)
+if cn.keys() - cr.keys():
+    print(f"keys newer than the record, at their defaults: {', '.join(sorted(cn.keys() - cr.keys()))}")
 def build(d):  # meta.json: the binary's commit (`revision_of: build`), older runs the checkout's
     try:
         m = json.load(open(f"{d}/meta.json"))
