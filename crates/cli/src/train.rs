@@ -20,7 +20,8 @@ pub struct TrainArgs {
           value_parser = clap::builder::PossibleValuesParser::new(Algo::ALL.map(|a| a.name())))]
     pub algo: Option<String>,
     /// Scenario id or `.toml` path (overrides the config's `scenario`; default: the
-    /// `--config` file's `scenario`, else the built-in default scenario).
+    /// `--config` file's `scenario`, else s2-simple-v4, the registry's default; a CLI test
+    /// checks the two agree).
     #[arg(long)]
     pub scenario: Option<String>,
     /// Training episodes (overrides the config).

@@ -151,6 +151,11 @@ fn reproduce_script_defaults_to_the_registry_default_scenario() {
         script.contains(&format!("default_scenario={default} ")),
         "scripts/reproduce.sh must default to {default}"
     );
+    let help = String::from_utf8(roundup(&["train", "--help"]).stdout).unwrap();
+    assert!(
+        help.contains(&format!("else {default}, the registry's default")),
+        "{help}"
+    );
     // What `train` runs when no flag or config names a scenario.
     let out = std::env::temp_dir().join(format!("roundup-cli-defscen-{}", std::process::id()));
     let run = tiny_run(&out);
