@@ -694,6 +694,52 @@ fn a_config_file_keeps_its_own_algo_and_scenario() {
     let _ = std::fs::remove_dir_all(out);
 }
 
+/// `scripts/repro_check.sh` on a fresh IDQN run: the retrained run equals it, and a binary
+/// that trains another config than the record's (a wrapper adding `--set lr=...`, as the old
+/// `--config` handling trained VDN for any record) is refused with exit 2, naming the key.
+#[test]
+fn repro_check_finds_a_run_identical_and_refuses_a_retrained_config_that_is_not_the_records() {
+    let out = std::env::temp_dir().join(format!("roundup-cli-repro-{}", std::process::id()));
+    let run = tiny_run(&out);
+    let check = |bin: &str| {
+        Command::new("bash")
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../scripts/repro_check.sh"
+            ))
+            .args([run.as_str(), "1"])
+            .env("BIN", bin)
+            .output()
+            .unwrap()
+    };
+    let same = check(env!("CARGO_BIN_EXE_roundup"));
+    let text = String::from_utf8_lossy(&same.stdout).to_string();
+    assert!(
+        same.status.success() && text.contains("identical: 2 rows"),
+        "{text}{}",
+        String::from_utf8_lossy(&same.stderr)
+    );
+    let wrapper = out.join("other_lr.sh");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\nexec '{}' \"$@\" --set lr=0.0005\n",
+            env!("CARGO_BIN_EXE_roundup")
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let other = check(&format!("{}", wrapper.display()));
+    let text = String::from_utf8_lossy(&other.stdout).to_string();
+    assert_eq!(other.status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("NOT THE SAME RUN") && text.contains("lr: 0.001 -> 0.0005"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(out);
+}
+
 #[test]
 fn report_carries_each_runs_pinned_share_into_its_tables() {
     let out = std::env::temp_dir().join(format!("roundup-cli-pinned-{}", std::process::id()));
