@@ -204,17 +204,21 @@ fn campaign_scripts_know_the_built_in_update_rate() {
     }
 }
 
+/// `bash scripts/NAME`; add its arguments and environment.
+fn script(name: &str) -> Command {
+    let mut cmd = Command::new("bash");
+    cmd.arg(format!(
+        "{}/../../scripts/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    cmd
+}
+
 /// `bash scripts/run_job.sh BIN OUT ALGO SEED` (the campaign's job runner); add the job's
 /// arguments and environment.
 fn run_job(bin: &str, out: &std::path::Path, algo: &str, seed: &str) -> Command {
-    let mut cmd = Command::new("bash");
-    cmd.arg(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../scripts/run_job.sh"
-    ))
-    .arg(bin)
-    .arg(out)
-    .args([algo, seed]);
+    let mut cmd = script("run_job.sh");
+    cmd.arg(bin).arg(out).args([algo, seed]);
     cmd
 }
 
@@ -702,11 +706,7 @@ fn repro_check_finds_a_run_identical_and_refuses_a_retrained_config_that_is_not_
     let out = std::env::temp_dir().join(format!("roundup-cli-repro-{}", std::process::id()));
     let run = tiny_run(&out);
     let check = |bin: &str| {
-        Command::new("bash")
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../scripts/repro_check.sh"
-            ))
+        script("repro_check.sh")
             .args([run.as_str(), "1"])
             .env("BIN", bin)
             .output()
