@@ -17,6 +17,8 @@
 #                                        # Table 3's, results/issue36_hccl_every4.md, and one run
 #                                        # at one update per step, not in the default)
 #   DRY=1 scripts/reproduce.sh           # print the job list only
+#   STATUS=1 scripts/reproduce.sh        # each job: recorded, running (episode, rate, end), stopped,
+#                                        # carried or queued, and the lane-hours left (no build, no runs)
 #   ALGOS="vdn hccl" scripts/reproduce.sh  # only these algorithms (all by default)
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
 #   SEED_ORDER="2 3 4 0 1" scripts/reproduce.sh  # table3's seeds in this order (0 1 2 3 4)
@@ -51,7 +53,7 @@ records=${RECORDS:-results/campaign/$ver}
 # Unfinished runs packed to go on on the next machine (scripts/carry.sh; run_job.sh's CARRY).
 carry=${CARRY_ROOT:-results/campaign/carry/$ver}
 [ -z "${REPORT_ONLY:-}" ] || parts=""
-if [ -z "${DRY:-}${REPORT_ONLY:-}" ]; then
+if [ -z "${DRY:-}${REPORT_ONLY:-}${STATUS:-}" ]; then
   cargo build --release -q -p roundup || [ -x "$root/bin/roundup" ] || exit 1  # a broken work tree does not stop a campaign that has its binary
   mkdir -p "$root/bin"
   if [ ! -x "$root/bin/roundup" ] || [ -n "${REFRESH_BIN:-}" ]; then cp target/release/roundup "$root/bin/roundup"; fi
@@ -204,6 +206,9 @@ for part in $parts; do
 done
 echo "${#jobs[@]} jobs, ${LANES:-2} at a time, into $root"
 if [ -n "${DRY:-}" ]; then printf '  %s\n' "${jobs[@]}"; exit 0; fi
+if [ -n "${STATUS:-}" ]; then  # where each job stands, and the time left (reads only)
+  printf '%s\n' "${jobs[@]}" | python3 scripts/campaign_status.py "$root" "$records" "$carry" "${LANES:-2}"; exit
+fi
 # Each lane's jobs run on a core of their own (PIN_LANES=0: wherever the scheduler puts them):
 # lane L (xargs' slot) takes the L-th core this script may use. Two one-thread jobs left to
 # the scheduler can be put on one core side by side.

@@ -265,6 +265,32 @@ fn run_job_refuses_a_record_made_at_another_update_regime() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Whether some process holds `lock` (flock(1) cannot take it without waiting).
+fn lock_is_held(lock: &std::path::Path) -> bool {
+    !Command::new("flock")
+        .arg("-n")
+        .arg(lock)
+        .arg("true")
+        .status()
+        .unwrap()
+        .success()
+}
+
+/// A process holding `lock` for 30 s, as a training process holds its run's; returned once
+/// the lock is held. Kill it when done.
+fn hold_lock(lock: &std::path::Path) -> std::process::Child {
+    let holder = Command::new("flock")
+        .arg(lock)
+        .args(["sleep", "30"])
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while !lock_is_held(lock) && t.elapsed().as_secs() < 10 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    holder
+}
+
 /// Regression: a second lane given the same job found the run a first one was training, saw
 /// no checkpoint yet, and removed the directory from under the live process (HCCL seed 3,
 /// 2026-12-23). A run whose lock is held is now refused and left as it is.
@@ -278,24 +304,7 @@ fn run_job_leaves_a_run_that_another_process_is_training() {
     let run = stub_vdn_run(&dir.join("out"), 2);
     std::fs::write(run.join("lock"), "").unwrap();
     // The lock held, as a training process holds it, while the job runs.
-    let mut holder = Command::new("flock")
-        .arg(run.join("lock"))
-        .args(["sleep", "30"])
-        .spawn()
-        .unwrap();
-    let lock_is_held = || {
-        !Command::new("flock")
-            .args(["-n"])
-            .arg(run.join("lock"))
-            .arg("true")
-            .status()
-            .unwrap()
-            .success()
-    };
-    let t = std::time::Instant::now();
-    while !lock_is_held() && t.elapsed().as_secs() < 10 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let mut holder = hold_lock(&run.join("lock"));
     let job = run_job("/bin/false", &dir.join("out"), "vdn", "0")
         .args(["--set", "train_every=2"])
         .output()
@@ -308,6 +317,128 @@ fn run_job_leaves_a_run_that_another_process_is_training() {
     assert!(
         run.join("config.resolved.toml").exists(),
         "the run was removed"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `STATUS=1 scripts/reproduce.sh` tells each job's state from what is on disk (a record, a
+/// run whose lock a live process holds, a checkpoint, a packed carry, nothing), estimates the
+/// time left from the running process's rate and the records' wall times, and changes nothing:
+/// the held lock stays held, and no campaign binary is built or copied.
+#[test]
+fn campaign_status_tells_recorded_running_stopped_carried_and_queued_jobs_apart() {
+    if Command::new("flock").arg("--version").output().is_err() {
+        eprintln!("no flock(1) here to hold a run's lock as training does: skipped");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("roundup-cli-status-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |tree: &str, seed: usize| {
+        let d = dir
+            .join(tree)
+            .join(format!("table3_every2/vdn/s2-simple-v4__vdn__{seed}__1"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(
+            d.join("config.resolved.toml"),
+            "episodes = 100\ntrain_every = 2\n",
+        )
+        .unwrap();
+        d
+    };
+    let record = run("records", 0);
+    std::fs::write(
+        record.join("summary.json"),
+        r#"{"algo": "vdn", "scenario": "s2-simple-v4", "episodes": 100, "wall_s": 3600,
+            "final_eval": {"success_rate": 0.525}}"#,
+    )
+    .unwrap();
+    // Seed 1 trains: 40 episodes of 100 steps at 50 steps/s, 2 s an episode.
+    let running = run("runs", 1);
+    let mut csv = String::from("env_step,episode,name,value\n");
+    for e in 1..=40 {
+        csv += &format!(
+            "{0},{e},charts/episode_steps,100\n{0},{e},charts/sps,50\n",
+            e * 100
+        );
+    }
+    std::fs::write(running.join("metrics.csv"), csv).unwrap();
+    std::fs::write(running.join("lock"), "").unwrap();
+    for (tree, seed, done) in [("runs", 2, 50), ("carry", 3, 75)] {
+        let d = run(tree, seed).join("checkpoint");
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(
+            d.join("trainer.json"),
+            format!(r#"{{"episodes_done": {done}}}"#),
+        )
+        .unwrap();
+    }
+    let mut holder = hold_lock(&running.join("lock"));
+    let status = script("reproduce.sh")
+        .envs([
+            ("STATUS", "1"),
+            ("PARTS", "table3_every2"),
+            ("ALGOS", "vdn"),
+            ("EPISODES", "100"),
+        ])
+        .env("OUT", dir.join("runs"))
+        .env("RECORDS", dir.join("records"))
+        .env("CARRY_ROOT", dir.join("carry"))
+        .output()
+        .unwrap();
+    let still_held = lock_is_held(&running.join("lock"));
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    let said = String::from_utf8_lossy(&status.stdout).to_string();
+    assert!(
+        status.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let line = |seed: usize| {
+        said.lines()
+            .find(|l| l.contains(&format!(" vdn s{seed} ")))
+            .unwrap_or_else(|| panic!("no line for seed {seed}: {said}"))
+    };
+    assert!(
+        line(0).starts_with("recorded") && line(0).ends_with("52.5 %"),
+        "{said}"
+    );
+    // 60 episodes left at 2 s each; the records say 3600 s for 100 episodes.
+    assert!(
+        line(1).starts_with("running") && line(1).contains("episode 40/100"),
+        "{said}"
+    );
+    assert!(
+        line(1).contains("~2 min left") && line(1).contains("median: ~36 min"),
+        "{said}"
+    );
+    assert!(
+        line(2).starts_with("stopped") && line(2).contains("episode 50"),
+        "{said}"
+    );
+    assert!(line(2).contains("~30 min (median of 1 recorded)"), "{said}");
+    assert!(
+        line(3).starts_with("carried") && line(3).contains("episode 75"),
+        "{said}"
+    );
+    assert!(line(3).contains("~15 min"), "{said}");
+    assert!(
+        line(4).starts_with("queued") && line(4).contains("~1 h 00 min"),
+        "{said}"
+    );
+    assert!(
+        said.contains("5 jobs: 1 recorded, 1 running, 1 stopped, 1 carried, 1 queued"),
+        "{said}"
+    );
+    // 120 + 1800 + 900 + 3600 s
+    assert!(
+        said.contains("~1.8 lane-hours, ~0.9 h at 2 lanes"),
+        "{said}"
+    );
+    assert!(still_held, "the status took the running job's lock");
+    assert!(
+        !dir.join("runs/bin").exists(),
+        "the status made a campaign binary"
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
