@@ -11,8 +11,12 @@
 #   e.g. scripts/repro_check.sh results/campaign/v4/paper/fig19/no_opponent/s2-simple-v4__hccl__2__1798138602 100
 #
 # Prints `identical: N rows, M evaluations` and exits 0, or the first differing rows and exits 1
-# (2: no record, or the retrained run's config is not the record's).
+# (2: no record, or the retrained run's config or scenario is not the record's).
 # BIN (default target/release/roundup, built first) is the binary that retrains; one thread.
+# FROM=defaults retrains with `roundup train --algo A --seed S --scenario ID` (the record's
+# algo, seed and registered scenario id) instead of its resolved files: does the plain command
+# that a table names give the row? A key whose built-in default has moved since the record (or
+# a record made with an override) is then refused, named, as is a scenario value that differs.
 {
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,7 +30,17 @@ bin=${BIN:-target/release/roundup}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 # --config alone would not do: the config's own `scenario` key names the registered id, and a
 # --scenario file keeps the record's resolved scenario (its id included).
-RAYON_NUM_THREADS=1 "$bin" train --config "$rec/config.resolved.toml" --scenario "$rec/scenario.resolved.toml" \
+from=(--config "$rec/config.resolved.toml" --scenario "$rec/scenario.resolved.toml")
+case ${FROM:-record} in
+  record) ;;
+  defaults)
+    top() { sed -n "s/^$1 = \"\{0,1\}\([^\"]*\)\"\{0,1\}\$/\1/p" "$2" | head -1; }
+    from=(--algo "$(top algo "$rec/config.resolved.toml")" --seed "$(top seed "$rec/config.resolved.toml")"
+          --scenario "$(top id "$rec/scenario.resolved.toml")") ;;
+  *) echo "FROM must be record or defaults, got '$FROM'" >&2; exit 2 ;;
+esac
+echo "retraining: roundup train ${from[*]} --episodes $episodes"
+RAYON_NUM_THREADS=1 "$bin" train "${from[@]}" \
   --episodes "$episodes" --out "$tmp" --json > "$tmp/train.log" 2>&1 || { tail -5 "$tmp/train.log" >&2; exit 2; }
 run=$(ls -d "$tmp"/*/ | head -1)
 python3 - "$rec" "$run" "$episodes" <<'PY'
@@ -51,25 +65,27 @@ def evals(d):
 # and the scenario key (a path to the record's resolved scenario here). `train --config` once
 # dropped the file's algo, and this check then compared an HCCL record with a VDN run.
 # A key the record lacks came with a later build (its default keeps the older behaviour): named, not refused.
-def config(d):  # the resolved config as {"hccl.hard_attention": False, ...}
-    with open(f"{d}/config.resolved.toml", "rb") as f:
-        flat, todo = {}, [("", tomllib.load(f))]
+def flat(d, name, skip=()):  # a resolved TOML as {"hccl.hard_attention": False, ...}
+    with open(f"{d}/{name}", "rb") as f:
+        out, todo = {}, [("", tomllib.load(f))]
     while todo:
         at, table = todo.pop()
         for k, v in table.items():
             if isinstance(v, dict):
                 todo.append((f"{at}{k}.", v))
             else:
-                flat[f"{at}{k}"] = v
-    return {k: v for k, v in flat.items() if k not in ("episodes", "scenario")}
-cr, cn = config(rec), config(run)
-changed = [f"{k}: {cr[k]!r} -> {cn[k]!r}" for k in sorted(cr.keys() & cn.keys()) if cr[k] != cn[k]]
-changed += [f"{k}: only in the record" for k in sorted(cr.keys() - cn.keys())]
-if changed:
-    print(f"NOT THE SAME RUN: the retrained config is not the record's: {'; '.join(changed[:5])}")
-    sys.exit(2)
-if cn.keys() - cr.keys():
-    print(f"keys newer than the record, at their defaults: {', '.join(sorted(cn.keys() - cr.keys()))}")
+                out[f"{at}{k}"] = v
+    return {k: v for k, v in out.items() if k not in skip}
+for name, what, skip in (("config.resolved.toml", "config", ("episodes", "scenario")),
+                         ("scenario.resolved.toml", "scenario", ())):
+    cr, cn = flat(rec, name, skip), flat(run, name, skip)
+    changed = [f"{k}: {cr[k]!r} -> {cn[k]!r}" for k in sorted(cr.keys() & cn.keys()) if cr[k] != cn[k]]
+    changed += [f"{k}: only in the record" for k in sorted(cr.keys() - cn.keys())]
+    if changed:
+        print(f"NOT THE SAME RUN: the retrained {what} is not the record's: {'; '.join(changed[:5])}")
+        sys.exit(2)
+    if cn.keys() - cr.keys():
+        print(f"{what} keys newer than the record, at their defaults: {', '.join(sorted(cn.keys() - cr.keys()))}")
 def build(d):  # meta.json: the binary's commit (`revision_of: build`), older runs the checkout's
     try:
         m = json.load(open(f"{d}/meta.json"))

@@ -23,6 +23,8 @@
 #   SEEDS="1 2" scripts/reproduce.sh     # only these seeds of each part
 #   SEED_ORDER="2 3 4 0 1" scripts/reproduce.sh  # table3's seeds in this order (0 1 2 3 4)
 #   REPORT_ONLY=1 scripts/reproduce.sh   # no build, no runs: only the tables from the records
+#   NO_REPORT=1 scripts/reproduce.sh     # the runs and their records, no tables (a side campaign
+#                                        # with its own RECORDS leaves results/*.md as they are)
 #   PIN_LANES=0 scripts/reproduce.sh     # lanes not pinned (by default lane L runs on the L-th usable core)
 #
 # The campaign runs one frozen copy of the binary (runs/campaign/<version>/bin/roundup, REFRESH_BIN=1
@@ -220,6 +222,7 @@ printf '%s\n' "${jobs[@]}" | xargs -r -P "${LANES:-2}" --process-slot-var=LANE -
   pin=(); [ -z "$LANE_CORES" ] || pin=(taskset -c "$(cut -d" " -f$((LANE + 1)) <<< "$LANE_CORES")")
   ARCHIVE='"$records"'/${out#'"$root"'/} CARRY='"$carry"'/${out#'"$root"'/} "${pin[@]}" scripts/run_job.sh '"$root"'/bin/roundup "$out" "$algo" "$seed" "$@"
 ' | { k=0; while IFS= read -r line; do case $line in done*|skip*|FAILED*) k=$((k+1));; esac; printf '[%d/%d] %s\n' "$k" "${#jobs[@]}" "$line"; done; }
+[ -z "${NO_REPORT:-}" ] || exit 0
 # The tables come from the records with the current build (its report has the newest
 # tables and figures); the frozen campaign binary only where there is none.
 bin=target/release/roundup; [ -x "$bin" ] || bin=$root/bin/roundup

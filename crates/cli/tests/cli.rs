@@ -836,13 +836,15 @@ fn a_config_file_keeps_its_own_algo_and_scenario() {
 fn repro_check_finds_a_run_identical_and_refuses_a_retrained_config_that_is_not_the_records() {
     let out = std::env::temp_dir().join(format!("roundup-cli-repro-{}", std::process::id()));
     let run = tiny_run(&out);
-    let check = |bin: &str| {
+    let check_from = |bin: &str, from: &str| {
         script("repro_check.sh")
             .args([run.as_str(), "1"])
             .env("BIN", bin)
+            .env("FROM", from)
             .output()
             .unwrap()
     };
+    let check = |bin: &str| check_from(bin, "record");
     let same = check(env!("CARGO_BIN_EXE_roundup"));
     let text = String::from_utf8_lossy(&same.stdout).to_string();
     assert!(
@@ -866,6 +868,19 @@ fn repro_check_finds_a_run_identical_and_refuses_a_retrained_config_that_is_not_
     assert_eq!(other.status.code(), Some(2), "{text}");
     assert!(
         text.contains("NOT THE SAME RUN") && text.contains("lr: 0.001 -> 0.0005"),
+        "{text}"
+    );
+    // FROM=defaults retrains with the plain `train --algo idqn --seed 0 --scenario ID`: the
+    // record's overrides are exactly what the plain command does not give (and nothing else:
+    // its algo, seed and scenario were read right).
+    let plain = check_from(env!("CARGO_BIN_EXE_roundup"), "defaults");
+    let text = String::from_utf8_lossy(&plain.stdout).to_string();
+    assert_eq!(plain.status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("retraining: roundup train --algo idqn --seed 0 --scenario s2-simple-v4 ")
+            && text.contains(
+                "not the record's: batch_size: 8 -> 64; final_eval_episodes: 1 -> 200; warmup: 50 -> 2000\n"
+            ),
         "{text}"
     );
     let _ = std::fs::remove_dir_all(out);
