@@ -109,6 +109,16 @@ def tail_rows(csv, nbytes=200_000):
     return rows
 
 
+def from_checkpoint(run, median, episodes):
+    """A stopped or packed run's episodes done (its checkpoint's) and the time its rest takes
+    at the records' median (the whole median where the length is unknown)."""
+    try:
+        done = json.loads((run / "checkpoint" / "trainer.json").read_text())["episodes_done"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None, median
+    return done, (median * (1 - done / episodes) if median and episodes else median)
+
+
 def hours(s):
     h, m = divmod(int(round(s / 60)), 60)
     return f"{h} h {m:02d} min" if h else f"{m} min"
@@ -174,24 +184,14 @@ def main():
                 say, rest = f"episode {ep}, no rate yet", median
         elif run is not None and (run / "checkpoint").is_dir():
             state = "stopped"
-            try:
-                done = json.loads((run / "checkpoint" / "trainer.json").read_text())["episodes_done"]
-            except (OSError, ValueError, KeyError):
-                done = None
+            done, rest = from_checkpoint(run, median, episodes)
             say = f"checkpoint at episode {done}: the campaign resumes it ({run})"
-            if median and done is not None and episodes:
-                rest = median * (1 - done / episodes)
         else:
             packed = run_of(carry / rel, algo, seed, "checkpoint")
             if packed is not None:
                 state = "carried"
-                try:
-                    done = json.loads((packed / "checkpoint" / "trainer.json").read_text())["episodes_done"]
-                except (OSError, ValueError, KeyError):
-                    done = None
+                done, rest = from_checkpoint(packed, median, episodes)
                 say = f"packed at episode {done}: the campaign continues it ({packed})"
-                if median and done is not None and episodes:
-                    rest = median * (1 - done / episodes)
             elif run is not None:
                 say = f"started, no checkpoint yet: starts again ({run})"
         if state in ("queued", "stopped", "carried") and rest is not None and not say.startswith("episode"):
