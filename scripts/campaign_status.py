@@ -175,9 +175,10 @@ def main():
             sps = [v for e, n, v in rows if n == "charts/sps"]
             total = episodes or int(one_value(run / "config.resolved.toml", "episodes") or 0)
             if steps and sps and sps[-1] > 0 and total:
-                rest = (total - ep) * statistics.mean(steps) / sps[-1]
+                per_episode = statistics.mean(steps) / sps[-1]  # seconds
+                rest = (total - ep) * per_episode
                 ends = time.strftime("%H:%M %Z", time.localtime(now + rest))
-                say = f"episode {ep}/{total}, {60 * sps[-1] / statistics.mean(steps):.1f} episodes/min, ~{hours(rest)} left (about {ends})"
+                say = f"episode {ep}/{total}, {60 / per_episode:.1f} episodes/min, ~{hours(rest)} left (about {ends})"
                 if median:
                     say += f"; the records' median: ~{hours(median * (1 - ep / total))}"
             else:
@@ -194,7 +195,7 @@ def main():
                 say = f"packed at episode {done}: the campaign continues it ({packed})"
             elif run is not None:
                 say = f"started, no checkpoint yet: starts again ({run})"
-        if state in ("queued", "stopped", "carried") and rest is not None and not say.startswith("episode"):
+        if state in ("queued", "stopped", "carried") and rest is not None:
             say = (say + "; " if say else "") + f"~{hours(rest)} (median of {len(typical)} recorded)"
         if rest is None:
             unknown += 1
